@@ -1,0 +1,26 @@
+# Two commands for a newcomer: `make demo` and `make test` (both set up .venv first).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/gfnav experiment paper-section6 --out out/paper_section6
+
+test: $(STAMP)
+	$(BIN)/ruff check gfnav calibration experiments tests
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python -m experiments.bench_openloop
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,131 @@
+"""Command-line interface: ``gfnav simulate | navigate | calibrate | experiment | geometry``.
+
+Bad input ends with one line ``gfnav: error: FILE: WHERE: what is wrong`` on
+standard error and exit code 2; nothing is written then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+from calibration import command
+from gfnav import navigation
+from gfnav.exceptions import InputError
+
+#: Experiments by CLI name: module in ``experiments`` with ``run(out_dir, fast=False) -> dict``.
+EXPERIMENTS = {
+    "paper-section6": "experiments.paper_section6",
+    "ekf-vs-openloop": "experiments.ekf_vs_openloop",
+    "calibration-montecarlo": "experiments.calibration_montecarlo",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # usage errors: one line, exit 2
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from gfnav import io
+    from gfnav.motion import TableSchedule
+    from gfnav.progress import step
+    from gfnav.sensor_model import errors_to_dict
+    from gfnav.simulation import read_scenario, simulate
+
+    scenario = read_scenario(args.scenario)
+    seed = args.seed if args.seed is not None else scenario.seed
+    step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {scenario.array.name}")
+    sim = simulate(scenario.array, scenario.errors, scenario.motion, scenario.init, scenario.duration,
+                   scenario.sample_rate, np.random.default_rng(seed))
+    if sim.saturated.any():
+        step(f"warning: {int(sim.saturated.sum())} outputs saturated")
+    out = Path(args.out)
+    io.write_accel_csv(out / "accel.csv", sim.array, sim.truth.t, sim.outputs)
+    io.write_trajectory_csv(out / "truth.csv", sim.truth)
+    io.write_init_toml(out / "init.toml", sim.init)
+    if isinstance(scenario.motion, TableSchedule):
+        io.write_csv(out / "table.csv", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
+                     np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
+                                      sim.truth.angular_accel]))
+    with io.atomic_write(out / "sensor_errors.toml") as handle:
+        handle.write("# true sensor errors of this simulation (see README: sensor error model)\n")
+        handle.write(io.to_toml(errors_to_dict(sim.errors, sim.array)))
+    step(f"wrote {len(sim.truth.t)} samples to {out}")
+
+
+def _cmd_experiment(args: argparse.Namespace) -> None:
+    module = importlib.import_module(EXPERIMENTS[args.name])
+    module.run(Path(args.out), fast=args.fast)
+
+
+def _cmd_geometry(args: argparse.Namespace) -> None:
+    from gfnav import io
+    from gfnav.geometry import geometry_report
+
+    print(geometry_report(io.load_array(args.array, args.d)).text())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used to document the CLI)."""
+    parser = _Parser(prog="gfnav", description="Gyro-free inertial navigation with accelerometer arrays.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="simulate a scenario into accel, truth and init files",
+                       description="Simulate a scenario TOML: writes accel.csv, truth.csv, init.toml, "
+                                   "sensor_errors.toml (the true errors) and, for table motions, table.csv.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("navigate", help="navigate from logged array outputs",
+                       description="Solve logged accelerometer-array outputs for f and ω and integrate "
+                                   "attitude, velocity and position: DIR/openloop.csv (open loop), and with "
+                                   "aiding the error-state EKF outputs.")
+    navigation.add_arguments(p)
+    p.set_defaults(func=navigation.run)
+
+    p = sub.add_parser("calibrate", help="calibrate the array from rotation-table logs",
+                       description="Estimate each sensor's bias, scale factor and misalignment (with "
+                                   "uncertainties) from rotation-table logs; writes cal.json and a report.")
+    command.add_arguments(p)
+    p.set_defaults(func=command.run)
+
+    p = sub.add_parser("experiment", help="run a named experiment",
+                       description="Run a named experiment; results.json and figures go to --out.")
+    p.add_argument("name", choices=sorted(EXPERIMENTS), help="experiment name")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--fast", action="store_true", help="a small, quick variant")
+    p.set_defaults(func=_cmd_experiment)
+
+    p = sub.add_parser("geometry", help="what an array can observe",
+                       description="Report the design-matrix rank, the observable terms and the solver.")
+    p.add_argument("array", help="built-in array name or array TOML file")
+    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
+    p.set_defaults(func=_cmd_geometry)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``gfnav`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except InputError as exc:
+        print(f"gfnav: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gfnav: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,21 @@
+"""The one exception type for bad user input; the CLI turns it into exit code 2."""
+
+from __future__ import annotations
+
+
+class InputError(ValueError):
+    """Bad input: names the source (file), the place (line or key) and what is wrong."""
+
+    def __init__(self, message: str, source: str | None = None, where: str | None = None):
+        self.message = message
+        self.source = source
+        self.where = where
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        head = ": ".join(part for part in (self.source, self.where) if part)
+        return f"{head}: {self.message}" if head else self.message
+
+    def located(self, source: str | None = None, where: str | None = None) -> InputError:
+        """The same error with the file and/or place filled in where still missing."""
+        return InputError(self.message, self.source or source, self.where or where)

@@ -1,0 +1,349 @@
+"""File formats (contracts; see README "File formats") and safe writing.
+
+* accel CSV: ``t,<id>,<id>,...`` — t in s, strictly increasing; one column per
+  sensor (m/s², specific force along its sensitive axis), matched by id in any
+  order; a missing or unknown id is an error.
+* trajectory CSV: ``t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz``.
+* init TOML: ``position``, ``velocity``, ``attitude`` (wxyz), ``angular_rate``,
+  ``gravity`` (required), optional ``t0``.
+
+Every reader raises :class:`gfnav.exceptions.InputError` naming the file, the
+line or key and what is wrong.  Writers write to a temporary file beside the
+target and rename it, so no half-written file is ever left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import tempfile
+import tomllib
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from gfnav.exceptions import InputError
+from gfnav.geometry import BUILTIN_ARRAYS, SensorArray, array_from_dict, builtin_array
+from gfnav.state import InitialState, Trajectory
+
+__all__ = [
+    "TRAJECTORY_COLUMNS",
+    "atomic_write",
+    "init_from_dict",
+    "load_array",
+    "read_accel_csv",
+    "read_init_toml",
+    "read_numeric_csv",
+    "read_toml",
+    "read_trajectory_csv",
+    "to_toml",
+    "trajectory_table",
+    "write_accel_csv",
+    "write_csv",
+    "write_init_toml",
+    "write_trajectory_csv",
+]
+
+TRAJECTORY_COLUMNS = ("t", "px", "py", "pz", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz")
+
+
+# --------------------------------------------------------------------------- writing
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIOBase]:
+    """Open a temporary file beside ``path``; rename it onto ``path`` only on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as handle:
+            yield handle
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray, fmt: str = "%.15g") -> None:
+    """Write a numeric table with a header line (atomic); 15 significant digits by default."""
+    data = np.asarray(data, dtype=float)
+    with atomic_write(path) as handle:
+        handle.write(",".join(columns) + "\n")
+        np.savetxt(handle, data, fmt=fmt, delimiter=",")
+
+
+def _format_toml_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        if math.isnan(v):
+            return "nan"
+        return repr(v)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_format_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def to_toml(data: dict, prefix: str = "") -> str:
+    """Minimal TOML writer for nested dicts of numbers, strings and lists."""
+    scalars = [(k, v) for k, v in data.items() if not isinstance(v, dict)]
+    tables = [(k, v) for k, v in data.items() if isinstance(v, dict)]
+    lines = [f"{k} = {_format_toml_value(v)}" for k, v in scalars]
+    out = "\n".join(lines) + ("\n" if lines else "")
+    for key, table in tables:
+        name = f"{prefix}.{key}" if prefix else key
+        if any(not isinstance(v, dict) for v in table.values()) or not table:
+            out += f"\n[{name}]\n"
+        out += to_toml(table, name)
+    return out
+
+
+# --------------------------------------------------------------------------- reading
+
+def read_toml(path: str | os.PathLike) -> dict:
+    """Parse a TOML file; syntax errors become InputError with the line."""
+    path = str(path)
+    try:
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise InputError("file not found", source=path) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a file", source=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        where = None
+        if "(at line" in msg:
+            msg, _, loc = msg.partition(" (at ")
+            where = loc.rstrip(")").split(",")[0]
+        raise InputError(f"invalid TOML: {msg}", source=path, where=where) from None
+
+
+def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = None,
+                     optional: Sequence[str] = ()) -> tuple[list[str], np.ndarray]:
+    """Header and float data (rows, cols) of a comma-separated numeric table.
+
+    Checks: a header, every row with the header's number of fields, numbers
+    only, no NaN or infinity, at least one data row, a strictly increasing first
+    column (time).  ``required``/``optional`` check the column names.
+    """
+    path = str(path)
+    try:
+        with open(path, encoding="utf-8") as handle:
+            header_line = handle.readline()
+    except FileNotFoundError:
+        raise InputError("file not found", source=path) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a file", source=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=path) from None
+    header = [h.strip() for h in header_line.strip().split(",")]
+    if not header or header == [""]:
+        raise InputError("empty file: expected a header line", source=path, where="line 1")
+    if len(set(header)) != len(header):
+        dup = next(h for h in header if header.count(h) > 1)
+        raise InputError(f"duplicate column {dup!r}", source=path, where="line 1")
+    if required is not None:
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where="line 1")
+        unknown = [c for c in header if c not in required and c not in optional]
+        if unknown:
+            raise InputError(f"unknown column(s) {', '.join(unknown)}", source=path, where="line 1")
+    ncol = len(header)
+    data = _parse_fast(path, ncol)
+    if data is None:
+        data = _parse_slow(path, ncol)
+    if data.shape[0] == 0:
+        raise InputError("no data rows", source=path, where="line 2")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise InputError(f"column {header[col]!r} is not a finite number ({data[row, col]})",
+                         source=path, where=f"line {row + 2}")
+    t = data[:, 0]
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        row = int(np.argmax(steps <= 0)) + 1
+        raise InputError(f"time does not increase ({t[row - 1]!r} then {t[row]!r})",
+                         source=path, where=f"line {row + 2}")
+    return header, data
+
+
+def _parse_fast(path: str, ncol: int) -> np.ndarray | None:
+    """Fast path: numpy's C parser; None when anything is irregular (then the slow path explains)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data" is handled by the caller
+            data = np.loadtxt(path, delimiter=",", dtype=float, skiprows=1, ndmin=2)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if data.size == 0:
+        return np.empty((0, ncol))
+    return data if data.shape[1] == ncol else None
+
+
+def _parse_slow(path: str, ncol: int) -> np.ndarray:
+    rows = []
+    with open(path, encoding="utf-8", errors="replace") as handle:
+        handle.readline()
+        for number, line in enumerate(handle, start=2):
+            if not line.strip():
+                continue
+            fields = line.split(",")
+            if len(fields) != ncol:
+                raise InputError(f"expected {ncol} fields, found {len(fields)} (truncated or malformed row)",
+                                 source=path, where=f"line {number}")
+            try:
+                rows.append([float(f) for f in fields])
+            except ValueError:
+                bad = next(f for f in fields if not _is_float(f))
+                raise InputError(f"not a number: {bad.strip()!r}", source=path,
+                                 where=f"line {number}") from None
+    return np.array(rows, dtype=float).reshape(-1, ncol)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
+    """Times (T,) and outputs (T, N) in the array's sensor order."""
+    header, data = read_numeric_csv(path)
+    path = str(path)
+    if header[0] != "t":
+        raise InputError(f"first column must be 't', found {header[0]!r}", source=path, where="line 1")
+    ids = header[1:]
+    unknown = [c for c in ids if c not in array.ids]
+    if unknown:
+        raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}",
+                         source=path, where="line 1")
+    missing = [c for c in array.ids if c not in ids]
+    if missing:
+        raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where="line 1")
+    order = [header.index(sid) for sid in array.ids]
+    return data[:, 0], data[:, order]
+
+
+def write_accel_csv(path: str | os.PathLike, array: SensorArray, t: np.ndarray, outputs: np.ndarray) -> None:
+    """Write an accel CSV in the array's sensor order."""
+    write_csv(path, ("t",) + array.ids, np.column_stack([t, outputs]))
+
+
+def trajectory_table(traj: Trajectory) -> np.ndarray:
+    """The trajectory CSV columns as one (T, 14) array."""
+    return np.column_stack([traj.t, traj.position, traj.velocity, traj.attitude, traj.angular_rate])
+
+
+def write_trajectory_csv(path: str | os.PathLike, traj: Trajectory, extra: dict[str, np.ndarray] | None = None) -> None:
+    """Trajectory CSV, optionally with extra columns after the standard ones."""
+    columns = list(TRAJECTORY_COLUMNS)
+    table = [trajectory_table(traj)]
+    for name, values in (extra or {}).items():
+        columns.append(name)
+        table.append(np.asarray(values, dtype=float).reshape(len(traj.t), -1))
+    write_csv(path, columns, np.hstack(table))
+
+
+def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
+    """Read a trajectory CSV (extra columns after the standard ones are ignored)."""
+    header, data = read_numeric_csv(path)
+    path = str(path)
+    missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where="line 1")
+    col = {name: header.index(name) for name in TRAJECTORY_COLUMNS}
+
+    def cols(*names: str) -> np.ndarray:
+        return data[:, [col[n] for n in names]]
+
+    q = cols("qw", "qx", "qy", "qz")
+    norms = np.linalg.norm(q, axis=1)
+    if np.any(norms < 1e-9):
+        row = int(np.argmax(norms < 1e-9))
+        raise InputError("zero quaternion", source=path, where=f"line {row + 2}")
+    return Trajectory(data[:, 0], cols("px", "py", "pz"), cols("vx", "vy", "vz"), q / norms[:, None],
+                      cols("wx", "wy", "wz"))
+
+
+def _vector(data: dict, key: str, size: int, source: str, default: object = None) -> np.ndarray:
+    if key not in data:
+        if default is None:
+            raise InputError("missing key", source=source, where=key)
+        return np.asarray(default, dtype=float)
+    value = data[key]
+    if (not isinstance(value, list) or len(value) != size
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise InputError(f"must be a list of {size} numbers", source=source, where=key)
+    out = np.array(value, dtype=float)
+    if not np.isfinite(out).all():
+        raise InputError("must be finite numbers", source=source, where=key)
+    return out
+
+
+def init_from_dict(data: dict, source: str = "init") -> InitialState:
+    """Initial state from a parsed init TOML document (see module doc)."""
+    known = {"position", "velocity", "attitude", "angular_rate", "gravity", "t0"}
+    for key in data:
+        if key not in known:
+            raise InputError(f"unknown key (expected {', '.join(sorted(known))})", source=source, where=key)
+    for key in ("position", "velocity", "attitude", "angular_rate", "gravity"):
+        if key not in data:
+            raise InputError("missing key", source=source, where=key)
+    q = _vector(data, "attitude", 4, source)
+    norm = float(np.linalg.norm(q))
+    if norm < 1e-9:
+        raise InputError("zero quaternion", source=source, where="attitude")
+    if abs(norm - 1.0) > 1e-3:
+        raise InputError(f"quaternion is not unit length (norm {norm:.6g})", source=source, where="attitude")
+    t0 = data.get("t0", 0.0)
+    if not isinstance(t0, (int, float)) or isinstance(t0, bool) or not math.isfinite(t0):
+        raise InputError("must be a finite number", source=source, where="t0")
+    return InitialState(_vector(data, "position", 3, source), _vector(data, "velocity", 3, source), q / norm,
+                        _vector(data, "angular_rate", 3, source), _vector(data, "gravity", 3, source), float(t0))
+
+
+def read_init_toml(path: str | os.PathLike) -> InitialState:
+    """Read an init TOML file."""
+    return init_from_dict(read_toml(path), str(path))
+
+
+def write_init_toml(path: str | os.PathLike, init: InitialState) -> None:
+    """Write an init TOML file (atomic)."""
+    data = {"t0": init.t0, "position": list(init.position), "velocity": list(init.velocity),
+            "attitude": list(init.attitude), "angular_rate": list(init.angular_rate), "gravity": list(init.gravity)}
+    with atomic_write(path) as handle:
+        handle.write("# gfnav initial state: SI units; attitude body->navigation, scalar first\n")
+        handle.write(to_toml(data))
+
+
+def load_array(spec: str, d: float = 0.1) -> SensorArray:
+    """A built-in array name or the path of an array TOML file."""
+    if spec in BUILTIN_ARRAYS:
+        return builtin_array(spec, d)
+    if not os.path.exists(spec):
+        raise InputError(f"unknown array {spec!r}: neither a built-in array ({', '.join(BUILTIN_ARRAYS)}) "
+                         "nor an existing TOML file")
+    data = read_toml(spec)
+    try:
+        return array_from_dict(data)
+    except InputError as exc:
+        raise exc.located(source=spec) from None

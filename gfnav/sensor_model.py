@@ -1,0 +1,241 @@
+"""Sensor error model and the array measurement model.
+
+For sensor k with nominal axis s_k (body frame) the output is
+
+    y_k = (1 + scale_k) · s'_k · (f + ω̇ × r_k + ω × (ω × r_k)) + bias_k(t) + noise_k,
+
+then quantised and clipped to the saturation range.  The bracket is evaluated
+through :func:`gfnav.geometry.design_matrix` (the one definition of the
+kinematic model, shared by simulation, solvers, filter and calibration).
+
+**Misalignment parametrisation.**  Each sensitive axis carries two small angles
+(α, β) in the tangent plane of its nominal axis s:
+
+    s' = (s + α u1 + β u2) / sqrt(1 + α² + β²),
+
+with u1, u2 a fixed orthonormal basis of the plane normal to s: e is the body
+axis least aligned with s (lowest index on ties), u1 = e − (e·s)s normalised,
+u2 = s × u1.  So α tilts s towards u1 and β towards u2; for small angles they
+are the tilt angles in radians (exactly, tan of the tilt).  For s = b1 the
+basis is u1 = b2, u2 = b3; for s = b3 it is u1 = b1, u2 = b2.
+
+Units: bias and quantisation m/s²; scale dimensionless; angles rad; white-noise
+density (m/s²)/√Hz (discrete σ = density·√(sample rate)); bias random walk
+(m/s²)/√s; saturation m/s² (absolute output limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from gfnav.exceptions import InputError
+from gfnav.geometry import SensorArray, design_matrix
+
+__all__ = [
+    "SensorErrors",
+    "errors_from_dict",
+    "errors_to_dict",
+    "ideal_outputs",
+    "misaligned_axes",
+    "sensor_outputs",
+    "specific_force_at_sensors",
+    "tangent_basis",
+]
+
+_SCALAR_FIELDS = ("bias", "scale", "noise_density", "bias_random_walk", "quantization", "saturation")
+
+
+@dataclass(frozen=True)
+class SensorErrors:
+    """Per-sensor errors of an array, each an array over the N sensors (misalignment N×2)."""
+
+    bias: np.ndarray
+    scale: np.ndarray
+    misalignment: np.ndarray
+    noise_density: np.ndarray
+    bias_random_walk: np.ndarray
+    quantization: np.ndarray
+    saturation: np.ndarray
+
+    @classmethod
+    def none(cls, n: int) -> SensorErrors:
+        """Perfect sensors."""
+        z = np.zeros(n)
+        return cls(z, z, np.zeros((n, 2)), z, z, z, np.full(n, np.inf))
+
+    @property
+    def n(self) -> int:
+        return len(self.bias)
+
+    def noise_std(self, sample_rate: float) -> np.ndarray:
+        """Discrete white-noise σ per sample (m/s²) at ``sample_rate`` Hz."""
+        return self.noise_density * np.sqrt(sample_rate)
+
+    def with_values(self, **values: np.ndarray) -> SensorErrors:
+        """A copy with some fields replaced."""
+        return replace(self, **{k: np.asarray(v, dtype=float) for k, v in values.items()})
+
+
+def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal basis (u1, u2), each (N, 3), of the planes normal to unit ``axes`` (N, 3)."""
+    axes = np.asarray(axes, dtype=float)
+    pick = np.argmin(np.abs(axes) + 1e-12 * np.arange(3), axis=-1)
+    e = np.eye(3)[pick]
+    u1 = e - np.sum(e * axes, axis=-1, keepdims=True) * axes
+    u1 /= np.linalg.norm(u1, axis=-1, keepdims=True)
+    return u1, np.cross(axes, u1)
+
+
+def misaligned_axes(axes: np.ndarray, misalignment: np.ndarray) -> np.ndarray:
+    """Sensitive axes tilted by the (α, β) angles of ``misalignment`` (N, 2), see module doc."""
+    axes = np.asarray(axes, dtype=float)
+    m = np.asarray(misalignment, dtype=float)
+    u1, u2 = tangent_basis(axes)
+    tilted = axes + m[..., :1] * u1 + m[..., 1:2] * u2
+    return tilted / np.sqrt(1.0 + np.sum(m**2, axis=-1, keepdims=True))
+
+
+def ideal_outputs(array: SensorArray, kinematics: np.ndarray, axes: np.ndarray | None = None) -> np.ndarray:
+    """Error-free outputs (T, N) for kinematic vectors (T, 12) (see ``geometry.kinematic_vector``)."""
+    m = design_matrix(array.positions, array.axes if axes is None else axes)
+    return np.asarray(kinematics) @ m.T
+
+
+def sensor_outputs(
+    array: SensorArray,
+    errors: SensorErrors,
+    kinematics: np.ndarray,
+    dt: float,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Outputs (T, N) of a real array and the saturation mask (T, N).
+
+    ``kinematics`` (T, 12) on a uniform grid of step ``dt`` seconds.  Noise and
+    the bias random walk need ``rng`` when their densities are non-zero.
+    """
+    kinematics = np.atleast_2d(kinematics)
+    axes = misaligned_axes(array.axes, errors.misalignment)
+    y = ideal_outputs(array, kinematics, axes) * (1.0 + errors.scale) + errors.bias
+    stochastic = np.any(errors.noise_density > 0) or np.any(errors.bias_random_walk > 0)
+    if stochastic:
+        if rng is None:
+            raise ValueError("sensor noise or bias random walk needs a random generator")
+        shape = y.shape
+        if np.any(errors.bias_random_walk > 0):
+            steps = rng.standard_normal(shape) * (errors.bias_random_walk * np.sqrt(dt))
+            y += np.cumsum(steps, axis=0)
+        if np.any(errors.noise_density > 0):
+            y += rng.standard_normal(shape) * errors.noise_std(1.0 / dt)
+    q = errors.quantization
+    if np.any(q > 0):
+        step = np.where(q > 0, q, 1.0)
+        y = np.where(q > 0, np.round(y / step) * step, y)
+    saturated = np.abs(y) > errors.saturation
+    y = np.clip(y, -errors.saturation, errors.saturation)
+    return y, saturated
+
+
+# --------------------------------------------------------------------------- TOML form
+
+def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | None = None) -> SensorErrors:
+    """Errors from a parsed TOML document.
+
+    ``[default]`` sets every sensor, ``[sensor.<id>]`` overrides one sensor, and
+    ``[random]`` (standard deviations ``bias``, ``scale``, ``misalignment``, and an
+    optional ``seed``) adds zero-mean Gaussian draws on top.  Missing keys are zero
+    (saturation: none).
+    """
+    known = set(_SCALAR_FIELDS) | {"misalignment"}
+    for key in data:
+        if key not in ("default", "sensor", "random"):
+            raise InputError(f"unknown table {key!r} (expected default, sensor, random)", where=key)
+    values = {f.name: np.array(getattr(SensorErrors.none(array.n), f.name), dtype=float)
+              for f in fields(SensorErrors)}
+
+    def apply(table: object, where: str, rows: slice | int) -> None:
+        if not isinstance(table, dict):
+            raise InputError("must be a table", where=where)
+        for key, value in table.items():
+            if key not in known:
+                raise InputError(f"unknown key {key!r} (expected {', '.join(sorted(known))})", where=f"{where}.{key}")
+            values[key][rows] = _number_or_pair(value, key, f"{where}.{key}")
+
+    apply(data.get("default", {}), "default", slice(None))
+    sensors = data.get("sensor", {})
+    if not isinstance(sensors, dict):
+        raise InputError("must be a table of [sensor.<id>] tables", where="sensor")
+    for sid, table in sensors.items():
+        if sid not in array.ids:
+            raise InputError(f"unknown sensor id {sid!r} for array {array.name}", where=f"sensor.{sid}")
+        apply(table, f"sensor.{sid}", array.index(sid))
+    random = data.get("random")
+    if random is not None:
+        if not isinstance(random, dict):
+            raise InputError("must be a table", where="random")
+        seed = random.get("seed")
+        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+            raise InputError("seed must be an integer", where="random.seed")
+        gen = np.random.default_rng(seed) if seed is not None else rng
+        if gen is None:
+            raise InputError("random draws need a seed", where="random.seed")
+        for key, sigma in random.items():
+            if key == "seed":
+                continue
+            if key not in ("bias", "scale", "misalignment"):
+                raise InputError(f"unknown key {key!r} (expected bias, scale, misalignment, seed)",
+                                 where=f"random.{key}")
+            s = _number_or_pair(sigma, key, f"random.{key}")
+            if np.any(np.asarray(s) < 0):
+                raise InputError("a standard deviation cannot be negative", where=f"random.{key}")
+            values[key] = values[key] + gen.standard_normal(values[key].shape) * s
+    for key in ("noise_density", "bias_random_walk", "quantization"):
+        if np.any(values[key] < 0):
+            raise InputError(f"{key} cannot be negative", where=key)
+    if np.any(values["saturation"] <= 0):
+        raise InputError("saturation must be positive", where="saturation")
+    return SensorErrors(**values)
+
+
+def _number_or_pair(value: object, key: str, where: str) -> float | np.ndarray:
+    def is_num(v: object) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if key == "misalignment":
+        if isinstance(value, list) and len(value) == 2 and all(is_num(v) for v in value):
+            out = np.array(value, dtype=float)
+        elif is_num(value):
+            out = np.array([value, value], dtype=float)
+        else:
+            raise InputError("must be two angles [alpha, beta] in rad (or one number for both)", where=where)
+    elif is_num(value):
+        out = np.array(float(value))
+    else:
+        raise InputError("must be a number", where=where)
+    if np.isnan(out).any():
+        raise InputError("must not be NaN", where=where)
+    return out
+
+
+def errors_to_dict(errors: SensorErrors, array: SensorArray) -> dict:
+    """Per-sensor TOML-ready form (the true errors written beside simulated logs)."""
+    out: dict = {"sensor": {}}
+    for k, sid in enumerate(array.ids):
+        entry = {key: float(getattr(errors, key)[k]) for key in _SCALAR_FIELDS}
+        entry["misalignment"] = [float(v) for v in errors.misalignment[k]]
+        out["sensor"][sid] = entry
+    return out
+
+
+def specific_force_at_sensors(array: SensorArray, specific_force: np.ndarray, angular_accel: np.ndarray,
+                              angular_rate: np.ndarray) -> np.ndarray:
+    """Specific force vectors (T, N, 3), body frame, at each sensor: f + ω̇ × r + ω × (ω × r).
+
+    The vector form of the model; ``tests`` prove it equal to the design-matrix form.
+    """
+    r = array.positions[None, :, :]
+    f = np.asarray(specific_force, dtype=float)[..., None, :]
+    dw = np.asarray(angular_accel, dtype=float)[..., None, :]
+    w = np.asarray(angular_rate, dtype=float)[..., None, :]
+    return f + np.cross(dw, r) + np.cross(w, np.cross(w, r))
