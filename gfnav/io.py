@@ -347,3 +347,19 @@ def load_array(spec: str, d: float = 0.1) -> SensorArray:
         return array_from_dict(data)
     except InputError as exc:
         raise exc.located(source=spec) from None
+
+
+def write_json(path: str | os.PathLike, data: dict) -> None:
+    """Write a JSON document (atomic); numpy scalars and arrays become numbers and lists."""
+    import json
+
+    def default(value: object) -> object:
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        if isinstance(value, np.generic):
+            return value.item()
+        raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+    with atomic_write(path) as handle:
+        json.dump(data, handle, indent=2, default=default)
+        handle.write("\n")

@@ -1,0 +1,141 @@
+"""The reference paper's section 6, reproduced (Ghasemzadeh & Heyrani Nobari 2011).
+
+``paper10`` (d = 0.1 m), constant body specific force [50, 10, 10] m/s² and
+body rate [1, 2, 3] rad/s for 10 s, no gravity, inertial frame, 1 kHz.  For each
+error case the position error after 10 s is computed three ways:
+
+* ``analytical`` — the paper's route: the closed-form paper10 relations applied
+  to the erroneous outputs ("with minus without" errors) give constant δf, δω;
+  the closed-form constant-rate trajectory with (f + δf, ω + δω) minus the true one;
+* ``numerical`` — full simulation: truth, sampled outputs with the errors, the
+  solver and the strapdown mechanization, sample by sample;
+* ``first_order`` — the solver Jacobian and linear error propagation
+  (:mod:`gfnav.error_analysis`), valid while the attitude error stays small.
+
+Run: ``gfnav experiment paper-section6 --out DIR`` → DIR/results.json and PNGs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from gfnav.error_analysis import kinematic_errors, propagate_first_order
+from gfnav.geometry import builtin_array, kinematic_vector
+from gfnav.io import write_json
+from gfnav.motion import ConstantMotion
+from gfnav.progress import step
+from gfnav.rotation import quat_to_euler
+from gfnav.sensor_model import SensorErrors, sensor_outputs
+from gfnav.simulation import simulate
+from gfnav.solvers import ArraySolver, paper10_terms
+from gfnav.state import InitialState
+from gfnav.strapdown import navigate_open_loop
+
+SPECIFIC_FORCE = np.array([50.0, 10.0, 10.0])  # m/s², body frame
+RATE = np.array([1.0, 2.0, 3.0])  # rad/s, body frame
+DURATION = 10.0  # s
+SAMPLE_RATE = 1000.0  # Hz
+DISTANCE = 0.1  # m
+PAPER = {"analytical": [-0.45, -2.04, -2.98], "simulated": [-0.5, -2.0, -3.0]}
+SEED = 2011
+
+
+def error_cases(n: int, rng: np.random.Generator) -> dict[str, SensorErrors]:
+    """The four error cases; every value is written to results.json."""
+    none = SensorErrors.none(n)
+    distinct = rng.normal(0.0, 0.01, n)  # m/s², ≈ 1 mg
+    direction = rng.uniform(0.0, 2 * np.pi, n)
+    tilt = np.radians(0.1) * rng.uniform(0.2, 1.0, n)  # at most 0.1°
+    angles = np.column_stack([np.tan(tilt) * np.cos(direction), np.tan(tilt) * np.sin(direction)])
+    return {
+        "equal_bias": none.with_values(bias=np.full(n, 1.0)),  # the paper's surviving "1 m/s²"
+        "distinct_bias": none.with_values(bias=distinct),
+        "misalignment": none.with_values(misalignment=angles),
+        "combined": none.with_values(bias=distinct, misalignment=angles),
+    }
+
+
+def analytical_error(array, errors: SensorErrors, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position error (T, 3) by the paper's closed form, and the constant δf, δω it implies."""
+    x = kinematic_vector(SPECIFIC_FORCE, np.zeros(3), RATE)[None, :]
+    y, _ = sensor_outputs(array, errors, x, 1.0 / SAMPLE_RATE)
+    terms = paper10_terms(y, array.scale_length)[0]
+    f_est = terms[3:6]
+    w_est = np.sign(RATE) * np.sqrt(np.clip(terms[6:9], 0.0, None))  # sign carried from the true state
+    q0, zero = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    est = ConstantMotion(f_est, w_est).kinematics(t, zero, zero, q0, zero)
+    true = ConstantMotion(SPECIFIC_FORCE, RATE).kinematics(t, zero, zero, q0, zero)
+    return est.position - true.position, f_est - SPECIFIC_FORCE, w_est - RATE
+
+
+def run(out_dir: Path, fast: bool = False) -> dict:
+    """Run every case, write results.json and the figures into ``out_dir``."""
+    out_dir = Path(out_dir)
+    array = builtin_array("paper10", DISTANCE)
+    motion = ConstantMotion(SPECIFIC_FORCE, RATE)
+    init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), RATE, np.zeros(3))
+    solver = ArraySolver(array)
+    cases = error_cases(array.n, np.random.default_rng(SEED))
+    results: dict = {"cases": {}, "paper": PAPER, "settings": {
+        "array": "paper10", "d": DISTANCE, "specific_force": SPECIFIC_FORCE, "angular_rate": RATE,
+        "duration": DURATION, "sample_rate": SAMPLE_RATE, "gravity": [0.0, 0.0, 0.0], "seed": SEED,
+        "position_error": "estimate minus truth after 10 s, navigation (inertial) frame, m"}}
+    series = {}
+    truth = None
+    for name, errors in cases.items():
+        step(f"paper-section6: case {name}")
+        sim = simulate(array, errors, motion, init, DURATION, SAMPLE_RATE)
+        truth = sim.truth
+        nav = navigate_open_loop(solver, sim.truth.t, sim.outputs, sim.init)
+        numerical = nav.position - sim.truth.position
+        analytical, df, dw = analytical_error(array, errors, sim.truth.t)
+        df1, _, dw1 = kinematic_errors(solver, errors, truth.specific_force, truth.angular_accel, truth.angular_rate)
+        first_order = propagate_first_order(truth.trajectory(), truth.specific_force, df1, dw1)[2]
+        rel = np.abs(numerical[-1] - analytical[-1]) / np.abs(analytical[-1])
+        results["cases"][name] = {
+            "analytical": analytical[-1], "numerical": numerical[-1], "first_order": first_order[-1],
+            "relative_difference_numerical_vs_analytical": rel,
+            "delta_f": df, "delta_w": dw, "delta_f_first_order": df1[0], "delta_w_first_order": dw1[0],
+            "bias": errors.bias, "misalignment_rad": errors.misalignment,
+            "tilt_deg": np.degrees(np.arctan(np.hypot(*errors.misalignment.T))),
+        }
+        series[name] = (numerical, analytical, first_order, nav)
+    write_json(out_dir / "results.json", results)
+    _figures(out_dir, truth, series)
+    _print_table(results)
+    return results
+
+
+def _figures(out_dir: Path, truth, series: dict) -> None:
+    from gfnav.plots import plot_axes_series, plot_trajectory_3d
+
+    step("paper-section6: figures")
+    t = truth.t
+    nav = series["combined"][3]
+    plot_axes_series(out_dir / "euler_angles.png", t,
+                     {"truth": np.degrees(quat_to_euler(truth.attitude)),
+                      "navigated (combined errors)": np.degrees(quat_to_euler(nav.attitude))},
+                     "deg", "Euler angles (roll, pitch, yaw; z-y-x)", ("roll", "pitch", "yaw"), {"truth": "k-"})
+    plot_axes_series(out_dir / "position.png", t,
+                     {"truth": truth.position, "navigated (combined errors)": nav.position},
+                     "m", "Position in the inertial frame", styles={"truth": "k-"})
+    plot_trajectory_3d(out_dir / "trajectory_3d.png",
+                       {"truth": truth.position, "navigated (combined errors)": nav.position},
+                       "Trajectory in the inertial frame")
+    for name, (numerical, analytical, first_order, _) in series.items():
+        plot_axes_series(out_dir / f"position_error_{name}.png", t,
+                         {"numerical": numerical, "analytical": analytical, "first order": first_order},
+                         "m", f"Position error, case {name}",
+                         styles={"numerical": "-", "analytical": "--", "first order": ":"})
+
+
+def _print_table(results: dict) -> None:
+    print(f"{'case':<15} {'analytical x, y, z (m)':>32} {'numerical x, y, z (m)':>32} {'first order':>30}")
+    for name, case in results["cases"].items():
+        row = [" ".join(f"{v:9.3f}" for v in case[k]) for k in ("analytical", "numerical", "first_order")]
+        print(f"{name:<15} {row[0]:>32} {row[1]:>32} {row[2]:>30}")
+    paper = results["paper"]
+    print(f"{'paper':<15} {' '.join(f'{v:9.3f}' for v in paper['analytical']):>32} "
+          f"{' '.join(f'{v:9.3f}' for v in paper['simulated']):>32}")
