@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["new_figure", "save_figure", "plot_axes_series", "plot_trajectory_3d"]
+__all__ = ["new_figure", "plot_axes_series", "plot_trajectory_3d", "save_figure"]
 
 AXIS_NAMES = ("x", "y", "z")
 
