@@ -179,7 +179,7 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     steps = np.diff(t)
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 1
-        raise InputError(f"time does not increase ({t[row - 1]!r} then {t[row]!r})",
+        raise InputError(f"time does not increase ({float(t[row - 1])!r} then {float(t[row])!r})",
                          source=path, where=f"line {row + 2}")
     return header, data
 
