@@ -3,19 +3,70 @@
 from __future__ import annotations
 
 import argparse
+import math
+import time
+from pathlib import Path
 
-__all__ = ["add_arguments", "run"]
+from gfnav.exceptions import InputError
+
+__all__ = ["add_arguments", "parse_gravity", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav calibrate``."""
     p.add_argument("--array", required=True, help="built-in array name or array TOML file")
-    p.add_argument("--accel", required=True, help="accel CSV")
-    p.add_argument("--table", required=True, help="table CSV")
+    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
+    p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
+    p.add_argument("--table", required=True,
+                   help="table CSV: t,qw,qx,qy,qz,wx,wy,wz[,dwx,dwy,dwz][,ax,ay,az] (body->navigation attitude, "
+                        "body rate rad/s, angular acceleration rad/s², origin acceleration m/s² navigation frame)")
     p.add_argument("--gravity", required=True, help="gravity vector GX,GY,GZ in m/s² (navigation frame)")
-    p.add_argument("--out", required=True, help="calibration file to write (cal.json)")
+    p.add_argument("--out", required=True, help="calibration file to write (cal.json); the report PNG goes beside it")
+    p.add_argument("--estimate", help="parameter classes to estimate: comma list of bias,scale,axis,position "
+                                      "(default bias,scale,axis; a requested class the schedule cannot "
+                                      "identify is an error, a default one is fixed at its prior)")
+
+
+def parse_gravity(text: str) -> list[float]:
+    """``GX,GY,GZ`` → three finite numbers (m/s²)."""
+    try:
+        g = [float(v) for v in text.split(",")]
+    except ValueError:
+        g = []
+    if len(g) != 3 or not all(math.isfinite(v) for v in g):
+        raise InputError(f"--gravity must be three numbers GX,GY,GZ in m/s², got {text!r}")
+    return g
 
 
 def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav calibrate``."""
-    raise NotImplementedError("calibration is being built (issue 4)")
+    """Run ``gfnav calibrate``: writes cal.json and <stem>_report.png, prints a short report."""
+    import numpy as np
+
+    from calibration.report import plot_report, schedule_summary, text_report, to_calibration
+    from calibration.solver import calibrate, model_inputs, parse_estimate
+    from gfnav import io
+    from gfnav.calfile import write_calibration
+    from gfnav.progress import step
+    from gfnav.table import align_logs, read_table_csv, segment_log
+
+    start = time.perf_counter()
+    estimate, explicit = parse_estimate(args.estimate)
+    gravity = np.array(parse_gravity(args.gravity))
+    array = io.load_array(args.array, args.d)
+    step(f"reading {args.accel} and {args.table}")
+    t, y = io.read_accel_csv(args.accel, array)
+    table = read_table_csv(args.table)
+    n_accel, n_table = len(t), len(table.t)
+    y, table = align_logs(t, y, table, args.accel, args.table)
+    kin = model_inputs(table, gravity)
+    segment, labels = segment_log(table, kin[:, 0:3])
+    step(f"calibrating {', '.join(estimate)} of {array.n} sensors from the {len(table.t)} common samples "
+         f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
+    result = calibrate(array, kin, y, estimate, explicit, segment, labels)
+    cal = to_calibration(result, schedule_summary(table.t, table.angular_rate, result))
+    out = Path(args.out)
+    write_calibration(out, cal)
+    figure = out.with_name(out.stem + "_report.png")
+    plot_report(result, figure)
+    print(text_report(result, cal))
+    step(f"wrote {out} and {figure} ({time.perf_counter() - start:.2f} s)")

@@ -199,9 +199,13 @@ def array_from_dict(data: dict) -> SensorArray:
                 raise InputError(f"missing key {key!r}", where=where)
         if not isinstance(entry["id"], str):
             raise InputError("id must be a string", where=f"{where}.id")
+        if entry["id"] in ids:
+            raise InputError(f"duplicate sensor id {entry['id']!r}", where=f"{where}.id")
         ids.append(entry["id"])
         positions.append(_vector3(entry["position"], f"{where}.position"))
         axes.append(_vector3(entry["axis"], f"{where}.axis"))
+        if np.linalg.norm(axes[-1]) < 1e-9:
+            raise InputError("zero sensitive axis", where=f"{where}.axis")
     name = data.get("name", "custom")
     if not isinstance(name, str):
         raise InputError("name must be a string", where="name")

@@ -42,6 +42,7 @@ __all__ = [
     "read_trajectory_csv",
     "to_toml",
     "trajectory_table",
+    "unit_quaternions",
     "write_accel_csv",
     "write_csv",
     "write_init_toml",
@@ -127,9 +128,9 @@ def read_toml(path: str | os.PathLike) -> dict:
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         where = None
-        if "(at line" in msg:
+        if " (at " in msg:  # "(at line 3, column 5)" or "(at end of document)"
             msg, _, loc = msg.partition(" (at ")
-            where = loc.rstrip(")").split(",")[0]
+            where = loc.rstrip(")").split(",")[0] if loc.startswith("line") else "end of file"
         raise InputError(f"invalid TOML: {msg}", source=path, where=where) from None
 
 
@@ -282,6 +283,17 @@ def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
         raise InputError("zero quaternion", source=path, where=f"line {row + 2}")
     return Trajectory(data[:, 0], cols("px", "py", "pz"), cols("vx", "vy", "vz"), q / norms[:, None],
                       cols("wx", "wy", "wz"))
+
+
+def unit_quaternions(q: np.ndarray, source: str, tol: float = 1e-3) -> np.ndarray:
+    """Quaternion rows (T, 4) of a CSV normalised; InputError at the first row whose norm is off 1 by > ``tol``."""
+    norms = np.linalg.norm(q, axis=1)
+    bad = np.abs(norms - 1.0) > tol
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
+                         where=f"line {row + 2}")
+    return q / norms[:, None]
 
 
 def _vector(data: dict, key: str, size: int, source: str, default: object = None) -> np.ndarray:

@@ -163,11 +163,12 @@ class HarmonicMotion:
         rate = self.rate.value(fine)
         g = np.asarray(gravity, dtype=float)
         if self.nav_acceleration is not None:
-            tau = fine - fine[0]
-            first, second = self.nav_acceleration.integrals(tau)
-            acc_first, acc_second = self.nav_acceleration.integrals(np.array([0.0]))
-            velocity = velocity0 + first - acc_first
-            position = position0 + np.asarray(velocity0) * tau[:, None] + second - acc_second
+            # ∫ from the first sample time t0 (not from 0) of the absolute-time acceleration a(t)
+            tau = (fine - fine[0])[:, None]
+            first, second = self.nav_acceleration.integrals(fine)
+            first0, second0 = self.nav_acceleration.integrals(fine[:1])
+            velocity = velocity0 + first - first0
+            position = position0 + (np.asarray(velocity0) - first0) * tau + second - second0
             nav_acc = self.nav_acceleration.value(fine)
             f_body = _conj_rotate(attitude, nav_acc - g)
         else:

@@ -1,13 +1,27 @@
-"""The ``gfnav navigate`` command: logged array outputs → open-loop (and, with aiding, filtered) navigation."""
+"""The ``gfnav navigate`` command: logged array outputs → open-loop and, with aiding, filtered navigation.
+
+Every input is read and checked before anything is written; bad input is an
+InputError (exit 2, one line).  Outputs in ``--out DIR``: ``openloop.csv``
+always; with any aiding ``ekf.csv``, ``sensor_errors.csv``,
+``innovations.csv``, ``summary.json`` and PNG plots; ``smoothed.csv`` with
+``--smooth``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
+
+import numpy as np
 
 from gfnav.exceptions import InputError
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["SIGMA_COLUMNS", "add_arguments", "run", "sensor_error_columns"]
+
+SIGMA_COLUMNS = ("sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",
+                 "sigma_ax", "sigma_ay", "sigma_az")
+INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -16,26 +30,166 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
     p.add_argument("--init", required=True, help="init TOML: position, velocity, attitude, angular_rate, gravity")
+    p.add_argument("--position", help="position fixes CSV: t,px,py,pz[,sigma] (navigation frame, m)")
+    p.add_argument("--velocity", help="velocity fixes CSV: t,vx,vy,vz[,sigma] (m/s)")
+    p.add_argument("--attitude", help="attitude fixes CSV: t,qw,qx,qy,qz[,sigma] (rad)")
+    p.add_argument("--zupt", help="zero-velocity intervals CSV: t_start,t_end (s)")
+    p.add_argument("--filter", help="filter configuration TOML (defaults: gfnav/data/filter_default.toml)")
+    p.add_argument("--calibration", help="calibration file cal.json (corrects outputs, gives the EKF priors)")
+    p.add_argument("--truth", help="truth trajectory CSV on the accel times (error plots and statistics)")
+    p.add_argument("--smooth", action="store_true", help="also run the RTS smoother: smoothed.csv")
     p.add_argument("--out", required=True, help="output directory")
 
 
-def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav navigate``: writes DIR/openloop.csv."""
+def sensor_error_columns(ids: tuple[str, ...]) -> list[str]:
+    """Columns of sensor_errors.csv: t, then per id bias, α, β each with its σ."""
+    cols = ["t"]
+    for sid in ids:
+        for name in ("bias", "alpha", "beta"):
+            cols += [f"{sid}_{name}", f"{sid}_{name}_sigma"]
+    return cols
+
+
+def _sensor_error_table(result, ids) -> np.ndarray:
+    n = len(ids)
+    est, sig = result.sensor_estimates, result.sensor_sigma
+    cols = [result.reset_t]
+    for k in range(n):
+        for block in range(3):
+            cols += [est[:, block * n + k], sig[:, block * n + k]]
+    return np.column_stack(cols)
+
+
+def _read_truth(path: str, t: np.ndarray):
     from gfnav import io
+
+    truth = io.read_trajectory_csv(path)
+    if len(truth.t) != len(t) or np.max(np.abs(truth.t - t)) > 1e-6:
+        raise InputError("truth times must equal the accel times (same samples)", source=path)
+    return truth
+
+
+def _truth_stats(truth, runs: dict) -> dict:
+    from gfnav.plots_filter import navigation_errors
+
+    out = {}
+    for name, (traj, sigma) in runs.items():
+        err = navigation_errors(traj, truth)
+        entry = {"rmse_position_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3] ** 2, axis=1)))),
+                 "rmse_velocity_mps": float(np.sqrt(np.mean(np.sum(err[:, 3:6] ** 2, axis=1)))),
+                 "rmse_attitude_rad": float(np.sqrt(np.mean(np.sum(err[:, 6:9] ** 2, axis=1))))}
+        if sigma is not None:
+            entry["rms_error_over_sigma"] = [float(v) for v in np.sqrt(np.mean((err / sigma) ** 2, axis=0))]
+        out[name] = entry
+    return out
+
+
+class _Ticker:
+    """Progress callback (k, total) printing at most every ``every`` seconds."""
+
+    def __init__(self, label: str, every: float = 5.0):
+        import time
+
+        self.label, self.every, self.clock = label, every, time.monotonic
+        self.last = self.clock()
+
+    def __call__(self, k: int, total: int) -> None:
+        from gfnav.progress import step
+
+        now = self.clock()
+        if now - self.last >= self.every:
+            self.last = now
+            step(f"{self.label} {k}/{total}")
+
+
+def run(args: argparse.Namespace) -> None:
+    """Run ``gfnav navigate`` (see module doc)."""
+    from gfnav import io
+    from gfnav.aiding import read_aiding_csv, read_zupt_csv
+    from gfnav.ekf import load_filter_config
     from gfnav.progress import step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
 
+    # ---- read and check everything first
     array = io.load_array(args.array, args.d)
     init = io.read_init_toml(args.init)
-    solver = ArraySolver(array)
+    cfg = load_filter_config(args.filter)
+    aiding = [read_aiding_csv(getattr(args, kind), kind, getattr(cfg, f"aiding_{kind}_sigma"))
+              for kind in ("position", "velocity", "attitude") if getattr(args, kind)]
+    zupts = read_zupt_csv(args.zupt) if args.zupt else None
+    aided = bool(aiding) or zupts is not None
+    if args.smooth and not aided:
+        raise InputError("--smooth needs at least one aiding file (--position, --velocity, --attitude, --zupt)")
+    cal = None
+    if args.calibration:
+        from gfnav.calfile import read_calibration
+
+        cal = read_calibration(args.calibration, array)
     step(f"reading {args.accel}")
     t, y = io.read_accel_csv(args.accel, array)
     if abs(t[0] - init.t0) > 1e-9 * max(1.0, abs(t[0])):
         raise InputError(f"the first accel sample is at t = {t[0]!r} but the initial state is at t0 = {init.t0!r}",
                          source=args.init, where="t0")
+    truth = _read_truth(args.truth, t) if args.truth else None
+    nav_array, bias_sigma, mis_sigma = array, None, None
+    if cal is not None:
+        from gfnav.calfile import CalibratedSolver, apply_calibration
+
+        nav_array, correct = apply_calibration(array, cal)
+        y = correct(y)
+        solver = CalibratedSolver(array, nav_array)
+        bias_sigma = np.where(np.isfinite(cal.bias_sigma), cal.bias_sigma, cfg.sensors_bias_sigma)
+        mis_sigma = np.where(np.isfinite(cal.axis_sigma), cal.axis_sigma, cfg.sensors_misalignment_sigma)
+    else:
+        solver = ArraySolver(array)
+
+    # ---- compute
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
-    traj = navigate_open_loop(solver, t, y, init)
+    openloop = navigate_open_loop(solver, t, y, init)
     out = Path(args.out)
-    io.write_trajectory_csv(out / "openloop.csv", traj)
-    step(f"wrote {out / 'openloop.csv'}")
+    if not aided:
+        io.write_trajectory_csv(out / "openloop.csv", openloop)
+        step(f"wrote {out / 'openloop.csv'}")
+        return
+    from gfnav.ekf import filter_summary, run_filter
+
+    step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
+    result = run_filter(nav_array, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
+                        progress=_Ticker("EKF stretch"), nominal=array)
+    smoothed = None
+    if args.smooth:
+        from gfnav.smoother import smooth_result
+
+        step("RTS smoother")
+        smoothed, smoothed_sigma = smooth_result(result)
+    summary = filter_summary(result, array.ids)
+    summary["calibration"] = args.calibration
+    if truth is not None:
+        runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}
+        if smoothed is not None:
+            runs["smoother"] = (smoothed, smoothed_sigma)
+        summary["truth"] = _truth_stats(truth, runs)
+
+    # ---- write
+    from gfnav.plots_filter import plot_errors, plot_sensor_errors, plot_tracks
+
+    io.write_trajectory_csv(out / "openloop.csv", openloop)
+    io.write_trajectory_csv(out / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
+    if smoothed is not None:
+        io.write_trajectory_csv(out / "smoothed.csv", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)))
+    io.write_csv(out / "sensor_errors.csv", sensor_error_columns(array.ids), _sensor_error_table(result, array.ids))
+    rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
+            for t_m, code, dim, nis, ok, nu, std in result.innovations]
+    io.write_csv(out / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
+    with io.atomic_write(out / "summary.json") as handle:
+        json.dump(summary, handle, indent=1)
+        handle.write("\n")
+    plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
+    plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
+                       array.ids)
+    if truth is not None:
+        plot_errors(out / "errors_3sigma.png", truth, result.trajectory, result.sigma, smoothed,
+                    smoothed_sigma if smoothed is not None else None)
+    step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
+         f"innovations.csv, summary.json and plots to {out}")

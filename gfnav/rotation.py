@@ -6,7 +6,9 @@ frame, so that ``v_nav = q ⊗ v_body ⊗ q*``.  The attitude kinematics are
 ``q̇ = ½ q ⊗ [0, ω]`` with ω the body angular rate (rad/s, body frame).
 
 Every function accepts stacked inputs (leading axes are samples) and is
-vectorised over them.
+vectorised over them.  The ``*_components`` variants take component-first
+arrays (4, n) or (3, n), the layout of the vectorised solver and mechanization:
+each component is then one contiguous array.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 
 __all__ = [
     "cumulative_quat_product",
+    "cumulative_quat_product_components",
     "quat_conjugate",
     "quat_from_rotvec",
     "quat_multiply",
@@ -23,8 +26,13 @@ __all__ = [
     "quat_to_euler",
     "quat_to_matrix",
     "quat_to_rotvec",
+    "rotate_components",
+    "rotvec_to_quat_components",
     "skew",
 ]
+
+#: Samples per chunk in the element-wise vectorised steps (keeps temporaries in the cache).
+CHUNK = 8192
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -42,19 +50,9 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p ⊗ q`` (scalar first), broadcast over leading axes."""
-    p = np.asarray(p, dtype=float)
-    q = np.asarray(q, dtype=float)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        (
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ),
-        axis=-1,
-    )
+    p = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
+    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack(_hamilton(p, q), axis=-1)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -73,13 +71,27 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
     """Exact exponential map: rotation vector φ (rad) to unit quaternion."""
     phi = np.asarray(phi, dtype=float)
-    angle = np.linalg.norm(phi, axis=-1, keepdims=True)
+    return rotvec_to_quat_components(phi.reshape(-1, 3).T).T.reshape(phi.shape[:-1] + (4,))
+
+
+def rotvec_to_quat_components(phi: np.ndarray) -> np.ndarray:
+    """:func:`quat_from_rotvec` on component-first arrays: φ (3, n) → q (4, n).
+
+    The working form of the vectorised code: each component is one contiguous array.
+    """
+    phi = np.asarray(phi, dtype=float)
+    out = np.empty((4,) + phi.shape[1:])
+    angle = np.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
     half = 0.5 * angle
+    np.cos(half, out=out[0])
     # sin(θ/2)/θ, with its Taylor series below 1e-4 rad (error < 1e-18).
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.sin(half) / angle
     small = angle < 1e-4
-    safe = np.where(small, 1.0, angle)
-    k = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / safe)
-    return np.concatenate((np.cos(half), k * phi), axis=-1)
+    if small.any():
+        k[small] = 0.5 - angle[small] ** 2 / 48.0
+    np.multiply(k, phi, out=out[1:])
+    return out
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
@@ -112,12 +124,24 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate body-frame vectors v into the navigation frame: ``C(q) v``."""
-    q = np.asarray(q, dtype=float)
-    v = np.asarray(v, dtype=float)
-    w = q[..., :1]
-    u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    v = np.moveaxis(np.asarray(v, dtype=float), -1, 0)
+    return np.moveaxis(rotate_components(q, v), 0, -1)
+
+
+def rotate_components(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`quat_rotate` on component-first arrays: q (4, ...), v (3, ...) → C(q) v (3, ...).
+
+    With u the vector part of q: t = 2 u × v, C v = v + w t + u × t.
+    """
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.stack((vx + w * tx + (y * tz - z * ty),
+                     vy + w * ty + (z * tx - x * tz),
+                     vz + w * tz + (x * ty - y * tx)))
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -133,33 +157,62 @@ def cumulative_quat_product(q0: np.ndarray, increments: np.ndarray, block: int |
     """Attitudes ``q_k = q0 ⊗ Δq_1 ⊗ … ⊗ Δq_k`` for k = 0..n (n = len(increments)).
 
     The chain is sequential, but quaternion products are associative: the
-    increments are cut into blocks (default size √n), each block is scanned in
-    ``block`` vectorised steps across all blocks at once, then the block totals
-    are chained and applied.  Cost: about ``block + n/block`` small vectorised
-    operations instead of n Python-level steps.  Round-off is that of the plain sequential product;
-    the result is renormalised.
+    increments are cut into blocks (default size about √(n/8)), each block is
+    scanned in ``block`` vectorised steps across all blocks at once, then the
+    block totals are chained and applied.  Cost: about ``block + n/block``
+    small vectorised operations instead of n Python-level steps.  Round-off is
+    that of the plain sequential product; the result is renormalised.
     """
     increments = np.asarray(increments, dtype=float)
-    n = len(increments)
-    out = np.empty((n + 1, 4))
-    out[0] = q0
+    return cumulative_quat_product_components(q0, increments.T, block).T
+
+
+def cumulative_quat_product_components(q0: np.ndarray, increments: np.ndarray,
+                                       block: int | None = None) -> np.ndarray:
+    """:func:`cumulative_quat_product` on component-first arrays: Δq (4, n) → q (4, n+1)."""
+    n = increments.shape[1]
+    block = max(1, min(block or int(np.sqrt(n / 8)), n)) if n else 1
+    n_blocks = -(-n // block)
+    # The output is written in place, padded to whole blocks, and returned as a view of n + 1 samples.
+    padded = np.empty((4, 1 + n_blocks * block))
+    out = padded[:, : n + 1]
+    out[:, 0] = q0
     if n == 0:
         return out
-    block = max(1, min(block or int(np.sqrt(n)), n))
-    n_blocks = -(-n // block)
-    padded = np.zeros((n_blocks * block, 4))
-    padded[:, 0] = 1.0
-    padded[:n] = increments
-    grid = padded.reshape(n_blocks, block, 4)
-    # Prefix products inside each block, all blocks at once.
+    # grid[c, j, b] = component c of increment j of block b (identity padding at the end).
+    grid = np.empty((4, block, n_blocks))
+    whole = n // block
+    grid[:, :, :whole] = increments[:, : whole * block].reshape(4, whole, block).transpose(0, 2, 1)
+    if whole < n_blocks:
+        rest = n - whole * block
+        grid[:, :rest, whole] = increments[:, whole * block:]
+        grid[:, rest:, whole] = np.array([[1.0], [0.0], [0.0], [0.0]])
+    # Prefix products inside each block, all blocks at once (each step on contiguous rows).
     for j in range(1, block):
-        grid[:, j] = quat_multiply(grid[:, j - 1], grid[:, j])
-    # Chain the block totals (a short sequential loop over blocks).
-    starts = np.empty((n_blocks, 4))
-    acc = np.asarray(q0, dtype=float)
-    for b in range(n_blocks):
-        starts[b] = acc
-        acc = quat_multiply(acc, grid[b, -1])
-    result = quat_multiply(starts[:, None, :], grid).reshape(-1, 4)[:n]
-    out[1:] = result / np.linalg.norm(result, axis=-1, keepdims=True)
+        grid[:, j] = _hamilton(grid[:, j - 1], grid[:, j])
+    # Chain the block totals (a short sequential loop over blocks, on Python floats).
+    starts = np.empty((4, 1, n_blocks))
+    acc = tuple(float(v) for v in np.asarray(q0, dtype=float))
+    for b, total in enumerate(grid[:, -1].T.tolist()):
+        starts[:, 0, b] = acc
+        acc = _hamilton(acc, total)
+    # Apply each block's start to its prefix products, renormalise and write back in sample
+    # order, a few blocks at a time so that the temporaries stay in the cache.
+    dest = padded[:, 1:].reshape(4, n_blocks, block)
+    step = max(1, CHUNK // block)
+    for b in range(0, n_blocks, step):
+        cols = slice(b, b + step)
+        q = np.array(_hamilton(starts[:, :, cols], grid[:, :, cols]))
+        q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        dest[:, cols] = q.transpose(0, 2, 1)
     return out
+
+
+def _hamilton(p, q) -> tuple:
+    """Hamilton product p ⊗ q from the four components of each (floats or broadcastable arrays)."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw)

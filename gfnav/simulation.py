@@ -61,14 +61,25 @@ def simulate(array: SensorArray, errors: SensorErrors, motion, init: InitialStat
 
 # --------------------------------------------------------------------------- scenario files
 
-def _vec(table: dict, key: str, where: str, default=None) -> np.ndarray:
+def _vec(table: dict, key: str, where: str, default=None, size: int = 3) -> np.ndarray:
     value = table.get(key, default)
+    name = f"{where}.{key}" if where else key
     if value is None:
-        raise InputError("missing key", where=f"{where}.{key}" if where else key)
-    if (not isinstance(value, list) or len(value) != 3
+        raise InputError("missing key", where=name)
+    if (not isinstance(value, list) or len(value) != size
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise InputError("must be a list of three numbers", where=f"{where}.{key}" if where else key)
-    return np.array(value, dtype=float)
+        raise InputError(f"must be a list of {size} numbers", where=name)
+    out = np.array(value, dtype=float)
+    if not np.isfinite(out).all():
+        raise InputError("must be finite numbers", where=name)
+    return out
+
+
+def _known(table: dict, keys: tuple[str, ...], where: str) -> None:
+    """Refuse keys outside ``keys`` (a misspelt key would otherwise be silently ignored)."""
+    for key in table:
+        if key not in keys:
+            raise InputError(f"unknown key (expected {', '.join(keys)})", where=f"{where}.{key}")
 
 
 def _num(table: dict, key: str, where: str, default=None, positive: bool = False) -> float:
@@ -86,9 +97,7 @@ def _num(table: dict, key: str, where: str, default=None, positive: bool = False
 def _harmonic(table: object, where: str) -> Harmonic:
     if not isinstance(table, dict):
         raise InputError("must be a table with constant, amplitude, frequency, phase", where=where)
-    for key in table:
-        if key not in ("constant", "amplitude", "frequency", "phase"):
-            raise InputError(f"unknown key {key!r}", where=f"{where}.{key}")
+    _known(table, ("constant", "amplitude", "frequency", "phase"), where)
     zero = [0.0, 0.0, 0.0]
     return Harmonic(*(_vec(table, k, where, zero) for k in ("constant", "amplitude", "frequency", "phase")))
 
@@ -96,6 +105,11 @@ def _harmonic(table: object, where: str) -> Harmonic:
 def motion_from_dict(table: dict):
     """A motion profile from the ``[motion]`` table of a scenario."""
     kind = table.get("type")
+    allowed = {"constant": ("type", "specific_force", "angular_rate"),
+               "harmonic": ("type", "rate", "specific_force", "nav_acceleration", "substeps"),
+               "table": ("type", "segment")}
+    if kind in allowed:
+        _known(table, allowed[kind], "motion")
     if kind == "constant":
         return ConstantMotion(_vec(table, "specific_force", "motion"), _vec(table, "angular_rate", "motion"))
     if kind == "harmonic":
@@ -103,7 +117,7 @@ def motion_from_dict(table: dict):
         if has_f == has_a:
             raise InputError("give exactly one of specific_force and nav_acceleration", where="motion")
         substeps = table.get("substeps", 8)
-        if not isinstance(substeps, int) or substeps < 1:
+        if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
             raise InputError("must be a positive integer", where="motion.substeps")
         return HarmonicMotion(
             _harmonic(table.get("rate", {}), "motion.rate"),
@@ -123,6 +137,7 @@ def segment_from_dict(entry: object, where: str) -> Segment:
     """One rotation-table segment from its TOML table."""
     if not isinstance(entry, dict):
         raise InputError("must be a table", where=where)
+    _known(entry, ("kind", "duration", "axis", "angle", "rate", "ramp", "label"), where)
     kind = entry.get("kind")
     if kind not in ("static", "move", "spin"):
         raise InputError(f"unknown kind {kind!r} (expected static, move, spin)", where=f"{where}.kind")
@@ -181,8 +196,9 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     initial = data.get("initial", {})
     if not isinstance(initial, dict):
         raise InputError("must be a table", where="initial")
-    q = np.array(initial.get("attitude", [1.0, 0.0, 0.0, 0.0]), dtype=float)
-    if q.shape != (4,) or np.linalg.norm(q) < 1e-9:
+    _known(initial, ("position", "velocity", "attitude", "t0"), "initial")
+    q = _vec(initial, "attitude", "initial", [1.0, 0.0, 0.0, 0.0], size=4)
+    if np.linalg.norm(q) < 1e-9:
         raise InputError("must be a non-zero quaternion [w, x, y, z]", where="initial.attitude")
     init = InitialState(_vec(initial, "position", "initial", [0.0, 0.0, 0.0]),
                         _vec(initial, "velocity", "initial", [0.0, 0.0, 0.0]), q / np.linalg.norm(q),

@@ -31,6 +31,7 @@ import numpy as np
 
 from gfnav.exceptions import InputError
 from gfnav.geometry import KINEMATIC_TERMS, SensorArray, builtin_array, design_matrix, identifiable_terms
+from gfnav.rotation import CHUNK
 
 __all__ = ["ArraySolver", "KinematicSolution", "integrate_trapezoid", "paper10_terms", "select_solver"]
 
@@ -57,22 +58,31 @@ class KinematicSolution:
 def paper10_terms(y: np.ndarray, d: float) -> np.ndarray:
     """The paper's closed form for ``paper10``: outputs (T, 10) in m1..m10 order → terms (T, 12).
 
-    Unobservable terms (ṗ and q·r) are NaN.
+    Unobservable terms (ṗ and q·r) are NaN.  The result is a view of a component-first
+    (12, T) array, so each term's column is contiguous.
     """
     y = np.asarray(y, dtype=float)
-    y1, y2, y3, y4, y5, y6, y7, y8, y9, y10 = y.T
+    flat = y.reshape(-1, 10)
+    out = np.empty((12, len(flat)))
+    for s in range(0, len(flat), CHUNK):
+        _paper10_chunk(np.ascontiguousarray(flat[s:s + CHUNK].T), d, out[:, s:s + CHUNK])
+    return out.T.reshape(y.shape[:-1] + (12,))
+
+
+def _paper10_chunk(y: np.ndarray, d: float, out: np.ndarray) -> None:
+    """:func:`paper10_terms` on component-first outputs (10, n) into ``out`` (12, n)."""
+    y1, y2, y3, y4, y5, y6, y7, y8, y9, y10 = y
     f1, f2, f3 = (y1 + y2) / 2, (y3 + y4) / 2, (y5 + y6) / 2
     s_qr, s_pr, s_pq = (y2 - y1) / (2 * d), (y4 - y3) / (2 * d), (y6 - y5) / (2 * d)  # q²+r², p²+r², p²+q²
-    out = np.full(y.shape[:-1] + (12,), np.nan)
-    out[..., 1] = (y8 - y7 - f1 + f3) / (2 * d)  # q̇
-    out[..., 2] = (y9 - y10 - f2 + f1) / (2 * d)  # ṙ
-    out[..., 3], out[..., 4], out[..., 5] = f1, f2, f3
-    out[..., 6] = (s_pr + s_pq - s_qr) / 2
-    out[..., 7] = (s_qr + s_pq - s_pr) / 2
-    out[..., 8] = (s_qr + s_pr - s_pq) / 2
-    out[..., 9] = (y9 + y10 - f1 - f2) / (2 * d)  # p·q
-    out[..., 10] = (y7 + y8 - f1 - f3) / (2 * d)  # p·r
-    return out
+    out[0] = out[11] = np.nan
+    out[1] = (y8 - y7 - f1 + f3) / (2 * d)  # q̇
+    out[2] = (y9 - y10 - f2 + f1) / (2 * d)  # ṙ
+    out[3], out[4], out[5] = f1, f2, f3
+    out[6] = (s_pr + s_pq - s_qr) / 2
+    out[7] = (s_qr + s_pq - s_pr) / 2
+    out[8] = (s_qr + s_pr - s_pq) / 2
+    out[9] = (y9 + y10 - f1 - f2) / (2 * d)  # p·q
+    out[10] = (y7 + y8 - f1 - f3) / (2 * d)  # p·r
 
 
 def _is_paper10(array: SensorArray) -> bool:
@@ -104,9 +114,23 @@ def select_solver(array: SensorArray) -> tuple[str | None, str]:
 
 def integrate_trapezoid(t: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Cumulative trapezoid integral of ``values`` (T, ...) over times t, starting at 0."""
+    values = np.asarray(values, dtype=float)
     dt = np.diff(t).reshape((-1,) + (1,) * (values.ndim - 1))
-    steps = dt * (values[1:] + values[:-1]) / 2
-    return np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(steps, axis=0)])
+    out = np.empty_like(values)
+    out[0] = 0.0
+    for s in range(0, len(dt), CHUNK):  # a running sum, chunk by chunk (cache-sized temporaries)
+        e = min(s + CHUNK, len(dt))
+        steps = out[s + 1:e + 1]
+        np.multiply(dt[s:e], values[s + 1:e + 1] + values[s:e], out=steps)
+        steps /= 2
+        steps[0] += out[s]
+        np.cumsum(steps, axis=0, out=steps)
+    return out
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    """``x`` with NaN replaced by 0 and infinities by the largest floats (copied only if needed)."""
+    return x if np.isfinite(x).all() else np.nan_to_num(x)
 
 
 class ArraySolver:
@@ -138,6 +162,9 @@ class ArraySolver:
         self.product_sigma = np.sqrt((unmix[9:12] ** 2) @ sigma**2)
         self.pairs_observed = self.observable[9:12]
         self.reference_sigma = float(reference_sigma)
+        # Weights of the sign score (see ``_negative_signs``): reference components, observed products.
+        self._ref_weight = np.where(self.observable[0:3], 1.0, 0.1) / self.reference_sigma**2
+        self._pair_weight = np.divide(1.0, self.product_sigma**2, out=np.zeros(3), where=self.pairs_observed)
         self.block = int(block)
 
     # ------------------------------------------------------------------ step 1
@@ -146,29 +173,60 @@ class ArraySolver:
         y = np.asarray(y, dtype=float)
         if self.method == "paper10-closed-form":
             return paper10_terms(y, self.array.scale_length)
-        x = y @ self.unmix.T
-        x[..., ~self.observable] = np.nan
-        return x
+        x = self.unmix @ np.moveaxis(y, -1, 0).reshape(self.array.n, -1)  # component-first (12, T)
+        x[~self.observable] = np.nan
+        return x.T.reshape(y.shape[:-1] + (12,))
 
     # ------------------------------------------------------------------ step 2
-    def _score(self, mag: np.ndarray, prod: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """Sign-pattern cost (..., 8) for magnitudes (..., 3), products (..., 3) and reference (..., 3)."""
-        cand = _SIGNS * mag[..., None, :]  # (..., 8, 3)
-        wref = np.where(self.observable[0:3], 1.0, 0.1) / self.reference_sigma**2
-        cost = np.sum(wref * (cand - ref[..., None, :]) ** 2, axis=-1)
-        for col, (i, j) in enumerate(_PAIRS):
-            if self.pairs_observed[col]:
-                cost = cost + ((cand[..., i] * cand[..., j] - prod[..., None, col]) / self.product_sigma[col]) ** 2
-        return cost
+    def _accel(self, cols: np.ndarray) -> np.ndarray:
+        """Observed ω̇ (3, T) from component-first terms (12, T); zeros where unobservable."""
+        dw = np.zeros((3, cols.shape[1]))
+        for c in np.flatnonzero(self.observable[0:3]):
+            dw[c] = _finite(cols[c])
+        return dw
+
+    def _negative_signs(self, mag: np.ndarray, prod: list[np.ndarray | None],
+                        ref: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Signs of the best of the 8 patterns s ⊙ |ω|: three boolean arrays, True where negative.
+
+        The cost of pattern s is Σ_c w_c (s_c |ω_c| − ref_c)² + Σ_ij ((s_i s_j |ω_i ω_j| − P_ij)/σ_ij)²
+        over the observed products P.  Up to terms that do not depend on s it is −2 G(s) with
+        G(s) = Σ_c s_c a_c + Σ_ij s_i s_j b_ij, a_c = w_c |ω_c| ref_c, b_ij = |ω_i ω_j| P_ij / σ_ij².
+        G(−s) differs from G(s) only in the sign of the linear part, so the best of the four
+        relative patterns r = (1, ±1, ±1) scores |r·a| + Σ r_i r_j b_ij and takes the global
+        sign of r·a (positive on a tie, as the first pattern in ``_SIGNS`` order does).
+        ``mag`` and ``ref`` are component-first (3, ...) arrays and ``prod`` the three products
+        (None where unobserved), all broadcast against each other.
+        """
+        a1, a2, a3 = self._ref_weight.reshape((3,) + (1,) * (ref.ndim - 1)) * mag * ref
+        b12, b13, b23 = (mag[i] * mag[j] * (prod[col] * self._pair_weight[col]) if self.pairs_observed[col] else 0.0
+                         for col, (i, j) in enumerate(_PAIRS))
+        plus, minus = a1 + a2, a1 - a2
+        lin = (plus + a3, plus - a3, minus + a3, minus - a3)  # r·a for r = +++, ++−, +−+, +−−
+        pairs = (b12 + b13 + b23, b12 - b13 - b23, b13 - b12 - b23, b23 - b12 - b13)
+        score = [np.abs(x) + y for x, y in zip(lin, pairs)]
+        odd_low = score[1] > score[0]  # the first maximum wins a tie, as in argmin over _SIGNS
+        odd_high = score[3] > score[2]
+        high = np.maximum(score[2], score[3]) > np.maximum(score[0], score[1])
+        odd = (high & odd_high) | (~high & odd_low)
+        n0, n1, n2, n3 = (x < 0 for x in lin)
+        flip = (high & ((odd_high & n3) | (~odd_high & n2))) | (~high & ((odd_low & n1) | (~odd_low & n0)))
+        return flip, flip ^ high, flip ^ odd
+
+    def _magnitudes(self, cols: np.ndarray) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """|ω| (3, n) and the observed products (None where unobserved) from terms (12, n)."""
+        mag = np.sqrt(np.maximum(cols[6:9], 0.0))
+        return mag, [_finite(cols[9 + c]) if ok else None for c, ok in enumerate(self.pairs_observed)]
 
     def rates(self, t: np.ndarray, terms: np.ndarray, initial_rate: np.ndarray) -> np.ndarray:
         """Angular rate (T, 3) from terms (T, 12), with the sign carried from ``initial_rate`` at t[0]."""
         t = np.asarray(t, dtype=float)
+        cols = np.asarray(terms, dtype=float).T  # (12, T): contiguous rows for terms from ``terms``
         n = len(t)
-        mag = np.sqrt(np.clip(terms[:, 6:9], 0.0, None))
-        prod = np.nan_to_num(terms[:, 9:12])
-        dw = np.where(self.observable[0:3], np.nan_to_num(terms[:, 0:3]), 0.0)
-        integral = integrate_trapezoid(t, dw)  # ∫ω̇ from t[0]
+        initial_rate = np.asarray(initial_rate, dtype=float)
+        integral = np.zeros((3, n))  # ∫ω̇ from t[0]
+        for c in np.flatnonzero(self.observable[0:3]):
+            integral[c] = integrate_trapezoid(t, _finite(cols[c]))
         b = max(1, self.block)
         n_blocks = -(-n // b)
         start = np.arange(n_blocks) * b
@@ -176,32 +234,39 @@ class ArraySolver:
         # The anchor of block k is the recovered rate at sample start[k]−1 (block 0: the initial rate
         # at t[0]); the reference inside a block is the anchor plus ∫ω̇ since the anchor sample.
         anchor_index = np.maximum(start - 1, 0)
+        mag_last, prod_last = self._magnitudes(cols[:, last])
+        offset = integral[:, anchor_index]
+        delta_last = integral[:, last] - offset  # (3, n_blocks)
         # Transition table: for each block and each of the 8 sign patterns of the previous block's
         # last sample, the pattern chosen for this block's last sample.
-        cand_last = _SIGNS * mag[last][:, None, :]  # (n_blocks, 8, 3)
-        delta_last = integral[last] - integral[anchor_index]  # (n_blocks, 3)
-        prev_cand = np.concatenate([cand_last[:1] * 0, cand_last[:-1]])  # (n_blocks, 8, 3)
-        refs = prev_cand + delta_last[:, None, :]
-        table = np.argmin(self._score(mag[last][:, None, :], prod[last][:, None, :], refs), axis=-1)
-        first_ref = np.asarray(initial_rate, dtype=float) + delta_last[0]
-        pattern = int(np.argmin(self._score(mag[last[0]], prod[last[0]], first_ref)))
-        chosen = np.empty(n_blocks, dtype=int)
-        chosen[0] = pattern
-        tab = table.tolist()
-        for k in range(1, n_blocks):
-            pattern = tab[k][pattern]
-            chosen[k] = pattern
-        anchors = np.empty((n_blocks, 3))
-        anchors[0] = initial_rate
-        anchors[1:] = cand_last[np.arange(n_blocks - 1), chosen[:-1]]
-        block_of = np.arange(n) // b
-        ref = anchors[block_of] + integral - integral[anchor_index][block_of]
-        best = np.argmin(self._score(mag, prod, ref), axis=-1)
-        return _SIGNS[best] * mag
+        refs = _SIGNS.T[:, :, None] * mag_last[:, None, :-1] + delta_last[:, None, 1:]  # (3, 8, n_blocks−1)
+        neg = self._negative_signs(mag_last[:, None, 1:], [p if p is None else p[1:] for p in prod_last], refs)
+        table = (4 * neg[0] + 2 * neg[1] + neg[2]).T.tolist()
+        first = self._negative_signs(mag_last[:, :1], [p if p is None else p[:1] for p in prod_last],
+                                     (initial_rate + delta_last[:, 0])[:, None])
+        pattern = int(4 * first[0][0] + 2 * first[1][0] + first[2][0])
+        chosen = [pattern]
+        for row in table:
+            pattern = row[pattern]
+            chosen.append(pattern)
+        anchors = np.empty((3, n_blocks))
+        anchors[:, 0] = initial_rate
+        anchors[:, 1:] = _SIGNS[chosen[:-1]].T * mag_last[:, :-1]
+        # Per sample, in chunks of whole blocks so that the temporaries stay in the cache.
+        out = np.empty((3, n))
+        step = max(1, CHUNK // b) * b
+        for s in range(0, n, step):
+            e = min(s + step, n)
+            k = slice(s // b, -(-e // b))
+            ref = np.repeat(anchors[:, k], b, axis=1)[:, : e - s] + integral[:, s:e]
+            ref -= np.repeat(offset[:, k], b, axis=1)[:, : e - s]
+            mag, prod = self._magnitudes(cols[:, s:e])
+            for c, negative in enumerate(self._negative_signs(mag, prod, ref)):
+                np.copysign(mag[c], 0.5 - negative, out=out[c, s:e])
+        return out.T
 
     def solve(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
         """f, ω̇ and ω for outputs y (T, N) at times t (T,)."""
         x = self.terms(y)
         w = self.rates(t, x, initial_rate)
-        dw = np.where(self.observable[0:3], np.nan_to_num(x[:, 0:3]), 0.0)
-        return KinematicSolution(x[:, 3:6], dw, self.observable[0:3].copy(), w)
+        return KinematicSolution(x[:, 3:6], self._accel(x.T).T, self.observable[0:3].copy(), w)

@@ -1,0 +1,142 @@
+"""Cramér–Rao bounds of a table schedule and experiment design (schedule comparison).
+
+For white output noise of σ (m/s² per sample) the Fisher information of sensor
+k is J_kᵀJ_k/σ² with J_k = R_k ∂g/∂θ (see :mod:`calibration.model`) at the true
+parameters (the prior, zero: the errors are small), so the CRB is
+σ²(J_kᵀJ_k)⁻¹ — the covariance the solver reports when σ̂ = σ.  A parameter in a
+null direction has an infinite bound.  Schedules are compared per minute of
+table time: √CRB·√(duration/60 s), the σ one minute of that schedule would give
+(the CRB of a schedule repeated n times is 1/n of it).  With a noise density
+N_d ((m/s²)/√Hz), σ = N_d √f_s and the bound hardly depends on the sample rate
+f_s, so the design search samples at ``design_rate``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from calibration.model import CLASSES, PARAMS, coefficient_functions, features, sensor_constants
+from calibration.solver import free_mask, identifiability
+from gfnav.geometry import SensorArray
+from gfnav.motion import TableSchedule
+from gfnav.table import AXES, default_plan, schedule_from_plan
+
+__all__ = ["compare_schedules", "crb_sigma", "optimise_schedule", "plot_comparison", "schedule_kinematics",
+           "standard_schedules"]
+
+GRAVITY = np.array([0.0, 0.0, -9.80665])  # z up, level start: the plans' default up = +z
+
+
+def schedule_kinematics(schedule: TableSchedule, sample_rate: float, gravity: np.ndarray = GRAVITY) -> np.ndarray:
+    """Model inputs (T, 9) of a schedule sampled at ``sample_rate`` Hz from a level start."""
+    n = int(round(schedule.duration * sample_rate)) + 1
+    t = np.arange(n) / sample_rate
+    k = schedule.kinematics(t, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), gravity)
+    return np.hstack([k.specific_force, k.angular_accel, k.angular_rate])
+
+
+def crb_sigma(array: SensorArray, kin: np.ndarray, noise_std: float,
+              classes: tuple[str, ...] = tuple(CLASSES)) -> np.ndarray:
+    """√CRB (N, 7) in the parameters' units; inf where not identifiable, NaN where not estimated."""
+    n_features = 13 if "position" in classes else 4
+    consts = sensor_constants(array)
+    _, jac_g = coefficient_functions(n_features)
+    jac = np.stack([np.linalg.qr(features(kin, array.positions[k], n_features), mode="r")
+                    @ np.asarray(jac_g(np.zeros(7), consts[k])) for k in range(array.n)])
+    mask = free_mask(array.n, classes)
+    bad, _ = identifiability(jac, mask)
+    out = np.full((array.n, 7), np.nan)
+    for k in range(array.n):
+        free = np.flatnonzero(mask[k])
+        info = jac[k][:, free].T @ jac[k][:, free]
+        out[k, free] = noise_std * np.sqrt(np.maximum(np.diag(np.linalg.pinv(info, rcond=1e-12)), 0.0))
+    out[bad] = np.inf
+    return out
+
+
+def standard_schedules(rates: tuple[float, ...] = (1.5, 3.0), static_time: float = 40.0, spin_time: float = 52.5,
+                       move_time: float = 6.0) -> dict[str, TableSchedule]:
+    """Static poses only, spins only (about z, x, y from a level start), and both combined."""
+    spins = [("spin", AXES[a], s * w) for a in ("+z", "+x", "+y") for w in rates for s in (1.0, -1.0)]
+    return {
+        "static only": schedule_from_plan(default_plan(rates, spin_axes=()), static_time=static_time,
+                                          move_time=move_time),
+        "spins only": schedule_from_plan(spins, spin_time=spin_time),
+        "combined": schedule_from_plan(default_plan(rates), static_time=static_time, move_time=move_time,
+                                       spin_time=spin_time),
+    }
+
+
+def _score(sigma: np.ndarray, duration: float) -> float:
+    """Design criterion: mean log of the per-minute σ over the estimated parameters (D-optimal-like)."""
+    finite = sigma[np.isfinite(sigma)]
+    if len(finite) < np.sum(~np.isnan(sigma)):
+        return np.inf
+    return float(np.mean(np.log(finite * np.sqrt(duration / 60.0))))
+
+
+def optimise_schedule(array: SensorArray, noise_density: float, total_time: float = 900.0,
+                      max_rates: tuple[float, ...] = (3.0, 4.5, 6.0),
+                      static_times: tuple[float, ...] = (10.0, 20.0, 40.0, 60.0), move_time: float = 6.0,
+                      design_rate: float = 20.0, classes: tuple[str, ...] = tuple(CLASSES)
+                      ) -> tuple[TableSchedule, dict]:
+    """Grid search over the top spin rate (rates r/2 and r, rad/s) and the static time per pose,
+    the total table time held at ``total_time`` s; criterion :func:`_score`."""
+    best: tuple[float, TableSchedule | None, dict] = (np.inf, None, {})
+    sigma_design = noise_density * np.sqrt(design_rate)
+    for top in max_rates:
+        for static in static_times:
+            spin_time = (total_time - 6 * static - 5 * move_time) / 12
+            if spin_time < 10.0:
+                continue
+            sched = schedule_from_plan(default_plan((top / 2, top)), static_time=static, move_time=move_time,
+                                       spin_time=spin_time)
+            score = _score(crb_sigma(array, schedule_kinematics(sched, design_rate), sigma_design, classes),
+                           sched.duration)
+            if score < best[0]:
+                best = (score, sched, {"max_rate": top, "static_time": static, "spin_time": spin_time,
+                                       "score": score})
+    return best[1], best[2]
+
+
+def compare_schedules(array: SensorArray, noise_density: float, schedules: dict[str, TableSchedule],
+                      sample_rate: float = 100.0, classes: tuple[str, ...] = tuple(CLASSES)) -> dict:
+    """Per schedule: duration (s) and √CRB per minute of table time (N, 7) at ``sample_rate``."""
+    sigma = noise_density * np.sqrt(sample_rate)
+    out = {}
+    for name, sched in schedules.items():
+        s = crb_sigma(array, schedule_kinematics(sched, sample_rate), sigma, classes)
+        out[name] = {"duration_s": sched.duration, "sigma_per_minute": s * np.sqrt(sched.duration / 60.0)}
+    return out
+
+
+def plot_comparison(array: SensorArray, comparison: dict, path: str | Path) -> None:
+    """PNG: √CRB per minute of every parameter, one panel per class, one marker per schedule
+    (unidentifiable parameters drawn at the top edge as ×)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    units = {"bias": (1e3, "mm/s²"), "scale": (1e6, "ppm"), "axis": (1e3, "mrad"), "position": (1e3, "mm")}
+    fig, axes = plt.subplots(len(CLASSES), 1, figsize=(11, 10))
+    for ax, (cls, slots) in zip(axes, CLASSES.items()):
+        factor, unit = units[cls]
+        labels = [f"{sid}.{PARAMS[j]}" if len(slots) > 1 else sid for sid in array.ids for j in slots]
+        x = np.arange(len(labels))
+        finite_max = max((np.nanmax(np.where(np.isfinite(r["sigma_per_minute"][:, slots]),
+                                             r["sigma_per_minute"][:, slots], np.nan)) for r in comparison.values()
+                          if np.isfinite(r["sigma_per_minute"][:, slots]).any()), default=1.0) * factor
+        for name, r in comparison.items():
+            v = r["sigma_per_minute"][:, slots].ravel() * factor
+            line = ax.semilogy(x[np.isfinite(v)], v[np.isfinite(v)], "o-", ms=3, label=name)[0]
+            ax.semilogy(x[np.isinf(v)], np.full(np.isinf(v).sum(), finite_max * 3), "x", color=line.get_color())
+        ax.set_xticks(x, labels, rotation=90, fontsize=6)
+        ax.set_ylabel(f"{unit} · √min")
+        ax.set_title(f"{cls}: √CRB per minute of table time (× at the top: not identifiable)")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

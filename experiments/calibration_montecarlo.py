@@ -1,0 +1,231 @@
+"""Experiment ``calibration-montecarlo``: does the calibration reach its Cramér–Rao bound, are its
+σ honest, which schedule is best, and what does calibration buy in navigation?
+
+* Monte Carlo over ``paper10`` (d = 0.1 m) on the standard 15-minute table schedule at
+  100 Hz with white noise of density 1e-4 (m/s²)/√Hz (σ = 1e-3 m/s² per sample):
+  each run draws true errors (bias σ 0.05 m/s², scale σ 1e-3, misalignment σ 0.2°
+  per angle, position offset σ 0.5 mm per axis), simulates, and estimates all four
+  parameter classes.  Per class: RMSE against √CRB and the z-scores (θ̂ − θ)/σ̂.
+* Schedule comparison: static only, spins only, combined and a grid-optimised variant,
+  by √CRB per minute of table time (:mod:`calibration.design`).
+* Navigation: the paper scenario (f = [50, 10, 10] m/s², ω = [1, 2, 3] rad/s, 10 s, zero
+  gravity, 1000 Hz, same noise density) with the true errors of the first runs:
+  position error after 10 s uncalibrated, calibrated with the estimates, with the
+  true values, and — the floor — ideal sensors with the same noise.
+
+``fast``: 30 runs on a 4.5-minute schedule, navigation for 5 draws, design at 20 Hz.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from calibration.design import (
+    compare_schedules,
+    crb_sigma,
+    optimise_schedule,
+    plot_comparison,
+    schedule_kinematics,
+    standard_schedules,
+)
+from calibration.model import CLASSES, PARAMS, sensor_constants
+from calibration.solver import Factors, LeastSquares, estimate, free_parameters
+from gfnav.calfile import CalibratedSolver
+from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
+from gfnav.motion import ConstantMotion
+from gfnav.progress import progress, step
+from gfnav.sensor_model import SensorErrors, misaligned_axes, sensor_outputs
+from gfnav.simulation import simulate
+from gfnav.solvers import ArraySolver
+from gfnav.state import InitialState
+from gfnav.strapdown import navigate_open_loop
+from gfnav.table import default_plan, schedule_from_plan
+
+NOISE_DENSITY = 1e-4  # (m/s²)/√Hz
+SAMPLE_RATE = 100.0  # Hz
+TRUE_SIGMA = {"bias": 0.05, "scale": 1e-3, "axis": float(np.radians(0.2)), "position": 5e-4}
+
+
+def _draw(rng: np.random.Generator, n: int) -> np.ndarray:
+    """True parameters θ (N, 7)."""
+    sig = np.array([TRUE_SIGMA["bias"], TRUE_SIGMA["scale"], *[TRUE_SIGMA["axis"]] * 2, *[TRUE_SIGMA["position"]] * 3])
+    return rng.standard_normal((n, 7)) * sig
+
+
+def _true_array(array: SensorArray, theta: np.ndarray) -> tuple[SensorArray, SensorErrors]:
+    """The array at its true positions, and the true errors (noise density included)."""
+    true = SensorArray(array.name, array.ids, array.positions + theta[:, 4:], array.axes, array.scale_length)
+    errors = SensorErrors.none(array.n).with_values(bias=theta[:, 0], scale=theta[:, 1], misalignment=theta[:, 2:4],
+                                                    noise_density=np.full(array.n, NOISE_DENSITY))
+    return true, errors
+
+
+def monte_carlo(array: SensorArray, n_runs: int, schedule, seed: int = 4) -> dict:
+    """Run the Monte Carlo; per-run estimates, σ̂ and truths, and the CRB."""
+    kin = schedule_kinematics(schedule, SAMPLE_RATE)
+    x = kinematic_vector(kin[:, 0:3], kin[:, 3:6], kin[:, 6:9])
+    factors = Factors(array, kin, 13)
+    mask, _ = free_parameters(array, factors.r, tuple(CLASSES), explicit=True)
+    problem = LeastSquares(array.n, 13, mask)
+    consts = sensor_constants(array)
+    crb = crb_sigma(array, kin, NOISE_DENSITY * np.sqrt(SAMPLE_RATE))
+    rng = np.random.default_rng(seed)
+    truth, est, sig, noise, iters = [], [], [], [], []
+    for _ in progress(range(n_runs), n_runs, "calibration runs"):
+        theta = _draw(rng, array.n)
+        true, errors = _true_array(array, theta)
+        y, _ = sensor_outputs(true, errors, x, 1.0 / SAMPLE_RATE, rng)
+        e = estimate(problem, consts, factors.compress(y), len(kin))
+        truth.append(theta)
+        est.append(e.theta)
+        sig.append(np.sqrt(np.diagonal(e.covariance, axis1=1, axis2=2)))
+        noise.append(e.noise_sigma)
+        iters.append(e.stats.get("iter_count", 0) if e.stats.get("success") else -1)
+    return {"truth": np.array(truth), "estimate": np.array(est), "sigma": np.array(sig), "crb": crb,
+            "noise": np.array(noise), "iterations": np.array(iters)}  # iterations −1: the solver failed
+
+
+def class_statistics(mc: dict) -> dict:
+    """Per class: RMSE, √(mean CRB), their ratio, per-parameter ratio range, z-score mean and std."""
+    err = mc["estimate"] - mc["truth"]
+    z = err / mc["sigma"]
+    out = {}
+    for name, slots in CLASSES.items():
+        e, c = err[:, :, slots], mc["crb"][:, slots]
+        per_param = np.sqrt(np.mean(e**2, axis=0)) / c
+        rmse, root_crb = float(np.sqrt(np.mean(e**2))), float(np.sqrt(np.mean(c**2)))
+        out[name] = {"rmse": rmse, "sqrt_crb": root_crb, "ratio": rmse / root_crb,
+                     "ratio_per_parameter_min": float(per_param.min()),
+                     "ratio_per_parameter_max": float(per_param.max()),
+                     "z_mean": float(np.mean(z[:, :, slots])), "z_std": float(np.std(z[:, :, slots])),
+                     "pass": bool(0.9 <= rmse / root_crb <= 1.15 and abs(np.mean(z[:, :, slots])) < 0.2
+                                  and 0.9 <= np.std(z[:, :, slots]) <= 1.15)}
+    return out
+
+
+def navigation(array: SensorArray, mc: dict, n_draws: int, seed: int = 11) -> dict:
+    """Paper scenario position error after 10 s: uncalibrated, calibrated, true values (m)."""
+    motion = ConstantMotion(np.array([50.0, 10.0, 10.0]), np.array([1.0, 2.0, 3.0]))
+    init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 2.0, 3.0]),
+                        np.zeros(3))
+    rate = 1000.0
+    cases: dict[str, list[float]] = {"uncalibrated": [], "calibrated": [], "true values": [], "noise only": []}
+    for k in range(n_draws):
+        theta, theta_hat = mc["truth"][k], mc["estimate"][k]
+        true, errors = _true_array(array, theta)
+        sim = simulate(true, errors, motion, init, 10.0, rate, np.random.default_rng(seed + k))
+        ideal = simulate(array, errors.with_values(bias=np.zeros(array.n), scale=np.zeros(array.n),
+                                                   misalignment=np.zeros((array.n, 2))),
+                         motion, init, 10.0, rate, np.random.default_rng(seed + k))
+        traj = navigate_open_loop(ArraySolver(array), ideal.truth.t, ideal.outputs, ideal.init)
+        cases["noise only"].append(float(np.linalg.norm(traj.position[-1] - ideal.truth.position[-1])))
+        for case, th in (("uncalibrated", None), ("calibrated", theta_hat), ("true values", theta)):
+            if th is None:
+                solver, y = ArraySolver(array), sim.outputs
+            else:
+                used = SensorArray(array.name, array.ids, array.positions + th[:, 4:],
+                                   misaligned_axes(array.axes, th[:, 2:4]), array.scale_length)
+                solver, y = CalibratedSolver(array, used), (sim.outputs - th[:, 0]) / (1.0 + th[:, 1])
+            traj = navigate_open_loop(solver, sim.truth.t, y, sim.init)
+            cases[case].append(float(np.linalg.norm(traj.position[-1] - sim.truth.position[-1])))
+    return {case: {"median_m": float(np.median(v)), "rms_m": float(np.sqrt(np.mean(np.square(v)))),
+                   "per_draw_m": v} for case, v in cases.items()}
+
+
+def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    err = mc["estimate"] - mc["truth"]
+    z = err / mc["sigma"]
+    fig, axes = plt.subplots(1, len(CLASSES), figsize=(14, 3.6))
+    grid = np.linspace(-4, 4, 200)
+    for ax, (name, slots) in zip(axes, CLASSES.items()):
+        ax.hist(z[:, :, slots].ravel(), bins=40, range=(-4, 4), density=True, alpha=0.7)
+        ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k-", lw=1)
+        s = stats[name]
+        ax.set_title(f"{name}: z mean {s['z_mean']:+.3f}, std {s['z_std']:.3f}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_dir / "zscores.png", dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for name, slots in CLASSES.items():
+        ax.loglog(mc["crb"][:, slots].ravel(), np.sqrt(np.mean(err[:, :, slots] ** 2, axis=0)).ravel(), "o", ms=4,
+                  label=f"{name} (RMSE/√CRB {stats[name]['ratio']:.3f})")
+    lim = [np.nanmin(mc["crb"]) / 2, np.nanmax(mc["crb"]) * 2]
+    ax.loglog(lim, lim, "k--", lw=1)
+    ax.set_xlabel("√CRB (parameter units)")
+    ax.set_ylabel("Monte Carlo RMSE")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{len(err)} runs: every parameter's RMSE against its bound", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_dir / "rmse_vs_crb.png", dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    names = list(nav)
+    ax.bar(names, [nav[n]["median_m"] for n in names])
+    ax.set_yscale("log")
+    ax.set_ylabel("median |position error| after 10 s (m)")
+    ax.set_title("paper scenario: what calibration buys", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_dir / "navigation.png", dpi=90)
+    plt.close(fig)
+
+
+def run(out_dir: Path, fast: bool = False) -> dict:
+    """Run the experiment; writes results.json, zscores.png, rmse_vs_crb.png, schedules.png, navigation.png."""
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    array = builtin_array("paper10", 0.1)
+    if fast:
+        schedule = schedule_from_plan(default_plan(), static_time=10.0, spin_time=15.0)
+        n_runs, n_nav, design_rate = 30, 5, 20.0
+    else:
+        schedule = schedule_from_plan(default_plan())
+        n_runs, n_nav, design_rate = 200, 20, SAMPLE_RATE
+    step(f"Monte Carlo: {n_runs} runs of {schedule.duration / 60:.1f} min at {SAMPLE_RATE:g} Hz")
+    mc = monte_carlo(array, n_runs, schedule)
+    stats = class_statistics(mc)
+    step("schedule comparison (Cramér-Rao bounds)")
+    schedules = standard_schedules()
+    optimised, opt_info = optimise_schedule(array, NOISE_DENSITY)
+    schedules["optimised"] = optimised
+    comparison = compare_schedules(array, NOISE_DENSITY, schedules, design_rate)
+    plot_comparison(array, comparison, out_dir / "schedules.png")
+    step(f"navigation: paper scenario, {n_nav} draws")
+    nav = navigation(array, mc, n_nav)
+    _plots(out_dir, mc, stats, nav)
+    summary = {name: {cls: {"median": float(np.median(r["sigma_per_minute"][:, list(slots)])),
+                            "max": float(np.max(r["sigma_per_minute"][:, list(slots)]))}
+                      for cls, slots in CLASSES.items()} | {"duration_s": r["duration_s"]}
+               for name, r in comparison.items()}
+    results = {
+        "settings": {"array": "paper10", "d_m": 0.1, "runs": n_runs, "schedule_duration_s": schedule.duration,
+                     "sample_rate_hz": SAMPLE_RATE, "noise_density": NOISE_DENSITY,
+                     "noise_sigma": NOISE_DENSITY * np.sqrt(SAMPLE_RATE), "true_error_sigma": TRUE_SIGMA,
+                     "parameters": list(PARAMS), "fast": fast},
+        "classes": stats,
+        "all_pass": all(s["pass"] for s in stats.values()),
+        "noise_sigma_estimated_mean": float(np.mean(mc["noise"])),
+        "iterations_max": int(mc["iterations"].max()),
+        "solver_failures": int(np.sum(mc["iterations"] < 0)),
+        "schedules": {"sigma_per_minute": summary, "optimised": opt_info, "design_sample_rate_hz": design_rate},
+        "navigation": nav,
+        "runtime_s": time.perf_counter() - start,
+    }
+    with open(out_dir / "results.json", "w", encoding="utf-8") as handle:
+        json.dump(results, handle, indent=1)
+    for name, s in stats.items():
+        step(f"{name}: RMSE/√CRB {s['ratio']:.3f}, z mean {s['z_mean']:+.3f}, z std {s['z_std']:.3f}")
+    step("navigation median error (m): " + ", ".join(f"{k} {v['median_m']:.3g}" for k, v in nav.items()))
+    step(f"done in {results['runtime_s']:.1f} s; results in {out_dir}")
+    return results

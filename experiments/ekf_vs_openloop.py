@@ -1,0 +1,221 @@
+"""Experiment ``ekf-vs-openloop``: Monte Carlo of the aided error-state EKF against open-loop navigation.
+
+Scenario (issue 3): 60 s, gravity [0, 0, 9.80665] m/s² (NED), ``paper10`` with
+d = 0.1 m at 1 kHz, a manoeuvre with rates of a few rad/s (every component
+changes direction, ω_x and ω_z cross zero), per-run sensor errors drawn with
+bias σ 0.03 m/s², misalignment σ 1.5 mrad (0.086°), noise density
+5·10⁻⁴ (m/s²)/√Hz; position fixes at 1 Hz with σ = 1 m.  The filter uses
+the shipped defaults (whose priors are these σ).
+
+Per run: open loop (paper10 closed form, uncompensated), EKF + RTS smoother
+with fixes over the whole run, and a release run (fixes stop at 50 s) whose
+error growth over the next 10 s is compared with an open-loop run started at
+50 s from the true state with uncompensated sensors.  Reported: RMSE of
+position, velocity and attitude; ANEES of each with its 95 % χ² band;
+final sensor-error estimation error against the filter's σ; the release
+ratio.  ``fast``: 6 runs of 30 s, release at 20 s.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gfnav.aiding import AidingSeries
+from gfnav.ekf import load_filter_config, nis_band, run_filter
+from gfnav.geometry import builtin_array, kinematic_vector
+from gfnav.io import atomic_write
+from gfnav.motion import Harmonic, HarmonicMotion
+from gfnav.plots_filter import navigation_errors
+from gfnav.progress import progress, step
+from gfnav.sensor_model import SensorErrors, sensor_outputs
+from gfnav.smoother import smooth_result
+from gfnav.solvers import ArraySolver
+from gfnav.state import InitialState
+from gfnav.strapdown import navigate_open_loop
+
+GRAVITY = np.array([0.0, 0.0, 9.80665])
+RATE = 1000.0
+BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, FIX_SIGMA = 0.03, 1.5e-3, 5e-4, 1.0
+MOTION = HarmonicMotion(
+    rate=Harmonic(np.array([0.3, 1.0, -0.5]), np.array([2.0, 1.5, 1.5]), np.array([0.05, 0.07, 0.11]),
+                  np.array([0.0, 1.0, 2.0])),
+    nav_acceleration=Harmonic(np.zeros(3), np.array([1.0, 1.0, 0.5]), np.array([0.03, 0.05, 0.08]), np.zeros(3)))
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Sizes of one variant."""
+
+    runs: int
+    duration: float
+    release: float
+
+
+def _fixes(truth, rng, t_end: float) -> AidingSeries:
+    tf = np.arange(1.0, t_end + 1e-9, 1.0)
+    idx = np.round(tf * RATE).astype(int)
+    return AidingSeries("position", tf, truth.position[idx] + rng.normal(0.0, FIX_SIGMA, (len(tf), 3)),
+                        np.full(len(tf), FIX_SIGMA))
+
+
+def _nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """NEES (K, 3) of the position, velocity and attitude blocks."""
+    out = np.empty((len(err), 3))
+    for b in range(3):
+        s = slice(3 * b, 3 * b + 3)
+        out[:, b] = np.einsum("ki,ki->k", err[:, s], np.linalg.solve(cov[:, s, s], err[:, s][..., None])[..., 0])
+    return out
+
+
+def _one_run(arr, truth, kin, init, cfg, rng, setup: Setup) -> dict:
+    n = arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, BIAS_SIGMA, n),
+                                            misalignment=rng.normal(0, MIS_SIGMA, (n, 2)),
+                                            noise_density=np.full(n, NOISE_DENSITY))
+    y, _ = sensor_outputs(arr, errs, kin, 1.0 / RATE, rng)
+    t = truth.t
+    fixes = _fixes(truth, rng, setup.duration)
+    solver = ArraySolver(arr)
+    open_loop = navigate_open_loop(solver, t, y, init)
+    res = run_filter(arr, t, y, init, cfg, [fixes], smooth=True)
+    smoothed, smoothed_sigma = smooth_result(res)
+    keep = fixes.t <= setup.release + 1e-9
+    released = run_filter(arr, t, y, init, cfg, [AidingSeries("position", fixes.t[keep], fixes.values[keep],
+                                                              fixes.sigma[keep])])
+    k50 = int(round((setup.release - t[0]) * RATE))
+    ol50 = navigate_open_loop(solver, t[k50:], y[k50:], truth.initial_state(GRAVITY, k50))
+    ek = res.epoch_index
+    err_ekf = navigation_errors(res.trajectory, truth)
+    true_s = np.concatenate([errs.bias, errs.misalignment[:, 0], errs.misalignment[:, 1]])
+    rel_e = navigation_errors(released.trajectory, truth)
+    return {
+        "err_open": navigation_errors(open_loop, truth), "err_ekf": err_ekf,
+        "err_smooth": navigation_errors(smoothed, truth), "sigma_ekf": res.sigma, "sigma_smooth": smoothed_sigma,
+        "nees": _nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
+        "sensor_norm": (res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1],
+        "sensor_err": res.sensor_estimates[-1] - true_s, "sensor_sigma": res.sensor_sigma[-1],
+        "release_ekf": rel_e[k50:] - rel_e[k50], "release_open": navigation_errors(ol50, truth.slice(k50)),
+        "release_ekf_abs": rel_e[k50:], "cnis": float(np.mean(res.centripetal_nis)),
+        "pos_nis": float(np.mean([i[3] for i in res.innovations if i[4]])),
+    }
+
+
+def _rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
+    return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
+
+
+def run(out_dir: Path, fast: bool = False) -> dict:
+    """Run the Monte Carlo; writes results.json and figures to ``out_dir``; returns the results."""
+    setup = Setup(6, 30.0, 20.0) if fast else Setup(50, 60.0, 50.0)
+    start = time.monotonic()
+    arr = builtin_array("paper10", 0.1)
+    init0 = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), GRAVITY)
+    t = np.arange(int(round(setup.duration * RATE)) + 1) / RATE
+    step(f"ekf-vs-openloop: truth for {setup.duration:g} s at {RATE:g} Hz")
+    truth = MOTION.kinematics(t, init0.position, init0.velocity, init0.attitude, GRAVITY)
+    kin = kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
+    init = truth.initial_state(GRAVITY)
+    cfg = load_filter_config()
+    rng = np.random.default_rng(20260613)
+    runs = [_one_run(arr, truth, kin, init, cfg, rng, setup)
+            for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
+    stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
+    m = setup.runs
+    res: dict = {"setup": {"runs": m, "duration_s": setup.duration, "release_s": setup.release, "array": "paper10",
+                           "d_m": 0.1, "sample_rate_hz": RATE, "bias_sigma": BIAS_SIGMA,
+                           "misalignment_sigma_rad": MIS_SIGMA, "noise_density": NOISE_DENSITY,
+                           "fix_sigma_m": FIX_SIGMA, "fix_rate_hz": 1.0, "gravity": GRAVITY.tolist()}}
+    rmse = {}
+    for name in ("open", "ekf", "smooth"):
+        e = stack[f"err_{name}"]
+        rmse[name] = {"position_m": float(_rms_norm(e[..., 0:3])), "velocity_mps": float(_rms_norm(e[..., 3:6])),
+                      "attitude_rad": float(_rms_norm(e[..., 6:9])),
+                      "position_at_end_m": float(_rms_norm(e[:, -1, 0:3]))}
+    res["rmse"] = rmse
+    res["position_rmse_ratio_open_over_ekf_at_end"] = rmse["open"]["position_at_end_m"] / rmse["ekf"][
+        "position_at_end_m"]
+    # ANEES at the covariance epochs after the first second.
+    epoch_t = stack["epoch_t"][0]
+    use = epoch_t >= 1.0
+    anees_t = stack["nees"].mean(axis=0)[use]
+    band = nis_band(m, 3)
+    res["anees"] = {name: {"mean_over_time": float(anees_t[:, b].mean()), "band_95_per_epoch": band,
+                           "fraction_of_epochs_inside": float(np.mean((anees_t[:, b] >= band[0])
+                                                                      & (anees_t[:, b] <= band[1])))}
+                    for b, name in enumerate(("position", "velocity", "attitude"))}
+    sn = stack["sensor_norm"]
+    n = arr.n
+    res["sensor_errors"] = {name: {"rms_error_over_sigma": float(np.sqrt(np.mean(sn[:, s] ** 2))),
+                                   "rms_error": float(np.sqrt(np.mean(stack["sensor_err"][:, s] ** 2))),
+                                   "mean_sigma": float(np.mean(stack["sensor_sigma"][:, s])),
+                                   "prior_sigma": prior}
+                            for name, s, prior in (("bias", slice(0, n), BIAS_SIGMA),
+                                                   ("alpha", slice(n, 2 * n), MIS_SIGMA),
+                                                   ("beta", slice(2 * n, 3 * n), MIS_SIGMA))}
+    rel_ekf = _rms_norm(stack["release_ekf"][:, -1, 0:3])
+    rel_open = _rms_norm(stack["release_open"][:, -1, 0:3])
+    res["release"] = {"window_s": setup.duration - setup.release,
+                      "ekf_position_error_growth_m": float(rel_ekf),
+                      "ekf_position_error_at_end_m": float(_rms_norm(stack["release_ekf_abs"][:, -1, 0:3])),
+                      "openloop_from_truth_position_error_m": float(rel_open),
+                      "ratio_ekf_over_openloop": float(rel_ekf / rel_open),
+                      "ekf_attitude_error_growth_rad": float(_rms_norm(stack["release_ekf"][:, -1, 6:9])),
+                      "openloop_attitude_error_rad": float(_rms_norm(stack["release_open"][:, -1, 6:9]))}
+    res["innovations"] = {"position_mean_nis": float(np.mean(stack["pos_nis"])), "position_dim": 3,
+                          "centripetal_mean_nis": float(np.mean(stack["cnis"])), "centripetal_dim": 5}
+    res["run_time_s"] = time.monotonic() - start
+    out_dir = Path(out_dir)
+    with atomic_write(out_dir / "results.json") as handle:
+        json.dump(res, handle, indent=1)
+        handle.write("\n")
+    _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup)
+    step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
+    return res
+
+
+def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gfnav.plots_filter import _save
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    for b, label in enumerate(("position (m)", "velocity (m/s)", "attitude (rad)")):
+        s = slice(3 * b, 3 * b + 3)
+        for name, color in (("open", "tab:red"), ("ekf", "tab:blue"), ("smooth", "tab:green")):
+            axes[b].semilogy(t, _rms_norm(stack[f"err_{name}"][..., s], axis=0), color=color,
+                             label={"open": "open loop", "ekf": "EKF", "smooth": "smoother"}[name])
+        axes[b].semilogy(t, np.sqrt(np.mean(np.sum(stack["sigma_ekf"][..., s] ** 2, axis=-1), axis=0)), "b:",
+                         label="EKF σ (rss)")
+        axes[b].set(title=f"RMSE of {label}, {setup.runs} runs", xlabel="t (s)")
+    axes[0].legend()
+    fig.tight_layout()
+    _save(fig, out_dir / "rmse.png")
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for b, label in enumerate(("position", "velocity", "attitude")):
+        axes[b].plot(epoch_t, anees_t[:, b], lw=0.6)
+        for v in band:
+            axes[b].axhline(v, color="r", ls="--")
+        axes[b].axhline(3, color="k", lw=0.5)
+        axes[b].set(title=f"ANEES {label} (95 % band dashed)", xlabel="t (s)", yscale="log")
+    fig.tight_layout()
+    _save(fig, out_dir / "anees.png")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    tr = t[: stack["release_open"].shape[1]] + 0.0
+    ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0) + 1e-6, "r", label="open loop from truth")
+    ax.semilogy(tr, _rms_norm(stack["release_ekf"][..., 0:3], axis=0) + 1e-6, "b", label="EKF-compensated")
+    ax.set(title=f"release at {setup.release:g} s: position error growth", xlabel="time since release (s)",
+           ylabel="RMS position error growth (m)")
+    ax.legend()
+    fig.tight_layout()
+    _save(fig, out_dir / "release.png")
+    plt.close(fig)

@@ -1,0 +1,217 @@
+"""The calibration file ``cal.json`` (a contract; written by ``gfnav calibrate``), numpy only.
+
+Layout::
+
+    {"format": "gfnav-calibration 1", "array": NAME,
+     "sensors": {ID: {"bias": m/s², "bias_sigma": m/s², "scale": 1, "scale_sigma": 1,
+                      "axis": [x, y, z], "axis_sigma": rad,
+                      "position": [x, y, z], "position_sigma": [m, m, m]}, ...},
+     ...residual statistics, schedule summary, solver report (free form)}
+
+``axis`` is the estimated true sensitive axis (unit, body frame = table frame)
+and ``axis_sigma`` the 1-σ tilt (rad, the larger principal σ of the two
+misalignment angles); ``position``/``position_sigma`` (body frame, m) are
+optional.  A σ of ``null`` means the parameter was not estimated (its prior
+value is written); it reads as NaN.  The output model is
+y = (1 + scale)·axis·a + bias, so ``correct(y) = (y − bias)/(1 + scale)``.
+
+A calibrated array is a slightly perturbed layout: kinematic terms that the
+nominal layout cannot observe at all (for ``paper10`` ṗ and q·r) become barely
+observable, so :class:`gfnav.solvers.ArraySolver` refuses it.
+:class:`CalibratedSolver` solves for the terms the *nominal* layout observes,
+with the calibrated design matrix.  The unobservable terms (q·r is not zero in
+general) leak into the others through the perturbation; the solver removes
+that leak by predicting them from the recovered rate (ω_i ω_j, and ω̇ by
+differentiating ω) and solving again (``passes`` times).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gfnav.exceptions import InputError
+from gfnav.geometry import SensorArray, design_matrix, kinematic_vector
+from gfnav.io import atomic_write
+from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver, KinematicSolution
+
+__all__ = [
+    "FORMAT",
+    "CalibratedSolver",
+    "Calibration",
+    "apply_calibration",
+    "read_calibration",
+    "write_calibration",
+]
+
+FORMAT = "gfnav-calibration 1"
+_UNIT_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Per-sensor calibration in array order (σ NaN: not estimated)."""
+
+    ids: tuple[str, ...]
+    bias: np.ndarray  # (N,) m/s²
+    bias_sigma: np.ndarray
+    scale: np.ndarray  # (N,)
+    scale_sigma: np.ndarray
+    axis: np.ndarray  # (N, 3) unit, body frame
+    axis_sigma: np.ndarray  # (N,) rad
+    position: np.ndarray | None = None  # (N, 3) m, body frame
+    position_sigma: np.ndarray | None = None  # (N, 3) m
+    extra: dict = field(default_factory=dict)  # everything else in the file
+
+
+def _sigma_out(value: float) -> float | None:
+    return None if math.isnan(value) else float(value)
+
+
+def write_calibration(path: str | Path, cal: Calibration) -> None:
+    """Write ``cal.json`` atomically (``cal.extra`` goes beside ``sensors``)."""
+    sensors = {}
+    for k, sid in enumerate(cal.ids):
+        entry = {"bias": float(cal.bias[k]), "bias_sigma": _sigma_out(cal.bias_sigma[k]),
+                 "scale": float(cal.scale[k]), "scale_sigma": _sigma_out(cal.scale_sigma[k]),
+                 "axis": [float(v) for v in cal.axis[k]], "axis_sigma": _sigma_out(cal.axis_sigma[k])}
+        if cal.position is not None:
+            entry["position"] = [float(v) for v in cal.position[k]]
+            entry["position_sigma"] = [_sigma_out(v) for v in cal.position_sigma[k]]
+        sensors[sid] = entry
+    doc = {"format": FORMAT, **{k: v for k, v in cal.extra.items() if k not in ("format", "sensors")},
+           "sensors": sensors}
+    with atomic_write(path) as handle:
+        json.dump(doc, handle, indent=1, allow_nan=False)
+        handle.write("\n")
+
+
+def _number(entry: dict, key: str, where: str, sigma: bool = False) -> float:
+    if key not in entry:
+        raise InputError(f"missing key {key!r}", where=where)
+    value = entry[key]
+    if sigma and value is None:
+        return math.nan
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise InputError(f"{key} must be a finite number" + (" or null" if sigma else ""), where=f"{where}.{key}")
+    if sigma and value < 0:
+        raise InputError(f"{key} cannot be negative", where=f"{where}.{key}")
+    return float(value)
+
+
+def _vector(entry: dict, key: str, where: str, sigma: bool = False) -> np.ndarray:
+    value = entry.get(key)
+    if not isinstance(value, list) or len(value) != 3:
+        raise InputError(f"{key} must be a list of three numbers", where=f"{where}.{key}")
+    return np.array([_number({key: v}, key, where, sigma) for v in value])
+
+
+def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
+    """Read ``cal.json`` for ``array``; InputError naming the file and key on any problem."""
+    path = str(path)
+    try:
+        with open(path, encoding="utf-8") as handle:
+            doc = json.load(handle)
+    except FileNotFoundError:
+        raise InputError("file not found", source=path) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not a valid JSON file ({exc})", source=path) from None
+    try:
+        return _from_doc(doc, array)
+    except InputError as exc:
+        raise exc.located(source=path) from None
+
+
+def _from_doc(doc: object, array: SensorArray) -> Calibration:
+    if not isinstance(doc, dict) or not isinstance(doc.get("sensors"), dict):
+        raise InputError("expected an object with a 'sensors' object", where="sensors")
+    sensors = doc["sensors"]
+    unknown = [sid for sid in sensors if sid not in array.ids]
+    if unknown:
+        raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}", where="sensors")
+    missing = [sid for sid in array.ids if sid not in sensors]
+    if missing:
+        raise InputError(f"missing sensor(s) {', '.join(missing)}", where="sensors")
+    rows = []
+    with_position = ["position" in sensors[sid] for sid in array.ids if isinstance(sensors[sid], dict)]
+    if any(with_position) and not all(with_position):
+        raise InputError("either every sensor or none has a position", where="sensors")
+    for sid in array.ids:
+        entry, where = sensors[sid], f"sensors.{sid}"
+        if not isinstance(entry, dict):
+            raise InputError("must be an object", where=where)
+        axis = _vector(entry, "axis", where)
+        norm = float(np.linalg.norm(axis))
+        if abs(norm - 1.0) > _UNIT_TOL:
+            raise InputError(f"axis is not a unit vector (norm {norm:.9g})", where=f"{where}.axis")
+        scale = _number(entry, "scale", where)
+        if scale <= -1.0:
+            raise InputError("scale must be greater than -1", where=f"{where}.scale")
+        row = [_number(entry, "bias", where), _number(entry, "bias_sigma", where, True), scale,
+               _number(entry, "scale_sigma", where, True), axis, _number(entry, "axis_sigma", where, True)]
+        if any(with_position):
+            row += [_vector(entry, "position", where), _vector(entry, "position_sigma", where, True)]
+        rows.append(row)
+    cols = list(zip(*rows))
+    pos = (np.array(cols[6]), np.array(cols[7])) if any(with_position) else (None, None)
+    extra = {k: v for k, v in doc.items() if k != "sensors"}
+    return Calibration(tuple(array.ids), np.array(cols[0]), np.array(cols[1]), np.array(cols[2]),
+                       np.array(cols[3]), np.array(cols[4]), np.array(cols[5]), *pos, extra=extra)
+
+
+def apply_calibration(array: SensorArray, cal: Calibration
+                      ) -> tuple[SensorArray, Callable[[np.ndarray], np.ndarray]]:
+    """The calibrated array (estimated axes, and positions when given) and the output correction
+    ``correct(y) = (y − bias)/(1 + scale)`` for outputs (T, N) in array order."""
+    if tuple(cal.ids) != tuple(array.ids):
+        raise InputError(f"the calibration is for sensors {', '.join(cal.ids)}, not array {array.name}")
+    positions = array.positions if cal.position is None else cal.position
+    calibrated = SensorArray(array.name, array.ids, positions, cal.axis, array.scale_length)
+    bias, gain = cal.bias.copy(), 1.0 + cal.scale
+
+    def correct(y: np.ndarray) -> np.ndarray:
+        return (np.asarray(y, dtype=float) - bias) / gain
+
+    return calibrated, correct
+
+
+class CalibratedSolver(ArraySolver):
+    """:class:`gfnav.solvers.ArraySolver` for a calibrated array (see module doc).
+
+    ``nominal`` fixes which kinematic terms are solved for (and the sign-recovery
+    weights); ``calibrated`` (same ids) gives the design matrix of the unmixing;
+    ``noise_std`` (N,) m/s² weights it.  Other options as for ArraySolver.
+    """
+
+    def __init__(self, nominal: SensorArray, calibrated: SensorArray, noise_std: np.ndarray | None = None,
+                 passes: int = 1, **options):
+        super().__init__(nominal, noise_std, method="least-squares", **options)
+        self.calibrated = calibrated
+        self.passes = int(passes)
+        sigma = np.full(nominal.n, DEFAULT_NOISE_STD) if noise_std is None else np.asarray(noise_std, dtype=float)
+        w = 1.0 / np.maximum(np.broadcast_to(sigma, (nominal.n,)), 1e-9)
+        m = design_matrix(calibrated.positions, calibrated.axes)
+        self.calibrated_unmix = np.linalg.pinv(m[:, self.observable] * w[:, None]) * w[None, :]  # (n_obs, N)
+        self.leak = m[:, ~self.observable]  # (N, n_unobservable): outputs per unobservable term
+
+    def solve(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
+        """f, ω̇ and ω for outputs y (T, N) at times t (T,), with the leak of the unobservable terms removed."""
+        y = np.asarray(y, dtype=float)
+        solution = super().solve(t, y, initial_rate)
+        for _ in range(self.passes if self.leak.size else 0):
+            w = solution.angular_rate
+            x = kinematic_vector(solution.specific_force, np.gradient(w, t, axis=0), w)
+            solution = super().solve(t, y - x[:, ~self.observable] @ self.leak.T, initial_rate)
+        return solution
+
+    def terms(self, y: np.ndarray) -> np.ndarray:
+        """Kinematic terms (T, 12) from outputs (T, N); the nominally unobservable ones NaN."""
+        y = np.asarray(y, dtype=float)
+        x = np.full(y.shape[:-1] + (12,), np.nan)
+        x[..., self.observable] = y @ self.calibrated_unmix.T
+        return x

@@ -1,0 +1,730 @@
+"""Aided error-state EKF around the gyro-free mechanization (closed loop).
+
+**Nominal state**: position p and velocity v (navigation frame), attitude q
+(body→navigation), body rate ω, and the sensor compensation: per sensor a
+bias b̂ and misalignment angles (α̂, β̂) (see :mod:`gfnav.sensor_model`).
+
+**Error state** e (dimension 12 + 3N), every component *estimate minus truth*:
+δp, δv (navigation frame); φ the attitude error as a small rotation in the
+*navigation* frame on the *left*, Ĉ = (I + [φ]×) C, i.e. q̂ = exp(φ) ⊗ q;
+δω (body frame); δb (N); δα (N); δβ (N).
+
+**Process model.**  The unmixed outputs u = [ω̇, f] of the compensated
+outputs drive the nominal: ω integrates ω̇ (components the array cannot sense,
+paper10's ω̇x, follow a random walk), q, v, p integrate ω and f.  Linearised:
+δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ, φ̇ = Ĉ δω, δω̇ = δ(ω̇), with
+δ[ω̇, f] = −U G δs + U n: U the unmixing matrix, G = [I, diag(u1·a), diag(u2·a)]
+the output sensitivity to (δb, δα, δβ), a the specific force at each sensor.
+The navigation block is nilpotent, so Φ = exp(F T) and Q_d = ∫ e^{Fτ} L Q Lᵀ e^{Fᵀτ}
+are closed-form polynomials in T (exact for F constant over the interval,
+equal to Van Loan's result).
+
+**Centripetal measurement.**  Every covariance interval, the interval mean of
+the unmixed quadratic terms (ωᵢωⱼ, those the array observes) is compared with
+the mean of ω̂ω̂ᵀ: a measurement of δω (and of the sensor errors) that keeps
+the sign of ω by continuity and loses information gracefully as ω → 0.  Its
+noise comes from the same samples as the process noise; the cross-covariance
+E[e vᵀ] is carried into the update.  ω is reset after every such update.
+
+**Resets.**  At every aiding epoch (and at least every ``reset_interval``) the
+whole error state is fed back: p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor
+compensation b̂ −= δb̂, (α̂, β̂) −= (δα̂, δβ̂), and P ← G P Gᵀ with the reset
+Jacobian G = I except ∂φ⁺/∂φ = I − ½[φ̂]×.  Between resets the error state
+keeps its mean, propagated with Φ.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from importlib import resources
+
+import numpy as np
+
+from gfnav.aiding import AidingSeries, Gate, NavPoint, cholesky_update, joseph_update, measurement_model
+from gfnav.exceptions import InputError
+from gfnav.geometry import SensorArray, design_matrix, identifiable_terms
+from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix, skew
+from gfnav.sensor_model import misaligned_axes, tangent_basis
+from gfnav.state import InitialState, Trajectory
+
+__all__ = [
+    "FilterConfig",
+    "FilterResult",
+    "StateLayout",
+    "load_filter_config",
+    "reset_jacobian",
+    "run_filter",
+]
+
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+_TERM_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # W11, W22, W33, W12, W13, W23
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Filter settings, ``<section>_<key>`` of the filter TOML (see gfnav/data/filter_default.toml)."""
+
+    sensors_noise_density: float = 5e-4
+    sensors_bias_sigma: float = 0.03
+    sensors_misalignment_sigma: float = 1.5e-3
+    sensors_bias_random_walk: float = 0.0
+    sensors_estimate_misalignment: bool = True
+    motion_unobserved_angular_accel_psd: float = 0.3
+    initial_position_sigma: float = 0.01
+    initial_velocity_sigma: float = 0.01
+    initial_attitude_sigma: float = 1e-3
+    initial_rate_sigma: float = 0.01
+    aiding_position_sigma: float = 1.0
+    aiding_velocity_sigma: float = 0.1
+    aiding_attitude_sigma: float = 0.01
+    aiding_zupt_velocity_sigma: float = 0.01
+    aiding_zupt_rate_sigma: float = 0.01
+    aiding_zero_rate: bool = True
+    aiding_zupt_interval: float = 0.1
+    aiding_gate_probability: float = 0.9999
+    numerics_covariance_interval: float = 0.01
+    numerics_reset_interval: float = 1.0
+    numerics_centripetal: bool = True
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "filter") -> FilterConfig:
+        """Settings from a parsed TOML document; unknown keys and bad values are InputErrors."""
+        names = {f.name: f for f in fields(cls)}
+        values = {}
+        for section, table in data.items():
+            if not isinstance(table, dict):
+                raise InputError("expected a [section] table", source=source, where=section)
+            for key, value in table.items():
+                name = f"{section}_{key}"
+                if name not in names:
+                    raise InputError("unknown key", source=source, where=f"{section}.{key}")
+                kind = bool if isinstance(getattr(cls, name), bool) else float
+                if kind is bool:
+                    if not isinstance(value, bool):
+                        raise InputError("must be true or false", source=source, where=f"{section}.{key}")
+                elif (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                      or value < 0):
+                    raise InputError("must be a non-negative finite number", source=source,
+                                     where=f"{section}.{key}")
+                values[name] = kind(value)
+        cfg = cls(**values)
+        for name in ("numerics_covariance_interval", "numerics_reset_interval", "aiding_zupt_interval",
+                     "sensors_noise_density", "aiding_position_sigma", "aiding_velocity_sigma",
+                     "aiding_attitude_sigma", "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma",
+                     "aiding_gate_probability"):
+            if getattr(cfg, name) <= 0:
+                section, _, key = name.partition("_")
+                raise InputError("must be positive", source=source, where=f"{section}.{key}")
+        return cfg
+
+
+def load_filter_config(path: str | None = None) -> FilterConfig:
+    """The shipped defaults, overridden by the filter TOML at ``path`` when given."""
+    from gfnav.io import read_toml
+
+    defaults = tomllib.loads(resources.files("gfnav").joinpath("data/filter_default.toml").read_text("utf-8"))
+    cfg = FilterConfig.from_dict(defaults, "filter_default.toml")
+    if path is None:
+        return cfg
+    user = FilterConfig.from_dict(read_toml(path), str(path))
+    changed = {f.name: getattr(user, f.name) for f in fields(FilterConfig)
+               if getattr(user, f.name) != getattr(FilterConfig(), f.name)}
+    return FilterConfig(**{**{f.name: getattr(cfg, f.name) for f in fields(FilterConfig)}, **changed})
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Indices of the error-state blocks for N sensors."""
+
+    n: int
+
+    p = slice(0, 3)
+    v = slice(3, 6)
+    att = slice(6, 9)
+    w = slice(9, 12)
+
+    @property
+    def dim(self) -> int:
+        return 12 + 3 * self.n
+
+    @property
+    def bias(self) -> slice:
+        return slice(12, 12 + self.n)
+
+    @property
+    def alpha(self) -> slice:
+        return slice(12 + self.n, 12 + 2 * self.n)
+
+    @property
+    def beta(self) -> slice:
+        return slice(12 + 2 * self.n, 12 + 3 * self.n)
+
+    @property
+    def sensors(self) -> slice:
+        return slice(12, self.dim)
+
+    def names(self, ids: tuple[str, ...]) -> list[str]:
+        """Readable names of the error-state components."""
+        nav = [f"{b}{c}" for b in ("dp", "dv", "phi", "dw") for c in "xyz"]
+        return nav + [f"{i}_{k}" for k in ("bias", "alpha", "beta") for i in ids]
+
+
+def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
+    """G = ∂e⁺/∂e of the reset that feeds back the estimate: I except the attitude block I − ½[φ̂]×."""
+    g = np.eye(dim)
+    g[6:9, 6:9] -= 0.5 * skew(phi)
+    return g
+
+
+def _interval_matrices(t_len: np.ndarray, fbar: np.ndarray, qc: np.ndarray, cross_uw: np.ndarray,
+                       dt_sample: np.ndarray):
+    """Body-frame blocks of Φ, Q_d and the noise cross-covariance for intervals of length T (J,).
+
+    Navigation rows/cols ``[δp, δv, φ, δω]`` rotated later by D = diag(C, C, C, I).  ``qc`` (6, 6)
+    is the PSD of the [ω̇, f] noise, ``cross_uw`` (6, m) the per-sample covariance of that noise with
+    the quadratic-term noise, ``dt_sample`` (J,) the sample step.  Returns Φ_nn (J,12,12), E (J,12,6)
+    with Φ_ns = E @ B_[ω̇,f], Q_d (J,12,12) and M (J,12,m).
+    """
+    j = len(t_len)
+    tt = t_len[:, None, None]
+    fx = skew(fbar)
+    eye = np.eye(3)
+    phi = np.broadcast_to(np.eye(12), (j, 12, 12)).copy()
+    phi[:, 0:3, 3:6] = eye * tt
+    phi[:, 0:3, 6:9] = -fx * tt**2 / 2
+    phi[:, 0:3, 9:12] = -fx * tt**3 / 6
+    phi[:, 3:6, 6:9] = -fx * tt
+    phi[:, 3:6, 9:12] = -fx * tt**2 / 2
+    phi[:, 6:9, 9:12] = eye * tt
+    e = np.zeros((j, 12, 6))
+    e[:, 0:3, 0:3], e[:, 0:3, 3:6] = fx * tt**4 / 24, -eye * tt**2 / 2
+    e[:, 3:6, 0:3], e[:, 3:6, 3:6] = fx * tt**3 / 6, -eye * tt
+    e[:, 6:9, 0:3] = -eye * tt**2 / 2
+    e[:, 9:12, 0:3] = -eye * tt
+    # e^{Fτ} L = D Σ_a τ^a A_a (columns: ω̇ noise, f noise).
+    a = np.zeros((4, j, 12, 6))
+    a[0, :, 3:6, 3:6] = eye
+    a[0, :, 9:12, 0:3] = eye
+    a[1, :, 0:3, 3:6] = eye
+    a[1, :, 6:9, 0:3] = eye
+    a[2, :, 3:6, 0:3] = -fx / 2
+    a[3, :, 0:3, 0:3] = -fx / 6
+    aq = a @ qc
+    qd = np.zeros((j, 12, 12))
+    for i in range(4):
+        for k in range(4):
+            n = i + k + 1
+            qd += (aq[i] @ np.swapaxes(a[k], 1, 2)) * (tt**n / n)
+    m = np.zeros((j, 12, cross_uw.shape[1]))
+    for i in range(4):
+        m += (a[i] @ cross_uw) * (tt**i / (i + 1)) * dt_sample[:, None, None]
+    return phi, e, qd, m
+
+
+def _segment_prefix(steps: np.ndarray, first_step: np.ndarray) -> np.ndarray:
+    """Within-interval running sums of per-step values (S, ...): value after each step."""
+    cs = np.cumsum(steps, axis=0)
+    base = np.concatenate([np.zeros((1,) + steps.shape[1:]), cs[:-1]])[first_step]
+    return cs - base
+
+
+def _reduce_mean(values: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    return np.add.reduceat(values, starts, axis=0) / counts.reshape((-1,) + (1,) * (values.ndim - 1))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack((a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]), axis=-1)
+
+
+@dataclass
+class _Moments:
+    """Within-interval integrals of one stretch (body frame), at every step end (S = samples − 1).
+
+    With ω̂(τ) = ω_j + ΔJ(τ) in interval j, the nominal rotation since the interval start is
+    Θ = ω_j τ + L + ½ ω_j × K (second-order Magnus/coning), the body velocity increment
+    ∫R f = F0 + ω×F1 + LF + ½ ω×(ω×F2) and the position moment ∫τ R f = F1 + ω×F2 + LF1 + ½ω×(ω×F3).
+    """
+
+    tau: np.ndarray
+    dj: np.ndarray
+    ll: np.ndarray
+    kk: np.ndarray
+    f0: np.ndarray
+    f1: np.ndarray
+    f2: np.ndarray
+    f3: np.ndarray
+    lf: np.ndarray
+    lf1: np.ndarray
+
+    @classmethod
+    def compute(cls, t: np.ndarray, dw: np.ndarray, f: np.ndarray, first_step: np.ndarray,
+                is_first: np.ndarray) -> _Moments:
+        h = np.diff(t)[:, None]
+
+        def prefix(steps):
+            return _segment_prefix(steps, first_step)
+
+        def start_values(end):
+            return np.where(is_first[:, None], 0.0, np.concatenate([np.zeros((1, end.shape[1])), end[:-1]]))
+
+        tau_e = prefix(h)
+        tau_s = start_values(tau_e)
+        dj_e = prefix(h * (dw[:-1] + dw[1:]) / 2)
+        dj_s = start_values(dj_e)
+        eps = h * (dj_s + dj_e) / 2
+        l_e = prefix(eps)
+        l_s = start_values(l_e)
+        kk = prefix(eps * (tau_s + tau_e) + h**2 / 6 * (dj_e - dj_s)) - tau_e * l_e
+        f_s, f_e = f[:-1], f[1:]
+
+        def trap(ws, we):
+            return prefix(h * (ws * f_s + we * f_e) / 2)
+
+        lxf_s, lxf_e = _cross(l_s, f_s), _cross(l_e, f_e)
+        return cls(tau_e[:, 0], dj_e, l_e, kk, trap(1.0, 1.0), trap(tau_s, tau_e), trap(tau_s**2, tau_e**2),
+                   trap(tau_s**3, tau_e**3), prefix(h * (lxf_s + lxf_e) / 2),
+                   prefix(h * (tau_s * lxf_s + tau_e * lxf_e) / 2))
+
+    def rotation(self, w: np.ndarray, idx) -> np.ndarray:
+        """Rotation vector Θ since the interval start at step ends ``idx`` for interval rates w."""
+        return w * self.tau[idx, None] + self.ll[idx] + 0.5 * _cross(w, self.kk[idx])
+
+    def velocity(self, w: np.ndarray, idx) -> np.ndarray:
+        """Body-frame ∫R f since the interval start."""
+        return self.f0[idx] + _cross(w, self.f1[idx]) + self.lf[idx] + 0.5 * _cross(w, _cross(w, self.f2[idx]))
+
+    def position(self, w: np.ndarray, idx) -> np.ndarray:
+        """Body-frame ∫(τ_k − τ) R f since the interval start."""
+        moment = (self.f1[idx] + _cross(w, self.f2[idx]) + self.lf1[idx]
+                  + 0.5 * _cross(w, _cross(w, self.f3[idx])))
+        return self.tau[idx, None] * self.velocity(w, idx) - moment
+
+
+@dataclass
+class FilterResult:
+    """Filter output: per-sample best estimate and σ, sensor-error history, innovations, statistics."""
+
+    trajectory: Trajectory
+    sigma: np.ndarray  # (T, 9): σ of δp, δv, φ (m, m/s, rad)
+    layout: StateLayout
+    reset_t: np.ndarray  # (R,) times of the full resets
+    sensor_estimates: np.ndarray  # (R, 3N): bias, α, β after each reset
+    sensor_sigma: np.ndarray  # (R, 3N)
+    innovations: list  # (t, code, dim, nis, accepted, ν (3), standardised ν (3))
+    centripetal_nis: np.ndarray  # NIS of every centripetal update
+    centripetal_dim: int
+    gate_counts: dict
+    prior_sensor_cov: np.ndarray
+    final_cov: np.ndarray
+    epoch_index: np.ndarray  # (K,) sample index of each covariance epoch
+    epoch_cov: np.ndarray  # (K, 9, 9) covariance of [δp, δv, φ] at the epochs, matching the output there
+    smoother: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _unmixing(array: SensorArray, axes: np.ndarray, sigma: np.ndarray, observable: np.ndarray) -> np.ndarray:
+    """Weighted least-squares unmixing (12, N) over the observable terms for the given axes."""
+    m = design_matrix(array.positions, axes)[:, observable]
+    u = np.zeros((12, array.n))
+    u[observable] = np.linalg.pinv(m / sigma[:, None]) / sigma[None, :]
+    return u
+
+
+def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):
+    """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample."""
+    n = len(t)
+    h = float(np.median(np.diff(t))) if n > 1 else 1.0
+    updates: dict[int, list] = {}
+    unused = 0
+    for series in aiding:
+        idx = np.searchsorted(t, series.t)
+        idx = np.clip(idx, 1, n - 1)
+        near = np.where(np.abs(series.t - t[idx - 1]) <= np.abs(series.t - t[idx]), idx - 1, idx)
+        inside = (series.t >= t[0] - h / 2) & (series.t <= t[-1] + h / 2)
+        unused += int(np.sum(~inside))
+        for k in np.flatnonzero(inside):
+            updates.setdefault(int(near[k]), []).append((series.kind, series.values[k], float(series.sigma[k]),
+                                                         float(series.t[k] - t[near[k]])))
+    for t0, t1 in zupts:
+        times = np.arange(t0, t1 + 1e-12, cfg.aiding_zupt_interval)
+        idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(n))).astype(int), 0, n - 1))
+        idx = idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+        for k in idx:
+            lst = updates.setdefault(int(k), [])
+            lst.append(("zero_velocity", np.zeros(3), cfg.aiding_zupt_velocity_sigma, 0.0))
+            if cfg.aiding_zero_rate:
+                lst.append(("zero_rate", np.zeros(3), cfg.aiding_zupt_rate_sigma, 0.0))
+    step = max(1, int(round(cfg.numerics_covariance_interval / h)))
+    reset = max(step, int(round(cfg.numerics_reset_interval / h)))
+    ends = np.union1d(np.arange(reset, n - 1, reset), [k for k in updates if k > 0])
+    ends = np.union1d(ends, [n - 1]).astype(int)
+    epochs = np.union1d(np.arange(0, n, step), ends).astype(int)
+    return epochs, ends, updates, unused
+
+
+def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
+               aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
+               bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
+               smooth: bool = False, progress=None, nominal: SensorArray | None = None) -> FilterResult:
+    """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
+
+    ``aiding`` is any list of position/velocity/attitude series; ``zupts`` (K, 2)
+    zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma`` (N,) override
+    the configuration's priors (e.g. from a calibration file).  With ``smooth``
+    the quantities the RTS smoother needs are kept (``result.smoother``).
+    ``nominal`` (a calibrated array's nominal layout) fixes which kinematic terms
+    are solved for; the misalignment states tilt ``array``'s axes.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n_s, n = y.shape
+    lay = StateLayout(n)
+    dim = lay.dim
+    zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
+    h_med = float(np.median(np.diff(t)))
+    sigma_y = np.full(n, cfg.sensors_noise_density / math.sqrt(h_med))
+    layout_ref = array if nominal is None else nominal
+    observable = identifiable_terms(design_matrix(layout_ref.positions, layout_ref.axes))
+    obs_w = np.flatnonzero(observable[6:12]) + 6
+    use_centripetal = cfg.numerics_centripetal and len(obs_w) > 0
+    unobs_dw = ~observable[0:3]
+    u1, u2 = tangent_basis(array.axes)
+    m12 = np.concatenate([design_matrix(array.positions, u1), design_matrix(array.positions, u2)])  # (2N, 12)
+    frozen = np.zeros(dim, dtype=bool)
+    if not cfg.sensors_estimate_misalignment:
+        frozen[lay.alpha] = frozen[lay.beta] = True
+
+    # Prior covariance.
+    p_cov = np.zeros((dim, dim))
+    idx = np.arange(dim)
+    bias_idx = idx[lay.bias]
+    b_sig = np.full(n, cfg.sensors_bias_sigma) if bias_sigma is None else np.asarray(bias_sigma, float)
+    m_sig = np.full(n, cfg.sensors_misalignment_sigma) if misalignment_sigma is None else np.asarray(
+        misalignment_sigma, float)
+    diag = np.concatenate([np.full(3, cfg.initial_position_sigma), np.full(3, cfg.initial_velocity_sigma),
+                           np.full(3, cfg.initial_attitude_sigma), np.full(3, cfg.initial_rate_sigma),
+                           b_sig, m_sig, m_sig]) ** 2
+    p_cov[idx, idx] = diag
+    prior_sensor = p_cov[lay.sensors, lay.sensors].copy()
+    x = np.zeros(dim)
+
+    # Nominal state.
+    pos, vel = np.array(init.position, float), np.array(init.velocity, float)
+    q = np.array(init.attitude, float)
+    w = np.array(init.angular_rate, float)
+    g = np.asarray(init.gravity, float)
+    bias_hat = np.zeros(n)
+    mis_hat = np.zeros((n, 2))
+
+    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
+    gate = Gate(cfg.aiding_gate_probability)
+    innovations: list = []
+    cnis: list = []
+    out_p = np.empty((n_s, 3))
+    out_v = np.empty((n_s, 3))
+    out_q = np.empty((n_s, 4))
+    out_w = np.empty((n_s, 3))
+    out_sig = np.empty((n_s, 9))
+    reset_t, sens_hist, sens_sig = [], [], []
+    store = {"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []} if smooth else None
+    eye_dim = np.eye(dim)
+
+    def aiding_updates(k: int, f_body: np.ndarray):
+        nonlocal x, p_cov
+        f_nav = quat_rotate(q, f_body)
+        for kind, value, sig, dt in updates.get(k, ()):
+            r, hn, rr = measurement_model(kind, value, sig, NavPoint(pos, vel, q, w, f_nav, g, dt))
+            hh = np.zeros((len(r), dim))
+            hh[:, :12] = hn
+            nu = r - hh @ x
+            x, p_cov, nis, std, ok = joseph_update(x, p_cov, nu, hh, rr, frozen=frozen, gate=(gate, kind))
+            innovations.append((t[k] + dt, _code(kind), len(r), nis, ok, nu, std))
+
+    def full_reset(k: int):
+        nonlocal x, p_cov, pos, vel, q, w, bias_hat, mis_hat
+        g_reset = reset_jacobian(x[lay.att], dim)
+        pos, vel, w = pos - x[lay.p], vel - x[lay.v], w - x[lay.w]
+        q = quat_multiply(quat_from_rotvec(-x[lay.att]), q)
+        bias_hat = bias_hat - x[lay.bias]
+        mis_hat = mis_hat - np.column_stack([x[lay.alpha], x[lay.beta]])
+        p_cov = g_reset @ p_cov @ g_reset.T
+        x = np.zeros(dim)
+        reset_t.append(t[k])
+        sens_hist.append(np.concatenate([bias_hat, mis_hat[:, 0], mis_hat[:, 1]]))
+        sens_sig.append(np.sqrt(np.diag(p_cov)[lay.sensors]))
+        return g_reset
+
+    def record_epoch(nominal):
+        if store is not None:
+            store["x_post"].append(x.copy())
+            store["p_post"].append(p_cov.copy())
+            store["nominal"].append(nominal)
+
+    # Epoch 0: updates at the first sample, then reset.
+    out_p[0], out_v[0], out_q[0], out_w[0] = pos, vel, q, w
+    f0_guess = _unmixing(array, array.axes, sigma_y, observable)[3:6] @ y[0]
+    aiding_updates(0, f0_guess)
+    record_epoch((pos.copy(), vel.copy(), q.copy(), w.copy()))
+    g_prev = full_reset(0)
+    out_sig[0] = np.sqrt(np.diag(p_cov)[:9])
+    epoch_cov = [p_cov[None, :9, :9].copy()]
+
+    starts = np.concatenate([[0], ends[:-1]])
+    n_blocks = len(ends)
+    rw_var = cfg.sensors_bias_random_walk**2
+    gate_threshold = gate.threshold(len(obs_w)) if use_centripetal else np.inf
+    active = ~frozen
+    dm = np.eye(12)
+    phi = np.eye(dim)
+    hh = np.zeros((len(obs_w), dim))
+    pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w], dtype=int)
+    pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w], dtype=int)
+    flat_ab = pair_a * 3 + pair_b
+    ia_ia, ib_ib = np.ix_(pair_a, pair_a), np.ix_(pair_b, pair_b)
+    ia_ib, ib_ia = np.ix_(pair_a, pair_b), np.ix_(pair_b, pair_a)
+    for bi, (s0, s1) in enumerate(zip(starts, ends)):
+        if progress is not None:
+            progress(bi, n_blocks)
+        ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
+        tb = t[s0:s1 + 1]
+        umix = _unmixing(array, misaligned_axes(array.axes, mis_hat), sigma_y, observable)
+        terms = (y[s0:s1 + 1] - bias_hat) @ umix.T
+        counts = np.diff(ep)
+        n_int = len(counts)
+        step_interval = np.repeat(np.arange(n_int), counts)
+        first_step = ep[:-1][step_interval]
+        is_first = np.arange(len(step_interval)) == first_step
+        mom = _Moments.compute(tb, terms[:, 0:3], terms[:, 3:6], first_step, is_first)
+        end_idx = ep[1:] - 1
+        t_len = mom.tau[end_idx]
+        fbar = _reduce_mean(terms[1:, 3:6], ep[:-1], counts)
+        dwbar = _reduce_mean(terms[1:, 0:3], ep[:-1], counts)
+        dj_mean = _reduce_mean(mom.dj, ep[:-1], counts)
+        dj_outer = _reduce_mean(np.stack([mom.dj[:, a] * mom.dj[:, b] for a, b in _TERM_PAIRS], axis=1),
+                                ep[:-1], counts)
+        wmeas = _reduce_mean(terms[1:, 6:12], ep[:-1], counts)
+        cov_terms = (umix * sigma_y**2) @ umix.T
+        qc = cov_terms[0:6, 0:6] * h_med
+        qc[np.flatnonzero(unobs_dw), np.flatnonzero(unobs_dw)] += cfg.motion_unobserved_angular_accel_psd
+        cross_uw = cov_terms[0:6][:, obs_w] if use_centripetal else np.zeros((6, 0))
+        phib, emat, qdb, mcross = _interval_matrices(t_len, fbar, qc, cross_uw, np.diff(tb)[ep[:-1]])
+        r_w = cov_terms[np.ix_(obs_w, obs_w)]
+        sel = obs_w - 6
+        a_fixed = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T  # (J, 2N) sensitivity without W
+        m12w = m12[:, 6:12].T
+        ebu = emat @ umix[0:6]  # (J, 12, N)
+        uw = -umix[obs_w]
+        kk_end, ll_end, dj_end = mom.kk[end_idx].tolist(), mom.ll[end_idx].tolist(), mom.dj[end_idx].tolist()
+        t_list = t_len.tolist()
+        zmeas = wmeas[:, sel] - dj_outer[:, sel]
+        djm = dj_mean.tolist()
+        q_starts = np.empty((n_int, 4))
+        w_starts = np.empty((n_int, 3))
+        x_starts = np.zeros((n_int, dim))
+        cov_ends = np.empty((n_int, 9, 9))
+        x_ends = np.empty((n_int, dim))
+        qf, wf = q.tolist(), w.tolist()
+        for j in range(n_int):
+            q_starts[j], w_starts[j] = qf, wf
+            x_starts[j] = x
+            th = _rotation_step(wf, t_list[j], ll_end[j], kk_end[j])
+            dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = _quat_matrix(_quat_step(qf, [0.5 * v for v in th]))
+            wm = [wf[i] + 0.5 * dj_end[j][i] for i in range(3)]
+            sens = a_fixed[j] + np.array([wm[a] * wm[b] for a, b in _TERM_PAIRS]) @ m12w
+            sa, sb = sens[:n], sens[n:]
+            eu = ebu[j]
+            phi[:12, :12] = dm @ phib[j] @ dm.T
+            phi[:12, 12:] = dm @ np.concatenate((eu, eu * sa, eu * sb), axis=1)
+            p_cov = phi @ p_cov @ phi.T
+            p_cov[:12, :12] += dm @ qdb[j] @ dm.T
+            if rw_var > 0:
+                p_cov[bias_idx, bias_idx] += rw_var * t_list[j]
+            x = phi @ x
+            qf = _quat_step(qf, th)
+            ws = wf
+            wf = [wf[i] + dj_end[j][i] for i in range(3)]
+            if store is not None:
+                store["a"].append(phi @ g_prev)
+                store["x_pred"].append(x.copy())
+                store["p_pred"].append(p_cov.copy())
+            g_prev = eye_dim
+            if use_centripetal:
+                mj = djm[j]
+                wmean = [ws[i] + mj[i] for i in range(3)]
+                pred = [ws[a] * ws[b] + ws[a] * mj[b] + mj[a] * ws[b] for a, b in _TERM_PAIRS]
+                hh[:, 9:12] = _centripetal_jacobian(wmean)[sel]
+                hh[:, 12:] = np.concatenate((uw, uw * sa, uw * sb), axis=1)
+                # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
+                # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
+                pw = p_cov[9:12, 9:12]
+                nu = zmeas[j] - np.array(pred)[sel] - pw.flat[flat_ab] - hh @ x
+                r_eff = r_w / counts[j] + pw[ia_ia] * pw[ib_ib] + pw[ia_ib] * pw[ib_ia]
+                x, p_cov, nis = cholesky_update(x, p_cov, nu, hh, r_eff, dm @ mcross[j], active, gate_threshold)
+                cnis.append(nis)
+            cov_ends[j] = p_cov[:9, :9]
+            x_ends[j] = x
+            if j < n_int - 1:
+                record_epoch([None, None, np.array(qf), np.array(wf)])
+                wf = [wf[i] - x[9 + i] for i in range(3)]
+                x[lay.w] = 0.0
+        q, w = np.array(qf), np.array(wf)
+        sig_ends = np.sqrt(np.diagonal(cov_ends, axis1=1, axis2=2))
+        # Velocity and position of the stretch (vectorised over intervals), then per-sample outputs.
+        c_starts = quat_to_matrix(q_starts)
+        dv = np.einsum("jab,jb->ja", c_starts, mom.velocity(w_starts, end_idx)) + g * t_len[:, None]
+        v_starts = vel + np.concatenate([np.zeros((1, 3)), np.cumsum(dv, axis=0)])
+        dp = (v_starts[:-1] * t_len[:, None] + 0.5 * g * t_len[:, None] ** 2
+              + np.einsum("jab,jb->ja", c_starts, mom.position(w_starts, end_idx)))
+        p_starts = pos + np.concatenate([np.zeros((1, 3)), np.cumsum(dp, axis=0)])
+        if store is not None and n_int > 1:
+            for j, entry in enumerate(store["nominal"][-(n_int - 1):], start=1):
+                entry[0], entry[1] = p_starts[j], v_starts[j]
+        si = step_interval
+        tau = mom.tau[:, None]
+        xs = x_starts[si]
+        xs[end_idx] = x_ends
+        cs = c_starts[si]
+        ks = slice(s0 + 1, s1 + 1)
+        q_nom = quat_multiply(q_starts[si], quat_from_rotvec(mom.rotation(w_starts[si], slice(None))))
+        out_q[ks] = quat_multiply(quat_from_rotvec(-xs[:, 6:9]), q_nom)
+        out_w[ks] = w_starts[si] + mom.dj - xs[:, 9:12]
+        out_v[ks] = (v_starts[si] + np.einsum("kab,kb->ka", cs, mom.velocity(w_starts[si], slice(None)))
+                     + g * tau - xs[:, 3:6])
+        out_p[ks] = (p_starts[si] + v_starts[si] * tau + 0.5 * g * tau**2
+                     + np.einsum("kab,kb->ka", cs, mom.position(w_starts[si], slice(None))) - xs[:, 0:3])
+        sig = np.vstack([out_sig[s0:s0 + 1], sig_ends[:-1]])[si]
+        sig[end_idx] = sig_ends
+        out_sig[ks] = sig
+        epoch_cov.append(cov_ends[:-1])
+        pos, vel = p_starts[-1], v_starts[-1]
+        aiding_updates(s1, terms[-1, 3:6])
+        record_epoch((pos.copy(), vel.copy(), q.copy(), w.copy()))
+        g_prev = full_reset(s1)
+        out_p[s1], out_v[s1], out_q[s1], out_w[s1] = pos, vel, q, w
+        out_sig[s1] = np.sqrt(np.diag(p_cov)[:9])
+        epoch_cov.append(p_cov[None, :9, :9].copy())
+
+    traj = Trajectory(t, out_p, out_v, out_q, out_w)
+    return FilterResult(traj, out_sig, lay, np.array(reset_t), np.array(sens_hist), np.array(sens_sig),
+                        innovations, np.array(cnis), len(obs_w) if use_centripetal else 0, gate.counts,
+                        prior_sensor, p_cov, epochs, np.concatenate(epoch_cov), store, {"unused_aiding": unused})
+
+
+def _rotation_step(w: list, t_len: float, ll: list, kk: list) -> list:
+    """Θ = ω T + L + ½ ω × K for one interval (scalar Python: the loop is overhead-bound)."""
+    return [w[0] * t_len + ll[0] + 0.5 * (w[1] * kk[2] - w[2] * kk[1]),
+            w[1] * t_len + ll[1] + 0.5 * (w[2] * kk[0] - w[0] * kk[2]),
+            w[2] * t_len + ll[2] + 0.5 * (w[0] * kk[1] - w[1] * kk[0])]
+
+
+def _quat_step(q: list, th: list) -> list:
+    """q ⊗ exp(θ) for one quaternion (scalar Python), renormalised."""
+    angle = math.sqrt(th[0] ** 2 + th[1] ** 2 + th[2] ** 2)
+    k = 0.5 - angle**2 / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle
+    bw, bx, by, bz = math.cos(0.5 * angle), k * th[0], k * th[1], k * th[2]
+    aw, ax, ay, az = q
+    out = [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+           aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw]
+    norm = math.sqrt(sum(v * v for v in out))
+    return [v / norm for v in out]
+
+
+def _quat_matrix(q: list) -> list:
+    """Rotation matrix of one quaternion as nested lists (scalar Python)."""
+    w, x, y, z = q
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def _centripetal_jacobian(w: list) -> np.ndarray:
+    """∂(ωᵢωⱼ)/∂ω (6, 3) for the terms W11, W22, W33, W12, W13, W23, negated (r ≈ H e)."""
+    x, y, z = w
+    return -np.array([[2 * x, 0, 0], [0, 2 * y, 0], [0, 0, 2 * z], [y, x, 0], [z, 0, x], [0, z, y]])
+
+
+def _code(kind: str) -> int:
+    from gfnav.aiding import KIND_CODES
+
+    return KIND_CODES[kind]
+
+
+def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:
+    """Two-sided χ² band of the mean of n NIS values with ``dim`` degrees of freedom each."""
+    from scipy.special import chdtri
+
+    tail = (1.0 - probability) / 2
+    dof = n * dim
+    return float(chdtri(dof, 1.0 - tail) / n), float(chdtri(dof, tail) / n)
+
+
+def observability_report(result: FilterResult, ids: tuple[str, ...]) -> dict:
+    """Which sensor-error combinations the data observed: eigen-analysis of P_post in prior-σ units.
+
+    With D the prior σ, the eigenvalues λ of D⁻¹ P_post D⁻¹ are posterior/prior variance ratios
+    along orthogonal combinations: √λ < 0.5 observed, 0.5–0.9 weakly observed, > 0.9 kept at the
+    prior.  For the weakest directions the dominant components are listed.
+    """
+    lay = result.layout
+    prior_sd = np.sqrt(np.diag(result.prior_sensor_cov))
+    post = result.final_cov[lay.sensors, lay.sensors]
+    lam, vec = np.linalg.eigh(post / np.outer(prior_sd, prior_sd))
+    ratio = np.sqrt(np.clip(lam, 0.0, None))
+    names = lay.names(ids)[12:]
+    weakest = []
+    for i in np.argsort(ratio)[::-1][:5]:
+        order = np.argsort(np.abs(vec[:, i]))[::-1][:4]
+        weakest.append({"sigma_ratio": float(ratio[i]),
+                        "components": {names[c]: round(float(vec[c, i]), 3) for c in order}})
+    return {
+        "n_states": len(ratio),
+        "observed": int(np.sum(ratio < 0.5)),
+        "weakly_observed": int(np.sum((ratio >= 0.5) & (ratio <= 0.9))),
+        "at_prior": int(np.sum(ratio > 0.9)),
+        "sigma_ratios_sorted": [round(float(r), 4) for r in np.sort(ratio)],
+        "weakest_directions": weakest,
+        "per_state_sigma_ratio": {nm: float(np.sqrt(post[i, i]) / prior_sd[i]) for i, nm in enumerate(names)},
+    }
+
+
+def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
+    """Innovation and NIS statistics, gate counts, final sensor errors with σ, observability."""
+    from gfnav.aiding import KIND_CODES
+
+    kinds = {code: kind for kind, code in KIND_CODES.items()}
+    by_kind: dict = {}
+    for _t, code, dim, nis, ok, _nu, std in result.innovations:
+        entry = by_kind.setdefault(kinds[code], {"dim": dim, "nis": [], "std": [], "rejected": 0})
+        if ok:
+            entry["nis"].append(nis)
+            entry["std"].append(std)
+        else:
+            entry["rejected"] += 1
+    stats = {}
+    for kind, entry in by_kind.items():
+        n = len(entry["nis"])
+        stats[kind] = {"accepted": n, "rejected": entry["rejected"], "dim": entry["dim"]}
+        if n:
+            stats[kind].update({
+                "mean_nis": float(np.mean(entry["nis"])), "nis_band_95": nis_band(n, entry["dim"]),
+                "standardised_innovation_rms": float(np.sqrt(np.mean(np.square(entry["std"])))),
+            })
+    if len(result.centripetal_nis):
+        c = result.gate_counts.get("centripetal", {"accepted": len(result.centripetal_nis), "rejected": 0})
+        nis = result.centripetal_nis
+        stats["centripetal"] = {"accepted": c["accepted"], "rejected": c["rejected"], "dim": result.centripetal_dim,
+                                "mean_nis": float(np.mean(nis)),
+                                "nis_band_95": nis_band(len(nis), result.centripetal_dim)}
+    n = result.layout.n
+    est, sig = result.sensor_estimates[-1], result.sensor_sigma[-1]
+    sensors = {sid: {"bias": float(est[k]), "bias_sigma": float(sig[k]), "alpha": float(est[n + k]),
+                     "alpha_sigma": float(sig[n + k]), "beta": float(est[2 * n + k]),
+                     "beta_sigma": float(sig[2 * n + k])} for k, sid in enumerate(ids)}
+    eig = np.linalg.eigvalsh(result.final_cov)
+    return {"innovations": stats, "gated_outliers": {k: v["rejected"] for k, v in result.gate_counts.items()},
+            "unused_aiding_outside_time_span": result.extra.get("unused_aiding", 0),
+            "final_sensor_errors": sensors, "observability": observability_report(result, ids),
+            "covariance": {"min_eigenvalue": float(eig[0]), "max_eigenvalue": float(eig[-1])}}

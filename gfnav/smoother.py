@@ -1,0 +1,80 @@
+"""Fixed-interval Rauch–Tung–Striebel smoother for the closed-loop error-state EKF.
+
+The filter resets its error state (feeds the estimate back into the nominal
+state), so consecutive epochs use different error coordinates.  At epoch k,
+after the update and before the reset, the error e_k is relative to the
+nominal N_k.  The reset e'_k = G_k (e_k − Π_k ê_k) (G_k the reset Jacobian,
+Π_k the fed-back components) and the propagation e_{k+1} = Φ_k e'_k + w_k
+combine into the affine transition e_{k+1} = A_k e_k + c_k + w_k with
+A_k = Φ_k G_k.  The filter stores ê_k, P_k (before the reset), A_k and the
+prediction ê⁻_{k+1}, P⁻_{k+1} (which already contains c_k); the standard RTS
+recursion then runs unchanged in the pre-reset coordinates of every epoch:
+
+    C_k = P_k A_kᵀ (P⁻_{k+1})⁻¹
+    ê^s_k = ê_k + C_k (ê^s_{k+1} − ê⁻_{k+1})
+    P^s_k = P_k + C_k (P^s_{k+1} − P⁻_{k+1}) C_kᵀ
+
+and the smoothed total state is N_k with ê^s_k removed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
+from gfnav.state import Trajectory
+
+__all__ = ["rts_smooth", "smooth_result"]
+
+
+def rts_smooth(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarray]:
+    """RTS pass: filtered x_k, P_k (K), predictions x⁻_{k+1}, P⁻_{k+1} and transitions A_k (K−1).
+
+    Returns the smoothed means (K, n) and covariances (K, n, n).
+    """
+    n_ep = len(x_post)
+    xs = np.empty((n_ep, len(x_post[0])))
+    ps = np.empty((n_ep,) + np.shape(p_post[0]))
+    xs[-1], ps[-1] = x_post[-1], p_post[-1]
+    for k in range(n_ep - 2, -1, -1):
+        gain = np.linalg.solve(p_pred[k], a[k] @ p_post[k]).T
+        xs[k] = x_post[k] + gain @ (xs[k + 1] - x_pred[k])
+        pk = p_post[k] + gain @ (ps[k + 1] - p_pred[k]) @ gain.T
+        ps[k] = (pk + pk.T) * 0.5
+    return xs, ps
+
+
+def smooth_result(result) -> tuple[Trajectory, np.ndarray]:
+    """Smoothed per-sample trajectory and σ (T, 9) of a filter run made with ``smooth=True``.
+
+    At the covariance epochs the smoothed state is exact (nominal minus the
+    smoothed error); between epochs the correction to the filtered output is
+    interpolated linearly and the σ held.
+    """
+    store = result.smoother
+    if store is None:
+        raise ValueError("the filter was run without smooth=True")
+    xs, ps = rts_smooth(store["x_post"], store["p_post"], store["x_pred"], store["p_pred"], store["a"])
+    nominal = store["nominal"]
+    pos = np.array([nm[0] for nm in nominal]) - xs[:, 0:3]
+    vel = np.array([nm[1] for nm in nominal]) - xs[:, 3:6]
+    att = quat_multiply(quat_from_rotvec(-xs[:, 6:9]), np.array([nm[2] for nm in nominal]))
+    rate = np.array([nm[3] for nm in nominal]) - xs[:, 9:12]
+    traj = result.trajectory
+    k = result.epoch_index
+    # Corrections at the epochs relative to the filter output there, interpolated over samples.
+    d_att = _rotvec_between(att, traj.attitude[k])
+    corr = np.column_stack([pos - traj.position[k], vel - traj.velocity[k], d_att, rate - traj.angular_rate[k]])
+    samples = np.arange(len(traj.t))
+    full = np.column_stack([np.interp(samples, k, corr[:, c]) for c in range(corr.shape[1])])
+    smoothed = Trajectory(traj.t, traj.position + full[:, 0:3], traj.velocity + full[:, 3:6],
+                          quat_multiply(quat_from_rotvec(full[:, 6:9]), traj.attitude),
+                          traj.angular_rate + full[:, 9:12])
+    sig = np.sqrt(np.stack([np.diagonal(p)[:9] for p in ps]))
+    held = np.clip(np.searchsorted(k, samples, side="right") - 1, 0, len(k) - 1)
+    return smoothed, sig[held]
+
+
+def _rotvec_between(q_to: np.ndarray, q_from: np.ndarray) -> np.ndarray:
+    """Navigation-frame rotation vectors δ with q_to = exp(δ) ⊗ q_from."""
+    return quat_to_rotvec(quat_multiply(q_to, quat_conjugate(q_from)))

@@ -1,0 +1,200 @@
+"""Error-state EKF: discretisation against Van Loan, reset Jacobian, updates, consistency on short runs."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from ekf_data import GRAVITY, INIT, fixes, simulated
+from filterpy.common import van_loan_discretization
+from scipy.linalg import expm
+
+from gfnav.aiding import cholesky_update, joseph_update
+from gfnav.ekf import FilterConfig, _interval_matrices, load_filter_config, reset_jacobian, run_filter
+from gfnav.exceptions import InputError
+from gfnav.geometry import builtin_array
+from gfnav.plots_filter import navigation_errors
+from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
+from gfnav.sensor_model import SensorErrors
+from gfnav.simulation import simulate
+
+
+def nav_blocks(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous F (12+m) of the navigation errors (nav frame) and the noise input L (12+m, 6)."""
+    m = bmat.shape[1]
+    f = np.zeros((12 + m, 12 + m))
+    f[0:3, 3:6] = np.eye(3)
+    f[3:6, 6:9] = -skew(c @ f_body)
+    f[6:9, 9:12] = c
+    f[3:6, 12:] = -c @ bmat[3:6]
+    f[9:12, 12:] = -bmat[0:3]
+    ell = np.zeros((12 + m, 6))
+    ell[3:6, 3:6] = c
+    ell[9:12, 0:3] = np.eye(3)
+    return f, ell
+
+
+def test_discretisation_matches_van_loan(rng):
+    """Closed-form Φ, Φ_ns, Q_d and the noise cross-covariance equal Van Loan / expm references."""
+    c = quat_to_matrix(quat_from_rotvec(rng.normal(size=3)))
+    f_body = np.array([1.0, -2.0, -9.5])
+    bmat = rng.normal(size=(6, 4))
+    a = rng.normal(size=(6, 6))
+    qc = a @ a.T * 1e-3
+    cross_uw = rng.normal(size=(6, 2)) * 1e-3
+    big_t, h = 0.05, 1e-3
+    phib, emat, qdb, mb = _interval_matrices(np.array([big_t]), f_body[None], qc, cross_uw, np.array([h]))
+    dm = np.eye(12)
+    dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = c
+    f, ell = nav_blocks(c, f_body, bmat)
+    phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
+    np.testing.assert_allclose(dm @ phib[0] @ dm.T, phi_ref[:12, :12], atol=1e-12)
+    np.testing.assert_allclose(dm @ emat[0] @ bmat, phi_ref[:12, 12:], atol=1e-12)
+    np.testing.assert_allclose(dm @ qdb[0] @ dm.T, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
+    # M = (h/T) ∫₀ᵀ e^{Fs} L ds Σ_uW: the top-right block of expm([[F, L], [0, 0]] T).
+    aug = np.zeros((18, 18))
+    aug[:12, :12], aug[:12, 12:] = f[:12, :12], ell[:12]
+    integral = expm(aug * big_t)[:12, 12:]
+    np.testing.assert_allclose(dm @ mb[0], h / big_t * integral @ cross_uw, atol=1e-15)
+
+
+def test_reset_jacobian_against_finite_differences(rng):
+    """φ⁺(φ) = log(exp(−φ̂) exp(φ)): the reset Jacobian I − ½[φ̂]× is its derivative at φ = φ̂."""
+    phi_hat = rng.normal(size=3) * 0.01
+
+    def after_reset(phi):
+        return quat_to_rotvec(quat_multiply(quat_from_rotvec(-phi_hat), quat_from_rotvec(phi)))
+
+    eps = 1e-6
+    fd = np.column_stack([(after_reset(phi_hat + eps * e) - after_reset(phi_hat - eps * e)) / (2 * eps)
+                          for e in np.eye(3)])
+    g = reset_jacobian(phi_hat, 15)
+    size = np.linalg.norm(phi_hat)
+    # First order: the Jacobian errs by O(|φ̂|²), the identity (no reset Jacobian) by ½|φ̂|.
+    assert np.abs(g[6:9, 6:9] - fd).max() < 0.2 * size**2
+    assert np.abs(np.eye(3) - fd).max() > 0.3 * size
+    np.testing.assert_array_equal(np.delete(np.delete(g, np.s_[6:9], 0), np.s_[6:9], 1), np.eye(12))
+
+
+def gaussian_condition(x, p, h, r, cross, z):
+    """Brute-force posterior of e given z = H e + v, cov(e, v) = cross, by conditioning the joint Gaussian."""
+    n, k = len(x), len(z)
+    joint = np.zeros((n + k, n + k))
+    joint[:n, :n], joint[:n, n:], joint[n:, :n], joint[n:, n:] = p, cross, cross.T, r
+    t = np.zeros((n + k, n + k))
+    t[:n, :n] = np.eye(n)
+    t[n:, :n], t[n:, n:] = h, np.eye(k)
+    cov = t @ joint @ t.T  # of [e; z]
+    mean = np.concatenate([x, h @ x])
+    gain = cov[:n, n:] @ np.linalg.inv(cov[n:, n:])
+    return mean[:n] + gain @ (z - mean[n:]), cov[:n, :n] - gain @ cov[n:, :n]
+
+
+def test_updates_match_gaussian_conditioning(rng):
+    n, k = 7, 3
+    a = rng.normal(size=(n, n))
+    p = a @ a.T + np.eye(n)
+    h = rng.normal(size=(k, n))
+    r = np.diag([0.5, 1.0, 2.0])
+    cross = np.zeros((n, k))
+    cross[:4] = rng.normal(size=(4, k)) * 0.1
+    x = rng.normal(size=n)
+    z = rng.normal(size=k)
+    x_ref, p_ref = gaussian_condition(x, p, h, r, cross, z)
+    xj, pj, _, _, ok = joseph_update(x, p, z - h @ x, h, r, cross=cross)
+    xc, pc, _ = cholesky_update(x, p, z - h @ x, h, r, cross[:4], np.ones(n, bool), np.inf)
+    assert ok
+    for xx, pp in ((xj, pj), (xc, pc)):
+        np.testing.assert_allclose(xx, x_ref, atol=1e-10)
+        np.testing.assert_allclose(pp, p_ref, atol=1e-10)
+    # Frozen (consider) states: zero gain; both forms give the exact covariance of that gain.
+    frozen = np.zeros(n, bool)
+    frozen[5:] = True
+    xj, pj, *_ = joseph_update(x, p, z - h @ x, h, r, cross=cross, frozen=frozen)
+    xc, pc, _ = cholesky_update(x, p, z - h @ x, h, r, cross[:4], ~frozen, np.inf)
+    np.testing.assert_allclose(xc, xj, atol=1e-10)
+    np.testing.assert_allclose(pc, pj, atol=1e-10)
+    np.testing.assert_array_equal(xj[5:], x[5:])
+    np.testing.assert_allclose(pj[5:, 5:], p[5:, 5:], atol=1e-12)
+
+
+def test_nominal_propagation_matches_truth_with_perfect_sensors(rng):
+    """Perfect triad12 sensors: the filter's interval-level mechanization tracks the truth (10 s)."""
+    arr, _errs, sim = simulated("triad12", 10.0, rng, errors=False)
+    tiny = {name: 1e-9 for name in ("sensors_noise_density", "sensors_bias_sigma", "sensors_misalignment_sigma",
+                                    "initial_position_sigma", "initial_velocity_sigma", "initial_attitude_sigma",
+                                    "initial_rate_sigma")}
+    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, replace(load_filter_config(), **tiny))
+    err = navigation_errors(res.trajectory, sim.truth)
+    assert np.abs(err[:, 0:3]).max() < 5e-4
+    assert np.abs(err[:, 3:6]).max() < 1e-4
+    assert np.abs(err[:, 6:9]).max() < 1e-6
+    assert np.abs(res.trajectory.angular_rate - sim.truth.angular_rate).max() < 1e-6
+
+
+@pytest.mark.parametrize("name", ["paper10", "triad12"])
+def test_consistency_short_run(name, rng):
+    """RMS(error/σ) of p, v, attitude and of the final sensor errors near 1; NIS near its dimension."""
+    arr, errs, sim = simulated(name, 12.0, rng)
+    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    ratio = np.sqrt(np.mean((navigation_errors(res.trajectory, sim.truth) / res.sigma) ** 2, axis=0))
+    assert np.all(ratio < 2.0) and np.all(ratio > 0.2), ratio
+    true_s = np.concatenate([errs.bias, errs.misalignment[:, 0], errs.misalignment[:, 1]])
+    sens = np.sqrt(np.mean(((res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1]) ** 2))
+    assert 0.4 < sens < 1.8
+    assert np.all(res.sensor_sigma[-1] <= np.sqrt(np.diag(res.prior_sensor_cov)) * (1 + 1e-9))
+    cnis = np.mean(res.centripetal_nis) / res.centripetal_dim
+    assert 0.7 < cnis < 1.2
+    std = np.concatenate([i[6] for i in res.innovations])
+    assert 0.6 < np.sqrt(np.mean(std**2)) < 1.5
+    assert np.linalg.eigvalsh(res.final_cov)[0] > 0
+
+
+def test_frozen_misalignment_stays_at_prior(rng):
+    """With estimate_misalignment false the angles are consider states: estimate 0, σ = prior exactly."""
+    arr, _errs, sim = simulated("paper10", 5.0, rng)
+    cfg = replace(load_filter_config(), sensors_estimate_misalignment=False)
+    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, cfg, [fixes(sim.truth, rng)])
+    n = arr.n
+    np.testing.assert_array_equal(res.sensor_estimates[:, n:], 0.0)
+    np.testing.assert_allclose(res.sensor_sigma[-1, n:], cfg.sensors_misalignment_sigma, rtol=1e-9)
+    assert res.sensor_sigma[-1, :n].max() < 0.8 * cfg.sensors_bias_sigma  # biases still estimated
+
+
+def test_zero_velocity_updates_hold_a_static_body(rng):
+    """Static body (rate 0, only gravity): ZUPT and zero-rate updates bound velocity and rate errors."""
+    from gfnav.motion import ConstantMotion
+
+    arr = builtin_array("paper10", 0.1)
+    n = arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), noise_density=np.full(n, 5e-4))
+    sim = simulate(arr, errs, ConstantMotion(-GRAVITY, np.zeros(3)), INIT, 10.0, 1000.0, rng)
+    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), zupts=np.array([[0.0, 10.0]]))
+    assert np.abs(res.trajectory.velocity).max() < 0.02
+    assert np.abs(res.trajectory.angular_rate).max() < 0.1
+    counts = res.gate_counts
+    for kind in ("zero_velocity", "zero_rate"):  # every 0.1 s over [0, 10] s: 101 updates, few gated
+        assert counts[kind]["accepted"] + counts[kind]["rejected"] == 101 and counts[kind]["rejected"] <= 2
+
+
+def test_filter_config_defaults_and_errors(tmp_path):
+    cfg = load_filter_config()
+    assert cfg == FilterConfig()  # the shipped file documents exactly the dataclass defaults
+    path = tmp_path / "f.toml"
+    path.write_text("[numerics]\ncovariance_interval = 0.02\n")
+    assert load_filter_config(str(path)).numerics_covariance_interval == 0.02
+    for text in ("[numerics]\ncovariance_intervall = 0.02\n", "[aiding]\nposition_sigma = -1\n",
+                 "[sensors]\nestimate_misalignment = 1\n", "[aiding]\ngate_probability = 0\n"):
+        path.write_text(text)
+        with pytest.raises(InputError):
+            load_filter_config(str(path))
+
+
+def test_attitude_error_definition(rng):
+    """Documented convention: q̂ = exp(φ) ⊗ q, φ in the navigation frame, Ĉ ≈ (I + [φ]×) C."""
+    q = quat_from_rotvec(rng.normal(size=3))
+    phi = np.array([1e-4, -2e-4, 3e-4])
+    q_hat = quat_multiply(quat_from_rotvec(phi), q)
+    np.testing.assert_allclose(quat_to_rotvec(quat_multiply(q_hat, quat_conjugate(q))), phi, atol=1e-12)
+    np.testing.assert_allclose(quat_to_matrix(q_hat), (np.eye(3) + skew(phi)) @ quat_to_matrix(q), atol=1e-7)

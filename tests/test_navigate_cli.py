@@ -1,0 +1,108 @@
+"""``gfnav navigate`` with aiding: outputs, calibration priors, and clean failures on bad aiding files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ekf_data import fixes, simulated
+from gfnav import io
+from gfnav.cli import main
+from gfnav.navigation import SIGMA_COLUMNS, sensor_error_columns
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A 6 s simulated paper10 log with position fixes, truth and init files."""
+    rng = np.random.default_rng(7)
+    arr, errs, sim = simulated("paper10", 6.0, rng)
+    d = tmp_path_factory.mktemp("log")
+    io.write_accel_csv(d / "accel.csv", arr, sim.truth.t, sim.outputs)
+    io.write_trajectory_csv(d / "truth.csv", sim.truth)
+    io.write_init_toml(d / "init.toml", sim.init)
+    fx = fixes(sim.truth, rng)
+    io.write_csv(d / "pos.csv", ("t", "px", "py", "pz", "sigma"), np.column_stack([fx.t, fx.values, fx.sigma]))
+    return d, arr, errs, sim
+
+
+def args(d, out, *extra):
+    return ["navigate", "--array", "paper10", "--accel", str(d / "accel.csv"), "--init", str(d / "init.toml"),
+            "--out", str(out), *extra]
+
+
+def test_aided_run_writes_every_output(logged, tmp_path, capsys):
+    d, arr, _errs, sim = logged
+    out = tmp_path / "out"
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--truth", str(d / "truth.csv"), "--smooth")) == 0
+    for name in ("openloop.csv", "ekf.csv", "smoothed.csv", "sensor_errors.csv", "innovations.csv", "summary.json",
+                 "openloop_vs_ekf.png", "errors_3sigma.png", "sensor_errors.png"):
+        assert (out / name).stat().st_size > 0, name
+    header, ekf = io.read_numeric_csv(out / "ekf.csv")
+    assert header == list(io.TRAJECTORY_COLUMNS) + list(SIGMA_COLUMNS)
+    assert len(ekf) == len(sim.truth.t)  # one row per accel sample
+    header, sens = io.read_numeric_csv(out / "sensor_errors.csv")
+    assert header == sensor_error_columns(arr.ids) and header[1:7] == [
+        "m1_bias", "m1_bias_sigma", "m1_alpha", "m1_alpha_sigma", "m1_beta", "m1_beta_sigma"]
+    header, inn = io.read_numeric_csv(out / "innovations.csv")
+    assert len(inn) == 6 and np.all(inn[:, 1] == 1)  # six position fixes, kind code 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["innovations"]["position"]["accepted"] == 6
+    assert summary["truth"]["ekf"]["rmse_position_m"] < 0.1 * summary["truth"]["openloop"]["rmse_position_m"]
+    assert set(summary["final_sensor_errors"]) == set(arr.ids)
+    assert summary["observability"]["n_states"] == 30
+
+
+def test_calibration_gives_priors_and_corrects(logged, tmp_path):
+    d, arr, errs, _sim = logged
+    sensors = {sid: {"bias": float(errs.bias[k]), "bias_sigma": 1e-3, "scale": 0.0, "scale_sigma": None,
+                     "axis": [float(v) for v in arr.axes[k]], "axis_sigma": 2e-3} for k, sid in enumerate(arr.ids)}
+    (tmp_path / "cal.json").write_text(json.dumps({"sensors": sensors}))
+    out = tmp_path / "out"
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--calibration", str(tmp_path / "cal.json"))) == 0
+    header, sens = io.read_numeric_csv(out / "sensor_errors.csv")
+    assert sens[0, header.index("m1_bias_sigma")] <= 1e-3 + 1e-12  # the calibration σ is the prior
+    assert 1.5e-3 < sens[0, header.index("m1_alpha_sigma")] <= 2e-3 + 1e-12
+    # The outputs were corrected with the true biases: the residual bias estimates stay within 3σ of zero.
+    b = sens[-1, [header.index(f"{s}_bias") for s in arr.ids]]
+    bs = sens[-1, [header.index(f"{s}_bias_sigma") for s in arr.ids]]
+    assert np.all(np.abs(b) < 3 * bs)
+
+
+BAD_FILES = {
+    "nan": "t,px,py,pz\n1,0,0,nan\n",
+    "backwards": "t,px,py,pz\n2,0,0,0\n1,0,0,0\n",
+    "missing column": "t,px,py\n1,0,0\n",
+    "negative sigma": "t,px,py,pz,sigma\n1,0,0,0,-1\n",
+    "text": "t,px,py,pz\n1,0,abc,0\n",
+}
+
+
+@pytest.mark.parametrize("option", ["--position", "--velocity"])
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_aiding_file_exits_2_with_one_line(logged, tmp_path, capsys, case, option):
+    d = logged[0]
+    text = BAD_FILES[case]
+    if option == "--velocity":
+        text = text.replace("px,py,pz", "vx,vy,vz").replace("t,px,py", "t,vx,vy")
+    bad = tmp_path / "bad.csv"
+    bad.write_text(text)
+    out = tmp_path / "out"
+    assert main(args(d, out, option, str(bad))) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gfnav: error: ") and str(bad) in err[0]
+    assert "Traceback" not in err[0]
+    assert not out.exists()  # nothing written, not even openloop.csv
+
+
+def test_bad_zupt_filter_and_smooth_without_aiding(logged, tmp_path, capsys):
+    d = logged[0]
+    (tmp_path / "z.csv").write_text("t_start,t_end\n1,0.5\n")
+    (tmp_path / "f.toml").write_text("[aiding]\ngate = 3\n")
+    out = tmp_path / "out"
+    for extra in (["--zupt", str(tmp_path / "z.csv")], ["--position", str(d / "pos.csv"), "--filter",
+                                                          str(tmp_path / "f.toml")], ["--smooth"]):
+        assert main(args(d, out, *extra)) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not out.exists()
