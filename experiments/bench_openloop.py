@@ -60,7 +60,8 @@ def _closed_form(row: list[float], d: float) -> tuple[tuple[float, ...], ...]:
             ((y9 + y10 - f1 - f2) / (2 * d), (y7 + y8 - f1 - f3) / (2 * d), 0.0))
 
 
-def _best_rate(mag, prod, ref, ref_weight, pair_weight) -> list[float]:
+def _best_rate(mag: tuple[float, ...], prod: tuple[float, ...], ref: list[float], ref_weight: list[float],
+               pair_weight: list[float]) -> list[float]:
     """The sign pattern of least cost (reference misfit + product misfit), first one on a tie."""
     best, rate = math.inf, None
     for signs in SIGNS:

@@ -152,7 +152,11 @@ def joseph_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r
         hm = h @ cross
         s = s + hm + hm.T
         pht = pht + cross
-    low = np.linalg.cholesky(s)
+    try:
+        low = np.linalg.cholesky(s)
+    except np.linalg.LinAlgError:
+        raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
+                         "state and the filter configuration") from None
     std = np.linalg.solve(low, nu)
     nis = float(std @ std)
     if gate is not None and not gate[0].accept(gate[1], nis, len(nu)):
@@ -180,17 +184,17 @@ def cholesky_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray,
     restored, which is exact for that gain.  Skips the update when the NIS
     exceeds ``threshold``.  Returns x, P and the NIS.
     """
-    from scipy.linalg import lapack
-
     k = len(cross_nav)
     pht = p @ h.T
     hm = h[:, :k] @ cross_nav
     s = h @ pht + hm + hm.T + r
     pht[:k] += cross_nav
-    low, info = lapack.dpotrf(s, lower=1)
-    if info != 0:
-        raise np.linalg.LinAlgError("innovation covariance is not positive definite")
-    z, _ = lapack.dtrtrs(low, np.column_stack((pht.T, nu)), lower=1)
+    try:
+        low_inv = np.linalg.inv(np.linalg.cholesky(s))  # numpy only: scipy's BLAS threads would contend
+    except np.linalg.LinAlgError:
+        raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
+                         "state and the filter configuration") from None
+    z = low_inv @ np.column_stack((pht.T, nu))
     std = z[:, -1]
     nis = float(std @ std)
     if nis > threshold:

@@ -53,9 +53,11 @@ __all__ = [
     "FilterConfig",
     "FilterResult",
     "StateLayout",
+    "continuous_error_model",
     "load_filter_config",
     "reset_jacobian",
     "run_filter",
+    "sensitivity_blocks",
 ]
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
@@ -488,6 +490,9 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     for bi, (s0, s1) in enumerate(zip(starts, ends)):
         if progress is not None:
             progress(bi, n_blocks)
+        if not np.isfinite(x).all() or not np.isfinite(p_cov).all():
+            raise InputError(f"the filter diverged before t = {t[s0]:.6g} s; check the initial state (rate, "
+                             "attitude) and the filter configuration")
         ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
         tb = t[s0:s1 + 1]
         umix = _unmixing(array, misaligned_axes(array.axes, mis_hat), sigma_y, observable)
@@ -537,7 +542,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             sa, sb = sens[:n], sens[n:]
             eu = ebu[j]
             phi[:12, :12] = dm @ phib[j] @ dm.T
-            phi[:12, 12:] = dm @ np.concatenate((eu, eu * sa, eu * sb), axis=1)
+            phi[:12, 12:] = dm @ sensitivity_blocks(eu, sa, sb)
             p_cov = phi @ p_cov @ phi.T
             p_cov[:12, :12] += dm @ qdb[j] @ dm.T
             if rw_var > 0:
@@ -556,7 +561,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
                 wmean = [ws[i] + mj[i] for i in range(3)]
                 pred = [ws[a] * ws[b] + ws[a] * mj[b] + mj[a] * ws[b] for a, b in _TERM_PAIRS]
                 hh[:, 9:12] = _centripetal_jacobian(wmean)[sel]
-                hh[:, 12:] = np.concatenate((uw, uw * sa, uw * sb), axis=1)
+                hh[:, 12:] = sensitivity_blocks(uw, sa, sb)
                 # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
                 # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
                 pw = p_cov[9:12, 9:12]
@@ -611,6 +616,31 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     return FilterResult(traj, out_sig, lay, np.array(reset_t), np.array(sens_hist), np.array(sens_sig),
                         innovations, np.array(cnis), len(obs_w) if use_centripetal else 0, gate.counts,
                         prior_sensor, p_cov, epochs, np.concatenate(epoch_cov), store, {"unused_aiding": unused})
+
+
+def sensitivity_blocks(rows: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
+    """∂(rows · y)/∂(b, α, β) = [rows, rows·diag(u1·a), rows·diag(u2·a)] for unmixing rows (k, N)."""
+    return np.concatenate((rows, rows * s1, rows * s2), axis=1)
+
+
+def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time F (12+3N square) and noise input L (12+3N, 6) of the error state, for reference.
+
+    ``c`` body→navigation matrix, ``f_body`` specific force (m/s²), ``bmat`` (6, 3N) = ∂[ω̇, f]/∂(−δs).
+    The filter uses the closed-form discretisation of this model; tests and the per-sample baseline
+    of ``experiments/bench_ekf`` use it directly.
+    """
+    m = bmat.shape[1]
+    f = np.zeros((12 + m, 12 + m))
+    f[0:3, 3:6] = np.eye(3)
+    f[3:6, 6:9] = -skew(c @ f_body)
+    f[6:9, 9:12] = c
+    f[3:6, 12:] = -c @ bmat[3:6]
+    f[9:12, 12:] = -bmat[0:3]
+    ell = np.zeros((12 + m, 6))
+    ell[3:6, 3:6] = c
+    ell[9:12, 0:3] = np.eye(3)
+    return f, ell
 
 
 def _rotation_step(w: list, t_len: float, ll: list, kk: list) -> list:

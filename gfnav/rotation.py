@@ -50,9 +50,10 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p ⊗ q`` (scalar first), broadcast over leading axes."""
-    p = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
-    q = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack(_hamilton(p, q), axis=-1)
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    return np.stack(_hamilton((p[..., 0], p[..., 1], p[..., 2], p[..., 3]),
+                              (q[..., 0], q[..., 1], q[..., 2], q[..., 3])), axis=-1)
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:

@@ -19,7 +19,13 @@ Two steps, both vectorised over samples:
 **Rates near zero.**  Squares carry the noise linearly, so |ωᵢ| = √(ωᵢ² + n)
 errs like √(σ/d) near zero instead of σ/(2 d |ω|) at speed; below the noise
 the recovered component sits at or near zero and its sign follows the
-reference.  The aided filter (``gfnav.ekf``) carries ω as a state and does not
+reference.  For ``paper10`` (σ per output, d the sensor distance) each squared
+rate carries noise σ_sq = √6 σ/(4d): the RMS error of a component is
+(σ_sq/√(2π))^½ ≈ 0.49 √(σ/d) at ω = 0 and σ_sq/(2|ωᵢ|) ≈ 0.31 σ/(d |ωᵢ|) at
+speed (checked in ``tests/test_solvers.py``).  A component whose ω̇ is not
+observed (ṗ for ``paper10``) takes its sign from the products, which vanish
+like |ω|²: through a reversal of the whole vector it can lag by a few samples
+while |ω| is below about σ_product^½.  The aided filter (``gfnav.ekf``) carries ω as a state and does not
 take square roots.
 """
 

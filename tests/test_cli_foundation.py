@@ -170,11 +170,21 @@ def test_bad_input_is_exactly_one_line(simulated, capsys, case):
     assert len(err) == 1, err
 
 
-def test_bad_scenario_writes_nothing(tmp_path, capsys):
-    (tmp_path / "s.toml").write_text(SCENARIO.replace('type = "harmonic"', 'type = "wobble"'))
+@pytest.mark.parametrize(("edit", "expected"), [
+    (('type = "harmonic"', 'type = "wobble"'), "motion.type: unknown motion type 'wobble'"),
+    (("[motion.rate]", "[motion.rates]"), "motion.rates: unknown key"),
+    (("attitude = [1.0, 0.0, 0.0, 0.0]", 'attitude = ["a", 0.0, 0.0, 0.0]'), "initial.attitude: must be a list of 4"),
+    (("attitude = [1.0, 0.0, 0.0, 0.0]", "attitude = [nan, 0.0, 0.0, 0.0]"), "initial.attitude: must be finite"),
+    (("position = [1.0, 2.0, 3.0]", "position = [1.0, 2.0, inf]"), "initial.position: must be finite"),
+    (("gravity = [0.0, 0.0, -9.81]\n", ""), "gravity: missing key"),
+    (('type = "harmonic"', 'type = "harmonic"\nsubsteps = true'), "motion.substeps: must be a positive integer"),
+    (("duration = 2.0", "duration = -2.0"), "duration: must be positive"),
+])
+def test_bad_scenario_writes_nothing(tmp_path, capsys, edit, expected):
+    (tmp_path / "s.toml").write_text(SCENARIO.replace(*edit))
     code, _, err = run_cli(capsys, "simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out"))
     assert code == 2 and len(err) == 1
-    assert "s.toml: motion.type: unknown motion type 'wobble'" in err[0]
+    assert f"s.toml: {expected}" in err[0]
     assert not (tmp_path / "out").exists()
 
 

@@ -11,28 +11,20 @@ from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
 from gfnav.aiding import cholesky_update, joseph_update
-from gfnav.ekf import FilterConfig, _interval_matrices, load_filter_config, reset_jacobian, run_filter
+from gfnav.ekf import (
+    FilterConfig,
+    _interval_matrices,
+    continuous_error_model,
+    load_filter_config,
+    reset_jacobian,
+    run_filter,
+)
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.plots_filter import navigation_errors
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate
-
-
-def nav_blocks(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous F (12+m) of the navigation errors (nav frame) and the noise input L (12+m, 6)."""
-    m = bmat.shape[1]
-    f = np.zeros((12 + m, 12 + m))
-    f[0:3, 3:6] = np.eye(3)
-    f[3:6, 6:9] = -skew(c @ f_body)
-    f[6:9, 9:12] = c
-    f[3:6, 12:] = -c @ bmat[3:6]
-    f[9:12, 12:] = -bmat[0:3]
-    ell = np.zeros((12 + m, 6))
-    ell[3:6, 3:6] = c
-    ell[9:12, 0:3] = np.eye(3)
-    return f, ell
 
 
 def test_discretisation_matches_van_loan(rng):
@@ -47,7 +39,7 @@ def test_discretisation_matches_van_loan(rng):
     phib, emat, qdb, mb = _interval_matrices(np.array([big_t]), f_body[None], qc, cross_uw, np.array([h]))
     dm = np.eye(12)
     dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = c
-    f, ell = nav_blocks(c, f_body, bmat)
+    f, ell = continuous_error_model(c, f_body, bmat)
     phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
     np.testing.assert_allclose(dm @ phib[0] @ dm.T, phi_ref[:12, :12], atol=1e-12)
     np.testing.assert_allclose(dm @ emat[0] @ bmat, phi_ref[:12, 12:], atol=1e-12)

@@ -37,7 +37,8 @@ def test_design_matrix_matches_vector_formula(rng):
         f, dw, w = rng.standard_normal(3) * 20, rng.standard_normal(3) * 5, rng.standard_normal(3) * 3
         want = rigid_body_outputs(r, s, f, dw, w)
         got = m @ kinematic_vector(f, dw, w)
-        scale = np.abs(s).sum(1) * (np.abs(f).sum() + np.abs(dw).sum() * 0.6 + np.abs(w).sum() ** 2 * 0.6)
+        rn = np.linalg.norm(r, axis=1)  # relative to the size of the terms being summed
+        scale = np.linalg.norm(f) + np.linalg.norm(dw) * rn + np.linalg.norm(w) ** 2 * rn
         assert np.all(np.abs(got - want) <= 1e-12 * scale)
 
 

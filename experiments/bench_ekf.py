@@ -1,0 +1,186 @@
+"""Benchmark of the aided EKF: 1 h of 1 kHz ``paper10`` data with 1 Hz position fixes, on one core.
+
+``python -m experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60] [--out DIR]``
+
+Prints samples/s of the whole filter (nominal propagation, covariance every
+``covariance_interval``, centripetal and position updates, resets, per-sample
+outputs) as the median of the repeats, and a baseline that propagates the
+same error-state covariance with filterpy's ``KalmanFilter.predict`` at
+every sample (and updates with ``KalmanFilter.update``), run on a shorter
+slice of the same data in the same process and extrapolated by samples/s.
+The difference in results (final σ of the two on the slice) is printed.
+BLAS threads are limited to one before numpy is imported.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gfnav.aiding import AidingSeries  # noqa: E402
+from gfnav.ekf import continuous_error_model, load_filter_config, run_filter, sensitivity_blocks  # noqa: E402
+from gfnav.geometry import builtin_array, design_matrix, identifiable_terms  # noqa: E402
+from gfnav.rotation import quat_to_matrix  # noqa: E402
+from gfnav.sensor_model import SensorErrors, tangent_basis  # noqa: E402
+from gfnav.simulation import simulate  # noqa: E402
+from gfnav.state import InitialState  # noqa: E402
+
+RATE = 1000.0
+GRAVITY = np.array([0.0, 0.0, 9.80665])
+
+
+def make_data(minutes: float, rng: np.random.Generator):
+    """Simulated 1 kHz paper10 log of the experiment's manoeuvre, in 60 s chunks (continuous truth)."""
+    from experiments.ekf_vs_openloop import MOTION
+
+    arr = builtin_array("paper10", 0.1)
+    n = arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
+                                            noise_density=np.full(n, 5e-4))
+    init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), GRAVITY)
+    t_parts, y_parts, p_parts = [], [], []
+    start, first = init, None
+    for c in range(int(np.ceil(minutes))):
+        sim = simulate(arr, errs, MOTION, start, min(60.0, minutes * 60 - 60 * c), RATE, rng)
+        skip = 0 if c == 0 else 1
+        t_parts.append(sim.truth.t[skip:])
+        y_parts.append(sim.outputs[skip:])
+        p_parts.append(sim.truth.position[skip:])
+        first = first or sim.init
+        start = sim.truth.initial_state(GRAVITY, len(sim.truth.t) - 1)
+    t, y, pos = np.concatenate(t_parts), np.concatenate(y_parts), np.concatenate(p_parts)
+    tf = np.arange(1.0, t[-1] + 1e-9, 1.0)
+    idx = np.round(tf * RATE).astype(int)
+    fixes = AidingSeries("position", tf, pos[idx] + rng.normal(0, 1.0, (len(tf), 3)), np.ones(len(tf)))
+    return arr, t, y, fixes, first
+
+
+def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
+    """Per-sample covariance propagation with filterpy (same model, Φ ≈ I + Fh + (Fh)²/2, Q ≈ L Q Lᵀ h).
+
+    Linearised along the main filter's output; the same centripetal (every covariance interval,
+    without the noise cross-covariance and second-order terms) and position updates.  Returns P.
+    """
+    from filterpy.kalman import KalmanFilter
+
+    n = arr.n
+    dim = 12 + 3 * n
+    h = float(np.median(np.diff(t)))
+    sigma = np.full(n, cfg.sensors_noise_density / np.sqrt(h))
+    obs = identifiable_terms(design_matrix(arr.positions, arr.axes))
+    m = design_matrix(arr.positions, arr.axes)[:, obs]
+    umix = np.zeros((12, n))
+    umix[obs] = np.linalg.pinv(m / sigma[:, None]) / sigma[None, :]
+    terms = y @ umix.T
+    cov = (umix * sigma**2) @ umix.T
+    qc = cov[0:6, 0:6] * h
+    qc[0, 0] += cfg.motion_unobserved_angular_accel_psd * (not obs[0])
+    obs_w = np.flatnonzero(obs[6:12]) + 6
+    u1, u2 = tangent_basis(arr.axes)
+    m12 = np.concatenate([design_matrix(arr.positions, u1), design_matrix(arr.positions, u2)])
+    kf = KalmanFilter(dim_x=dim, dim_z=3)
+    kf.x = np.zeros((dim, 1))
+    kf.P = np.diag(np.concatenate([np.full(3, cfg.initial_position_sigma), np.full(3, cfg.initial_velocity_sigma),
+                                   np.full(3, cfg.initial_attitude_sigma), np.full(3, cfg.initial_rate_sigma),
+                                   np.full(n, cfg.sensors_bias_sigma), np.full(2 * n, cfg.sensors_misalignment_sigma)
+                                   ]) ** 2)
+    step = int(round(cfg.numerics_covariance_interval / h))
+    fix_at = set(np.round((fixes.t - t[0]) / h).astype(int).tolist())
+    h_pos = np.zeros((3, dim))
+    h_pos[:, 0:3] = -np.eye(3)
+    eye = np.eye(dim)
+    rates = result.trajectory.angular_rate
+    mats = quat_to_matrix(result.trajectory.attitude)
+    for k in range(1, len(t)):
+        w = rates[k]
+        x12 = np.concatenate([terms[k, 0:6], [w[0] ** 2, w[1] ** 2, w[2] ** 2, w[0] * w[1], w[0] * w[2],
+                                              w[1] * w[2]]])
+        sens = m12 @ x12
+        bmat = sensitivity_blocks(umix, sens[:n], sens[n:])
+        f, ell = continuous_error_model(mats[k], terms[k, 3:6], bmat[0:6])
+        fh = f * h
+        kf.F = eye + fh + fh @ fh / 2
+        kf.Q = ell @ qc @ ell.T * h
+        kf.predict()
+        if k % step == 0:
+            jac = -np.array([[2 * w[0], 0, 0], [0, 2 * w[1], 0], [0, 0, 2 * w[2]], [w[1], w[0], 0], [w[2], 0, w[0]],
+                             [0, w[2], w[1]]])[obs_w - 6]
+            hh = np.zeros((len(obs_w), dim))
+            hh[:, 9:12], hh[:, 12:] = jac, -bmat[obs_w]
+            kf.dim_z = len(obs_w)
+            kf.update(np.zeros((len(obs_w), 1)), R=cov[np.ix_(obs_w, obs_w)] / step, H=hh)
+        if k in fix_at:
+            kf.dim_z = 3
+            kf.update(np.zeros((3, 1)), R=np.eye(3), H=h_pos)
+    return kf.P
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--minutes", type=float, default=60.0)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--baseline-seconds", type=float, default=60.0)
+    p.add_argument("--out", help="directory for bench_ekf.json")
+    args = p.parse_args(argv)
+    cfg = load_filter_config()
+    rng = np.random.default_rng(1)
+    t0 = time.perf_counter()
+    arr, t, y, fixes, init = make_data(args.minutes, rng)
+    print(f"data: {len(t)} samples ({t[-1] - t[0]:.0f} s at {RATE:g} Hz), {len(fixes.t)} position fixes, "
+          f"simulated in {time.perf_counter() - t0:.1f} s")
+    times = []
+    for _ in range(args.repeats):
+        t1 = time.perf_counter()
+        res = run_filter(arr, t, y, init, cfg, [fixes])
+        times.append(time.perf_counter() - t1)
+    el = float(np.median(times))
+    eig = np.linalg.eigvalsh(res.final_cov)
+    asym = float(np.abs(res.final_cov - res.final_cov.T).max())
+    rate_main = len(t) / el
+    print(f"EKF (covariance every {cfg.numerics_covariance_interval * 1e3:g} ms): median {el:.2f} s of "
+          f"{args.repeats} -> {rate_main:.3g} samples/s ({rate_main / RATE:.0f}x real time); "
+          f"final P min eigenvalue {eig[0]:.3g}, max |P - P^T| {asym:.1e}")
+    ns = int(round(args.baseline_seconds * RATE)) + 1
+    sl_fix = fixes.t <= t[ns - 1]
+    sl_fixes = AidingSeries("position", fixes.t[sl_fix], fixes.values[sl_fix], fixes.sigma[sl_fix])
+    t1 = time.perf_counter()
+    res_sl = run_filter(arr, t[:ns], y[:ns], init, cfg, [sl_fixes])
+    el_sl = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    p_base = baseline(arr, t[:ns], y[:ns], sl_fixes, cfg, res_sl)
+    el_base = time.perf_counter() - t1
+    rate_base = ns / el_base
+    sig_main = np.sqrt(np.diag(res_sl.final_cov))
+    sig_base = np.sqrt(np.diag(p_base))
+    groups = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9), "rate": slice(9, 12),
+              "bias": slice(12, 12 + arr.n), "misalignment": slice(12 + arr.n, 12 + 3 * arr.n)}
+    diff = {g: float(np.max(np.abs(sig_main[s] / sig_base[s] - 1.0))) for g, s in groups.items()}
+    print(f"baseline (filterpy predict every sample, {args.baseline_seconds:g} s slice): {rate_base:.3g} samples/s; "
+          f"main filter on the same slice {ns / el_sl:.3g} samples/s; speed ratio main(1 h)/baseline "
+          f"{rate_main / rate_base:.1f}")
+    print("difference in results, max |σ_main/σ_baseline − 1| at the end of the slice: "
+          + ", ".join(f"{g} {v:.3f}" for g, v in diff.items()))
+    out = {"samples": len(t), "repeats": args.repeats, "median_s": el, "samples_per_s": rate_main,
+           "covariance_interval_s": cfg.numerics_covariance_interval, "final_min_eigenvalue": float(eig[0]),
+           "final_max_asymmetry": asym, "baseline_slice_s": args.baseline_seconds,
+           "baseline_samples_per_s": rate_base, "main_on_slice_samples_per_s": ns / el_sl,
+           "ratio": rate_main / rate_base, "sigma_relative_difference": diff}
+    if args.out:
+        from gfnav.io import atomic_write
+
+        with atomic_write(Path(args.out) / "bench_ekf.json") as handle:
+            json.dump(out, handle, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()
