@@ -113,18 +113,28 @@ def to_toml(data: dict, prefix: str = "") -> str:
 
 # --------------------------------------------------------------------------- reading
 
-def read_toml(path: str | os.PathLike) -> dict:
-    """Parse a TOML file; syntax errors become InputError with the line."""
-    path = str(path)
+@contextlib.contextmanager
+def _opened(path: str, mode: str) -> Iterator:
+    """Open a file for reading; a missing, unreadable or binary file becomes an InputError."""
     try:
-        with open(path, "rb") as handle:
-            return tomllib.load(handle)
+        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
+            yield handle
     except FileNotFoundError:
         raise InputError("file not found", source=path) from None
     except IsADirectoryError:
         raise InputError("is a directory, not a file", source=path) from None
+    except PermissionError:
+        raise InputError("permission denied", source=path) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=path) from None
+
+
+def read_toml(path: str | os.PathLike) -> dict:
+    """Parse a TOML file; syntax errors become InputError with the line."""
+    path = str(path)
+    try:
+        with _opened(path, "rb") as handle:
+            return tomllib.load(handle)
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         where = None
@@ -143,15 +153,8 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     column (time).  ``required``/``optional`` check the column names.
     """
     path = str(path)
-    try:
-        with open(path, encoding="utf-8") as handle:
-            header_line = handle.readline()
-    except FileNotFoundError:
-        raise InputError("file not found", source=path) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a file", source=path) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text file", source=path) from None
+    with _opened(path, "r") as handle:
+        header_line = handle.readline()
     header = [h.strip() for h in header_line.strip().split(",")]
     if not header or header == [""]:
         raise InputError("empty file: expected a header line", source=path, where="line 1")
