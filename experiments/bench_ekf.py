@@ -1,6 +1,7 @@
 """Benchmark of the aided EKF: 1 h of 1 kHz ``paper10`` data with 1 Hz position fixes, on one core.
 
-``python -m experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60] [--out DIR]``
+``python -m experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60]
+[--covariance-interval S] [--out DIR]``
 
 Prints samples/s of the whole filter (nominal propagation, covariance every
 ``covariance_interval``, centripetal and position updates, resets, per-sample
@@ -98,6 +99,7 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     h_pos = np.zeros((3, dim))
     h_pos[:, 0:3] = -np.eye(3)
     eye = np.eye(dim)
+    bias_idx = np.arange(12, 12 + n)
     rates = result.trajectory.angular_rate
     mats = quat_to_matrix(result.trajectory.attitude)
     for k in range(1, len(t)):
@@ -110,6 +112,7 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
         fh = f * h
         kf.F = eye + fh + fh @ fh / 2
         kf.Q = ell @ qc @ ell.T * h
+        kf.Q[bias_idx, bias_idx] += cfg.sensors_bias_random_walk**2 * h
         kf.predict()
         if k % step == 0:
             jac = -np.array([[2 * w[0], 0, 0], [0, 2 * w[1], 0], [0, 0, 2 * w[2]], [w[1], w[0], 0], [w[2], 0, w[0]],
@@ -129,9 +132,14 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--minutes", type=float, default=60.0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--baseline-seconds", type=float, default=60.0)
+    p.add_argument("--covariance-interval", type=float, help="override numerics.covariance_interval, s")
     p.add_argument("--out", help="directory for bench_ekf.json")
     args = p.parse_args(argv)
     cfg = load_filter_config()
+    if args.covariance_interval:
+        from dataclasses import replace
+
+        cfg = replace(cfg, numerics_covariance_interval=args.covariance_interval)
     rng = np.random.default_rng(1)
     t0 = time.perf_counter()
     arr, t, y, fixes, init = make_data(args.minutes, rng)

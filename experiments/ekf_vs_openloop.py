@@ -11,7 +11,7 @@ Per run: open loop (paper10 closed form, uncompensated), EKF + RTS smoother
 with fixes over the whole run, and a release run (fixes stop at 50 s) whose
 error growth over the next 10 s is compared with an open-loop run started at
 50 s from the true state with uncompensated sensors.  Reported: RMSE of
-position, velocity and attitude; ANEES of each with its 95 % χ² band;
+position, velocity and attitude (3-D norms; position also per axis); ANEES of each with its 95 % χ² band;
 final sensor-error estimation error against the filter's σ; the release
 ratio.  ``fast``: 6 runs of 30 s, release at 20 s.
 """
@@ -133,7 +133,9 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     rmse = {}
     for name in ("open", "ekf", "smooth"):
         e = stack[f"err_{name}"]
-        rmse[name] = {"position_m": float(_rms_norm(e[..., 0:3])), "velocity_mps": float(_rms_norm(e[..., 3:6])),
+        rmse[name] = {"position_m": float(_rms_norm(e[..., 0:3])),
+                      "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(e[..., 0:3] ** 2, axis=(0, 1)))],
+                      "velocity_mps": float(_rms_norm(e[..., 3:6])),
                       "attitude_rad": float(_rms_norm(e[..., 6:9])),
                       "position_at_end_m": float(_rms_norm(e[:, -1, 0:3]))}
     res["rmse"] = rmse

@@ -31,6 +31,10 @@ whole error state is fed back: p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, th
 compensation b̂ −= δb̂, (α̂, β̂) −= (δα̂, δβ̂), and P ← G P Gᵀ with the reset
 Jacobian G = I except ∂φ⁺/∂φ = I − ½[φ̂]×.  Between resets the error state
 keeps its mean, propagated with Φ.
+
+Sensor biases may follow a random walk (``sensors.bias_random_walk``); its
+default, 3·10⁻⁴ (m/s²)/√s, is also stabilising noise that keeps the EKF from
+over-trusting weakly observable bias/misalignment/attitude combinations.
 """
 
 from __future__ import annotations
@@ -42,7 +46,15 @@ from importlib import resources
 
 import numpy as np
 
-from gfnav.aiding import AidingSeries, Gate, NavPoint, cholesky_update, joseph_update, measurement_model
+from gfnav.aiding import (
+    KIND_CODES,
+    AidingSeries,
+    Gate,
+    NavPoint,
+    cholesky_update,
+    joseph_update,
+    measurement_model,
+)
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, design_matrix, identifiable_terms
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix, skew
@@ -60,7 +72,8 @@ __all__ = [
     "sensitivity_blocks",
 ]
 
-_PAIRS = ((0, 1), (0, 2), (1, 2))
+#: Largest memory (bytes) the smoother's stored covariances may take.
+SMOOTHER_MEMORY_LIMIT = 4 * 2**30
 _TERM_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # W11, W22, W33, W12, W13, W23
 
 
@@ -71,7 +84,7 @@ class FilterConfig:
     sensors_noise_density: float = 5e-4
     sensors_bias_sigma: float = 0.03
     sensors_misalignment_sigma: float = 1.5e-3
-    sensors_bias_random_walk: float = 0.0
+    sensors_bias_random_walk: float = 3e-4
     sensors_estimate_misalignment: bool = True
     motion_unobserved_angular_accel_psd: float = 0.3
     initial_position_sigma: float = 0.01
@@ -402,7 +415,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     # Prior covariance.
     p_cov = np.zeros((dim, dim))
     idx = np.arange(dim)
-    bias_idx = idx[lay.bias]
+    bias_diag = slice(12 * (dim + 1), (12 + n) * (dim + 1), dim + 1)  # the bias variances in P's flat view
     b_sig = np.full(n, cfg.sensors_bias_sigma) if bias_sigma is None else np.asarray(bias_sigma, float)
     m_sig = np.full(n, cfg.sensors_misalignment_sigma) if misalignment_sigma is None else np.asarray(
         misalignment_sigma, float)
@@ -422,6 +435,10 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     mis_hat = np.zeros((n, 2))
 
     epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
+    if smooth and 3 * len(epochs) * dim * dim * 8 > SMOOTHER_MEMORY_LIMIT:
+        need = 3 * len(epochs) * dim * dim * 8 / 2**30
+        raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
+                         "shorter log or raise numerics.covariance_interval")
     gate = Gate(cfg.aiding_gate_probability)
     innovations: list = []
     cnis: list = []
@@ -443,7 +460,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             hh[:, :12] = hn
             nu = r - hh @ x
             x, p_cov, nis, std, ok = joseph_update(x, p_cov, nu, hh, rr, frozen=frozen, gate=(gate, kind))
-            innovations.append((t[k] + dt, _code(kind), len(r), nis, ok, nu, std))
+            innovations.append((t[k] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
 
     def full_reset(k: int):
         nonlocal x, p_cov, pos, vel, q, w, bias_hat, mis_hat
@@ -480,11 +497,14 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     gate_threshold = gate.threshold(len(obs_w)) if use_centripetal else np.inf
     active = ~frozen
     dm = np.eye(12)
+    dm_blocks = dm.reshape(4, 3, 4, 3)  # view: dm_blocks[i, :, i, :] is diagonal block i
+    diag3 = np.arange(3)
     phi = np.eye(dim)
     hh = np.zeros((len(obs_w), dim))
     pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w], dtype=int)
     pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w], dtype=int)
     flat_ab = pair_a * 3 + pair_b
+    obs_pairs = [_TERM_PAIRS[i - 6] for i in obs_w]
     ia_ia, ib_ib = np.ix_(pair_a, pair_a), np.ix_(pair_b, pair_b)
     ia_ib, ib_ia = np.ix_(pair_a, pair_b), np.ix_(pair_b, pair_a)
     for bi, (s0, s1) in enumerate(zip(starts, ends)):
@@ -517,14 +537,13 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
         cross_uw = cov_terms[0:6][:, obs_w] if use_centripetal else np.zeros((6, 0))
         phib, emat, qdb, mcross = _interval_matrices(t_len, fbar, qc, cross_uw, np.diff(tb)[ep[:-1]])
         r_w = cov_terms[np.ix_(obs_w, obs_w)]
-        sel = obs_w - 6
         a_fixed = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T  # (J, 2N) sensitivity without W
         m12w = m12[:, 6:12].T
         ebu = emat @ umix[0:6]  # (J, 12, N)
         uw = -umix[obs_w]
         kk_end, ll_end, dj_end = mom.kk[end_idx].tolist(), mom.ll[end_idx].tolist(), mom.dj[end_idx].tolist()
         t_list = t_len.tolist()
-        zmeas = wmeas[:, sel] - dj_outer[:, sel]
+        zmeas = wmeas[:, obs_w - 6] - dj_outer[:, obs_w - 6]
         djm = dj_mean.tolist()
         q_starts = np.empty((n_int, 4))
         w_starts = np.empty((n_int, 3))
@@ -536,7 +555,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             q_starts[j], w_starts[j] = qf, wf
             x_starts[j] = x
             th = _rotation_step(wf, t_list[j], ll_end[j], kk_end[j])
-            dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = _quat_matrix(_quat_step(qf, [0.5 * v for v in th]))
+            dm_blocks[diag3, :, diag3, :] = _quat_matrix(_quat_step(qf, [0.5 * v for v in th]))
             wm = [wf[i] + 0.5 * dj_end[j][i] for i in range(3)]
             sens = a_fixed[j] + np.array([wm[a] * wm[b] for a, b in _TERM_PAIRS]) @ m12w
             sa, sb = sens[:n], sens[n:]
@@ -546,7 +565,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             p_cov = phi @ p_cov @ phi.T
             p_cov[:12, :12] += dm @ qdb[j] @ dm.T
             if rw_var > 0:
-                p_cov[bias_idx, bias_idx] += rw_var * t_list[j]
+                p_cov.reshape(-1)[bias_diag] += rw_var * t_list[j]
             x = phi @ x
             qf = _quat_step(qf, th)
             ws = wf
@@ -559,13 +578,13 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             if use_centripetal:
                 mj = djm[j]
                 wmean = [ws[i] + mj[i] for i in range(3)]
-                pred = [ws[a] * ws[b] + ws[a] * mj[b] + mj[a] * ws[b] for a, b in _TERM_PAIRS]
-                hh[:, 9:12] = _centripetal_jacobian(wmean)[sel]
+                pred = [ws[a] * ws[b] + ws[a] * mj[b] + mj[a] * ws[b] for a, b in obs_pairs]
+                hh[:, 9:12] = _centripetal_jacobian(wmean, obs_pairs)
                 hh[:, 12:] = sensitivity_blocks(uw, sa, sb)
                 # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
                 # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
                 pw = p_cov[9:12, 9:12]
-                nu = zmeas[j] - np.array(pred)[sel] - pw.flat[flat_ab] - hh @ x
+                nu = zmeas[j] - np.array(pred) - pw.flat[flat_ab] - hh @ x
                 r_eff = r_w / counts[j] + pw[ia_ia] * pw[ib_ib] + pw[ia_ib] * pw[ib_ia]
                 x, p_cov, nis = cholesky_update(x, p_cov, nu, hh, r_eff, dm @ mcross[j], active, gate_threshold)
                 cnis.append(nis)
@@ -670,16 +689,17 @@ def _quat_matrix(q: list) -> list:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
 
 
-def _centripetal_jacobian(w: list) -> np.ndarray:
-    """∂(ωᵢωⱼ)/∂ω (6, 3) for the terms W11, W22, W33, W12, W13, W23, negated (r ≈ H e)."""
-    x, y, z = w
-    return -np.array([[2 * x, 0, 0], [0, 2 * y, 0], [0, 0, 2 * z], [y, x, 0], [z, 0, x], [0, z, y]])
+def _centripetal_jacobian(w: list, pairs: list) -> np.ndarray:
+    """−∂(ωₐω_b)/∂ω (k, 3) for the observed term pairs (a, b): the rate block of H (r ≈ H e)."""
+    rows = []
+    for a, b in pairs:
+        row = [0.0, 0.0, 0.0]
+        row[a] -= w[b]
+        row[b] -= w[a]
+        rows.append(row)
+    return np.array(rows)
 
 
-def _code(kind: str) -> int:
-    from gfnav.aiding import KIND_CODES
-
-    return KIND_CODES[kind]
 
 
 def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:
@@ -722,8 +742,6 @@ def observability_report(result: FilterResult, ids: tuple[str, ...]) -> dict:
 
 def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
     """Innovation and NIS statistics, gate counts, final sensor errors with σ, observability."""
-    from gfnav.aiding import KIND_CODES
-
     kinds = {code: kind for kind, code in KIND_CODES.items()}
     by_kind: dict = {}
     for _t, code, dim, nis, ok, _nu, std in result.innovations:

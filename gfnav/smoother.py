@@ -48,33 +48,45 @@ def smooth_result(result) -> tuple[Trajectory, np.ndarray]:
     """Smoothed per-sample trajectory and σ (T, 9) of a filter run made with ``smooth=True``.
 
     At the covariance epochs the smoothed state is exact (nominal minus the
-    smoothed error); between epochs the correction to the filtered output is
-    interpolated linearly and the σ held.
+    smoothed error).  Between epochs k_i and k_i+1 the correction of the
+    filtered output is interpolated linearly from its value after the update
+    at k_i to its value against the prediction at k_i+1 (the output is
+    continuous there, it jumps only at the updates); the σ is held.
     """
     store = result.smoother
     if store is None:
         raise ValueError("the filter was run without smooth=True")
     xs, ps = rts_smooth(store["x_post"], store["p_post"], store["x_pred"], store["p_pred"], store["a"])
     nominal = store["nominal"]
-    pos = np.array([nm[0] for nm in nominal]) - xs[:, 0:3]
-    vel = np.array([nm[1] for nm in nominal]) - xs[:, 3:6]
-    att = quat_multiply(quat_from_rotvec(-xs[:, 6:9]), np.array([nm[2] for nm in nominal]))
-    rate = np.array([nm[3] for nm in nominal]) - xs[:, 9:12]
+    nom = [np.array([nm[i] for nm in nominal]) for i in range(4)]
+    smoothed_states = _remove_error(nom, xs)
+    before_update = _remove_error([v[1:] for v in nom], np.array(store["x_pred"]))
     traj = result.trajectory
     k = result.epoch_index
-    # Corrections at the epochs relative to the filter output there, interpolated over samples.
-    d_att = _rotvec_between(att, traj.attitude[k])
-    corr = np.column_stack([pos - traj.position[k], vel - traj.velocity[k], d_att, rate - traj.angular_rate[k]])
+    after = [traj.position[k], traj.velocity[k], traj.attitude[k], traj.angular_rate[k]]
+    # The filter output jumps at each epoch's update: interpolate, over the samples of interval (k_i, k_i+1),
+    # between the correction of the output after the update at k_i and that of the prediction at k_i+1.
+    c_after = _difference(smoothed_states, after)
+    c_before = _difference([v[1:] for v in smoothed_states], before_update)
     samples = np.arange(len(traj.t))
-    full = np.column_stack([np.interp(samples, k, corr[:, c]) for c in range(corr.shape[1])])
+    seg = np.clip(np.searchsorted(k, samples, side="right") - 1, 0, len(k) - 1)
+    nxt = np.minimum(seg, len(k) - 2)
+    frac = np.where(seg < len(k) - 1, (samples - k[seg]) / np.maximum(k[nxt + 1] - k[nxt], 1), 0.0)[:, None]
+    full = (1 - frac) * c_after[seg] + frac * c_before[nxt]
     smoothed = Trajectory(traj.t, traj.position + full[:, 0:3], traj.velocity + full[:, 3:6],
                           quat_multiply(quat_from_rotvec(full[:, 6:9]), traj.attitude),
                           traj.angular_rate + full[:, 9:12])
     sig = np.sqrt(np.stack([np.diagonal(p)[:9] for p in ps]))
-    held = np.clip(np.searchsorted(k, samples, side="right") - 1, 0, len(k) - 1)
-    return smoothed, sig[held]
+    return smoothed, sig[seg]
 
 
-def _rotvec_between(q_to: np.ndarray, q_from: np.ndarray) -> np.ndarray:
-    """Navigation-frame rotation vectors δ with q_to = exp(δ) ⊗ q_from."""
-    return quat_to_rotvec(quat_multiply(q_to, quat_conjugate(q_from)))
+def _remove_error(nominal: list, err: np.ndarray) -> list:
+    """States [p, v, q, ω] (each (K, ·)) with the errors err (K, ≥12) removed: q ← exp(−φ) ⊗ q."""
+    p, v, q, w = nominal
+    return [p - err[:, 0:3], v - err[:, 3:6], quat_multiply(quat_from_rotvec(-err[:, 6:9]), q), w - err[:, 9:12]]
+
+
+def _difference(a: list, b: list) -> np.ndarray:
+    """Corrections (K, 12) taking states b to states a: Δp, Δv, rotation vector δ (a_q = exp(δ) ⊗ b_q), Δω."""
+    d_att = quat_to_rotvec(quat_multiply(a[2], quat_conjugate(b[2])))
+    return np.column_stack([a[0] - b[0], a[1] - b[1], d_att, a[3] - b[3]])

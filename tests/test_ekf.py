@@ -115,6 +115,7 @@ def test_nominal_propagation_matches_truth_with_perfect_sensors(rng):
     """Perfect triad12 sensors: the filter's interval-level mechanization tracks the truth (10 s)."""
     arr, _errs, sim = simulated("triad12", 10.0, rng, errors=False)
     tiny = {name: 1e-9 for name in ("sensors_noise_density", "sensors_bias_sigma", "sensors_misalignment_sigma",
+                                    "sensors_bias_random_walk",
                                     "initial_position_sigma", "initial_velocity_sigma", "initial_attitude_sigma",
                                     "initial_rate_sigma")}
     res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, replace(load_filter_config(), **tiny))
