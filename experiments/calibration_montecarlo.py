@@ -34,7 +34,6 @@ from calibration.design import (
 )
 from calibration.model import CLASSES, PARAMS, sensor_constants
 from calibration.solver import Factors, LeastSquares, estimate, free_parameters
-from gfnav.calfile import CalibratedSolver
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.motion import ConstantMotion
 from gfnav.progress import progress, step
@@ -129,7 +128,7 @@ def navigation(array: SensorArray, mc: dict, n_draws: int, seed: int = 11) -> di
             else:
                 used = SensorArray(array.name, array.ids, array.positions + th[:, 4:],
                                    misaligned_axes(array.axes, th[:, 2:4]), array.scale_length)
-                solver, y = CalibratedSolver(array, used), (sim.outputs - th[:, 0]) / (1.0 + th[:, 1])
+                solver, y = ArraySolver(used, nominal=array), (sim.outputs - th[:, 0]) / (1.0 + th[:, 1])
             traj = navigate_open_loop(solver, sim.truth.t, y, sim.init)
             cases[case].append(float(np.linalg.norm(traj.position[-1] - sim.truth.position[-1])))
     return {case: {"median_m": float(np.median(v)), "rms_m": float(np.sqrt(np.mean(np.square(v)))),

@@ -15,14 +15,9 @@ optional.  A σ of ``null`` means the parameter was not estimated (its prior
 value is written); it reads as NaN.  The output model is
 y = (1 + scale)·axis·a + bias, so ``correct(y) = (y − bias)/(1 + scale)``.
 
-A calibrated array is a slightly perturbed layout: kinematic terms that the
-nominal layout cannot observe at all (for ``paper10`` ṗ and q·r) become barely
-observable, so :class:`gfnav.solvers.ArraySolver` refuses it.
-:class:`CalibratedSolver` solves for the terms the *nominal* layout observes,
-with the calibrated design matrix.  The unobservable terms (q·r is not zero in
-general) leak into the others through the perturbation; the solver removes
-that leak by predicting them from the recovered rate (ω_i ω_j, and ω̇ by
-differentiating ω) and solving again (``passes`` times).
+Navigate with the calibrated array through
+``ArraySolver(calibrated, nominal=array)`` (see :class:`gfnav.solvers.ArraySolver`:
+a calibrated layout is a perturbed one, whose nominally unobservable terms leak).
 """
 
 from __future__ import annotations
@@ -36,13 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from gfnav.exceptions import InputError
-from gfnav.geometry import SensorArray, design_matrix, kinematic_vector
+from gfnav.geometry import SensorArray
 from gfnav.io import atomic_write
-from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver, KinematicSolution
 
 __all__ = [
     "FORMAT",
-    "CalibratedSolver",
     "Calibration",
     "apply_calibration",
     "read_calibration",
@@ -178,40 +171,3 @@ def apply_calibration(array: SensorArray, cal: Calibration
         return (np.asarray(y, dtype=float) - bias) / gain
 
     return calibrated, correct
-
-
-class CalibratedSolver(ArraySolver):
-    """:class:`gfnav.solvers.ArraySolver` for a calibrated array (see module doc).
-
-    ``nominal`` fixes which kinematic terms are solved for (and the sign-recovery
-    weights); ``calibrated`` (same ids) gives the design matrix of the unmixing;
-    ``noise_std`` (N,) m/s² weights it.  Other options as for ArraySolver.
-    """
-
-    def __init__(self, nominal: SensorArray, calibrated: SensorArray, noise_std: np.ndarray | None = None,
-                 passes: int = 1, **options):
-        super().__init__(nominal, noise_std, method="least-squares", **options)
-        self.calibrated = calibrated
-        self.passes = int(passes)
-        sigma = np.full(nominal.n, DEFAULT_NOISE_STD) if noise_std is None else np.asarray(noise_std, dtype=float)
-        w = 1.0 / np.maximum(np.broadcast_to(sigma, (nominal.n,)), 1e-9)
-        m = design_matrix(calibrated.positions, calibrated.axes)
-        self.calibrated_unmix = np.linalg.pinv(m[:, self.observable] * w[:, None]) * w[None, :]  # (n_obs, N)
-        self.leak = m[:, ~self.observable]  # (N, n_unobservable): outputs per unobservable term
-
-    def solve(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
-        """f, ω̇ and ω for outputs y (T, N) at times t (T,), with the leak of the unobservable terms removed."""
-        y = np.asarray(y, dtype=float)
-        solution = super().solve(t, y, initial_rate)
-        for _ in range(self.passes if self.leak.size else 0):
-            w = solution.angular_rate
-            x = kinematic_vector(solution.specific_force, np.gradient(w, t, axis=0), w)
-            solution = super().solve(t, y - x[:, ~self.observable] @ self.leak.T, initial_rate)
-        return solution
-
-    def terms(self, y: np.ndarray) -> np.ndarray:
-        """Kinematic terms (T, 12) from outputs (T, N); the nominally unobservable ones NaN."""
-        y = np.asarray(y, dtype=float)
-        x = np.full(y.shape[:-1] + (12,), np.nan)
-        x[..., self.observable] = y @ self.calibrated_unmix.T
-        return x

@@ -10,7 +10,6 @@ always; with any aiding ``ekf.csv``, ``sensor_errors.csv``,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -84,30 +83,12 @@ def _truth_stats(truth, runs: dict) -> dict:
     return out
 
 
-class _Ticker:
-    """Progress callback (k, total) printing at most every ``every`` seconds."""
-
-    def __init__(self, label: str, every: float = 5.0):
-        import time
-
-        self.label, self.every, self.clock = label, every, time.monotonic
-        self.last = self.clock()
-
-    def __call__(self, k: int, total: int) -> None:
-        from gfnav.progress import step
-
-        now = self.clock()
-        if now - self.last >= self.every:
-            self.last = now
-            step(f"{self.label} {k}/{total}")
-
-
 def run(args: argparse.Namespace) -> None:
     """Run ``gfnav navigate`` (see module doc)."""
     from gfnav import io
     from gfnav.aiding import read_aiding_csv, read_zupt_csv
     from gfnav.ekf import load_filter_config
-    from gfnav.progress import step
+    from gfnav.progress import Progress, step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
 
@@ -126,19 +107,19 @@ def run(args: argparse.Namespace) -> None:
         from gfnav.calfile import read_calibration
 
         cal = read_calibration(args.calibration, array)
-    step(f"reading {args.accel}")
     t, y = io.read_accel_csv(args.accel, array)
+    step(f"read {len(t)} samples from {args.accel}")
     if abs(t[0] - init.t0) > 1e-9 * max(1.0, abs(t[0])):
         raise InputError(f"the first accel sample is at t = {t[0]!r} but the initial state is at t0 = {init.t0!r}",
                          source=args.init, where="t0")
     truth = _read_truth(args.truth, t) if args.truth else None
     nav_array, bias_sigma, mis_sigma = array, None, None
     if cal is not None:
-        from gfnav.calfile import CalibratedSolver, apply_calibration
+        from gfnav.calfile import apply_calibration
 
         nav_array, correct = apply_calibration(array, cal)
         y = correct(y)
-        solver = CalibratedSolver(array, nav_array)
+        solver = ArraySolver(nav_array, nominal=array)
         bias_sigma = np.where(np.isfinite(cal.bias_sigma), cal.bias_sigma, cfg.sensors_bias_sigma)
         mis_sigma = np.where(np.isfinite(cal.axis_sigma), cal.axis_sigma, cfg.sensors_misalignment_sigma)
     else:
@@ -156,7 +137,7 @@ def run(args: argparse.Namespace) -> None:
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
     result = run_filter(nav_array, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
-                        progress=_Ticker("EKF stretch"), nominal=array)
+                        progress=Progress("EKF stretch", every=5.0), nominal=array)
     smoothed = None
     if args.smooth:
         from gfnav.smoother import smooth_result
@@ -182,9 +163,7 @@ def run(args: argparse.Namespace) -> None:
     rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
             for t_m, code, dim, nis, ok, nu, std in result.innovations]
     io.write_csv(out / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
-    with io.atomic_write(out / "summary.json") as handle:
-        json.dump(summary, handle, indent=1)
-        handle.write("\n")
+    io.write_json(out / "summary.json", summary)
     plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
     plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
                        array.ids)

@@ -9,7 +9,7 @@ from typing import TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["progress", "step"]
+__all__ = ["Progress", "progress", "step"]
 
 
 def step(message: str) -> None:
@@ -17,12 +17,23 @@ def step(message: str) -> None:
     print(f"gfnav: {message}", file=sys.stderr, flush=True)
 
 
+class Progress:
+    """Callback ``(k, total)`` printing ``label k/total`` at most every ``every`` s, and at the end."""
+
+    def __init__(self, label: str, every: float = 2.0):
+        self.label, self.every = label, every
+        self.start = self.last = time.monotonic()
+
+    def __call__(self, k: int, total: int) -> None:
+        now = time.monotonic()
+        if now - self.last >= self.every or k == total:
+            self.last = now
+            step(f"{self.label} {k}/{total} ({now - self.start:.1f} s)")
+
+
 def progress(items: Iterable[T], total: int, label: str, every: float = 2.0) -> Iterator[T]:
-    """Yield ``items``, printing ``label k/total`` at most every ``every`` seconds and at the end."""
-    start = last = time.monotonic()
+    """Yield ``items``, reporting through :class:`Progress`."""
+    report = Progress(label, every)
     for k, item in enumerate(items, start=1):
         yield item
-        now = time.monotonic()
-        if now - last >= every or k == total:
-            last = now
-            print(f"gfnav: {label} {k}/{total} ({now - start:.1f} s)", file=sys.stderr, flush=True)
+        report(k, total)

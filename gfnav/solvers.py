@@ -36,7 +36,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from gfnav.exceptions import InputError
-from gfnav.geometry import KINEMATIC_TERMS, SensorArray, builtin_array, design_matrix, identifiable_terms
+from gfnav.geometry import (
+    KINEMATIC_TERMS,
+    SensorArray,
+    builtin_array,
+    design_matrix,
+    identifiable_terms,
+    kinematic_vector,
+)
 from gfnav.rotation import CHUNK
 
 __all__ = ["ArraySolver", "KinematicSolution", "integrate_trapezoid", "paper10_terms", "select_solver"]
@@ -147,22 +154,40 @@ class ArraySolver:
     1e-9).  ``reference_sigma`` (rad/s) is the assumed error of the integrated
     reference rate that fixes the global sign; ``block`` the re-anchoring
     interval in samples.
+
+    **Calibrated geometry.**  A calibrated array is a slightly perturbed layout:
+    terms its nominal layout cannot observe at all (for ``paper10`` ṗ and q·r)
+    become barely observable, and refusing or inverting them would be wrong.
+    With ``nominal`` (the layout, same ids), the solver estimates the terms the
+    nominal layout observes by least squares on ``array``'s own (calibrated)
+    design matrix, and removes the leak of the others (q·r is not zero in
+    general) by predicting them from the recovered rate (ωᵢωⱼ, and ω̇ from
+    differentiating ω) and solving again, ``leak_passes`` times.
     """
 
     def __init__(self, array: SensorArray, noise_std: np.ndarray | None = None,
-                 reference_sigma: float = 0.1, block: int = 32, method: str | None = None):
-        name, reason = select_solver(array)
+                 reference_sigma: float = 0.1, block: int = 32, method: str | None = None,
+                 nominal: SensorArray | None = None, leak_passes: int = 1):
+        layout = array if nominal is None else nominal
+        name, reason = select_solver(layout)
         if name is None:
-            raise InputError(f"array {array.name!r} cannot be solved for the angular rate: {reason}")
+            raise InputError(f"array {layout.name!r} cannot be solved for the angular rate: {reason}")
         self.array = array
-        self.method = method or name
+        self.method = method or (name if nominal is None else "least-squares")
         self.reason = reason
         m = design_matrix(array.positions, array.axes)
-        self.observable = identifiable_terms(m)
+        self.observable = identifiable_terms(design_matrix(layout.positions, layout.axes))
         sigma = np.full(array.n, DEFAULT_NOISE_STD) if noise_std is None else np.asarray(noise_std, dtype=float)
         sigma = np.maximum(np.broadcast_to(sigma, (array.n,)), 1e-9)
-        unmix = np.linalg.pinv(m / sigma[:, None]) / sigma[None, :]
-        unmix[~self.observable] = 0.0
+        if nominal is None:
+            unmix = np.linalg.pinv(m / sigma[:, None]) / sigma[None, :]
+            unmix[~self.observable] = 0.0
+            self.leak = np.zeros((array.n, 0))
+        else:
+            unmix = np.zeros((12, array.n))
+            unmix[self.observable] = np.linalg.pinv(m[:, self.observable] / sigma[:, None]) / sigma[None, :]
+            self.leak = m[:, ~self.observable]  # (N, n_unobservable): outputs per unobservable term
+        self.leak_passes = int(leak_passes) if np.any(self.leak) else 0
         self.unmix = unmix  # (12, N): terms = unmix @ y on the observable rows
         # σ of each product term (rad²/s²), for the sign score.
         self.product_sigma = np.sqrt((unmix[9:12] ** 2) @ sigma**2)
@@ -273,6 +298,14 @@ class ArraySolver:
 
     def solve(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
         """f, ω̇ and ω for outputs y (T, N) at times t (T,)."""
+        solution = self._solve_once(t, y, initial_rate)
+        for _ in range(self.leak_passes):
+            w = solution.angular_rate
+            x = kinematic_vector(solution.specific_force, np.gradient(w, t, axis=0), w)
+            solution = self._solve_once(t, y - x[:, ~self.observable] @ self.leak.T, initial_rate)
+        return solution
+
+    def _solve_once(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
         x = self.terms(y)
         w = self.rates(t, x, initial_rate)
         return KinematicSolution(x[:, 3:6], self._accel(x.T).T, self.observable[0:3].copy(), w)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from calibration_data import GRAVITY, short_schedule
 
-from gfnav.calfile import CalibratedSolver, Calibration, apply_calibration, read_calibration, write_calibration
+from gfnav.calfile import Calibration, apply_calibration, read_calibration, write_calibration
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.io import write_csv
@@ -88,7 +88,7 @@ def test_not_json(tmp_path):
 def test_calibrated_solver_on_nominal_geometry_is_the_array_solver():
     rng = np.random.default_rng(1)
     y = rng.normal(0, 1, (20, ARRAY.n))
-    a, b = ArraySolver(ARRAY, method="least-squares"), CalibratedSolver(ARRAY, ARRAY)
+    a, b = ArraySolver(ARRAY, method="least-squares"), ArraySolver(ARRAY, nominal=ARRAY)
     assert np.allclose(a.terms(y), b.terms(y), equal_nan=True, rtol=0, atol=1e-12)
 
 
@@ -181,7 +181,7 @@ def test_calibrated_solver_removes_the_leak_of_unobservable_terms(passes, tol):
     init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.array([1.0, 2.0, 3.0]), np.zeros(3))
     sim = simulate(ARRAY, errors, ConstantMotion(np.array([50.0, 10, 10]), np.array([1.0, 2, 3])), init, 1.0, 1000.0)
     true = ARRAY.with_axes(misaligned_axes(ARRAY.axes, errors.misalignment))
-    solution = CalibratedSolver(ARRAY, true, passes=passes).solve(sim.truth.t, sim.outputs, init.angular_rate)
+    solution = ArraySolver(true, nominal=ARRAY, leak_passes=passes).solve(sim.truth.t, sim.outputs, init.angular_rate)
     err = np.max(np.abs(solution.angular_rate - sim.truth.angular_rate))
     if tol is None:
         assert err > 1e-3  # q·r = 6 rad²/s² leaks through the misalignment

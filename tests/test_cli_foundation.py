@@ -146,10 +146,7 @@ def bad_inputs(base: Path) -> dict[str, tuple[list[str], str]]:
 
 ALL_CASES = ["truncated row", "text in a number", "NaN", "time not increasing", "missing id", "unknown id",
              "missing file", "zero quaternion", "missing gravity", "malformed init", "unknown array"]
-# gfnav/navigation.py announces "gfnav: reading ACCEL" on stderr before it reads the accel CSV, so a bad
-# accel file gives that progress line before the error line (reported to the lead; strict: fix → remove).
-_PROGRESS_FIRST = pytest.mark.xfail(strict=True, reason="navigate prints a progress line before reading the accel CSV")
-ONE_LINE_CASES = [pytest.param(c, marks=_PROGRESS_FIRST) if c in ALL_CASES[:7] else c for c in ALL_CASES]
+
 
 
 @pytest.mark.parametrize("case", ALL_CASES)
@@ -163,7 +160,7 @@ def test_bad_input_exits_2_naming_file_and_place(simulated, capsys, case):
     assert not (simulated / "nav").exists()
 
 
-@pytest.mark.parametrize("case", ONE_LINE_CASES)
+@pytest.mark.parametrize("case", ALL_CASES)
 def test_bad_input_is_exactly_one_line(simulated, capsys, case):
     argv, _ = bad_inputs(simulated)[case]
     _, _, err = run_cli(capsys, *argv)
