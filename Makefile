@@ -14,6 +14,9 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/gfnav experiment paper-section6 --out out/paper_section6
+	$(BIN)/gfnav experiment ekf-vs-openloop --fast --out out/ekf_vs_openloop
+	$(BIN)/gfnav experiment calibration-montecarlo --fast --out out/calibration_montecarlo
+	@echo "demo results and figures are in out/ (see README)"
 
 test: $(STAMP)
 	$(BIN)/ruff check gfnav calibration experiments tests
@@ -21,6 +24,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m experiments.bench_openloop
+	$(BIN)/python -m experiments.bench_ekf
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
