@@ -37,7 +37,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     from gfnav.motion import TableSchedule
     from gfnav.progress import step
     from gfnav.sensor_model import errors_to_dict
-    from gfnav.simulation import read_scenario, simulate
+    from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
 
     scenario = read_scenario(args.scenario)
     seed = args.seed if args.seed is not None else scenario.seed
@@ -54,6 +54,10 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         io.write_csv(out / "table.csv", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
                      np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
                                       sim.truth.angular_accel]))
+    rng = np.random.default_rng(None if seed is None else seed + 1)
+    for kind, (rate, sigma) in scenario.aiding.items():
+        io.write_csv(out / f"{kind}.csv", ("t", *AIDING_KINDS[kind], "sigma"),
+                     simulated_fixes(sim.truth, kind, rate, sigma, rng))
     with io.atomic_write(out / "sensor_errors.toml") as handle:
         handle.write("# true sensor errors of this simulation (see README: sensor error model)\n")
         handle.write(io.to_toml(errors_to_dict(sim.errors, sim.array)))
@@ -79,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="simulate a scenario into accel, truth and init files",
                        description="Simulate a scenario TOML: writes accel.csv, truth.csv, init.toml, "
-                                   "sensor_errors.toml (the true errors) and, for table motions, table.csv.")
+                                   "sensor_errors.toml (the true errors), for table motions table.csv, and "
+                                   "for each [aiding.<kind>] table noisy fixes <kind>.csv.")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")

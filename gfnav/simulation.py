@@ -7,7 +7,7 @@ the initial state, the gravity vector, the duration and the sample rate.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -15,10 +15,12 @@ from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, kinematic_vector
 from gfnav.io import load_array, read_toml
 from gfnav.motion import ConstantMotion, Harmonic, HarmonicMotion, Segment, TableSchedule
+from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_normalize
 from gfnav.sensor_model import SensorErrors, errors_from_dict, sensor_outputs
 from gfnav.state import InitialState, Kinematics
 
-__all__ = ["Scenario", "Simulation", "motion_from_dict", "read_scenario", "scenario_from_dict", "simulate"]
+__all__ = ["AIDING_KINDS", "Scenario", "Simulation", "motion_from_dict", "read_scenario", "scenario_from_dict",
+           "simulate", "simulated_fixes"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,7 @@ class Scenario:
     duration: float
     sample_rate: float
     seed: int | None
+    aiding: dict[str, tuple[float, float]] = field(default_factory=dict)  # kind → (rate Hz, σ)
 
 
 def simulate(array: SensorArray, errors: SensorErrors, motion, init: InitialState, duration: float,
@@ -157,7 +160,7 @@ def segment_from_dict(entry: object, where: str) -> Segment:
 
 def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     """Parse a scenario document; relative paths are taken from ``base_dir``."""
-    known = {"duration", "sample_rate", "seed", "gravity", "array", "initial", "motion", "errors"}
+    known = {"duration", "sample_rate", "seed", "gravity", "array", "initial", "motion", "errors", "aiding"}
     for key in data:
         if key not in known:
             raise InputError(f"unknown key (expected {', '.join(sorted(known))})", where=key)
@@ -203,8 +206,42 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     init = InitialState(_vec(initial, "position", "initial", [0.0, 0.0, 0.0]),
                         _vec(initial, "velocity", "initial", [0.0, 0.0, 0.0]), q / np.linalg.norm(q),
                         np.zeros(3), _vec(data, "gravity", ""), _num(initial, "t0", "initial", 0.0))
+    aiding = data.get("aiding", {})
+    if not isinstance(aiding, dict):
+        raise InputError("must be a table of [aiding.<kind>] tables", where="aiding")
+    _known(aiding, AIDING_KINDS, "aiding")
+    fixes = {}
+    for kind, table in aiding.items():
+        if not isinstance(table, dict):
+            raise InputError("must be a table with rate and sigma", where=f"aiding.{kind}")
+        _known(table, ("rate", "sigma"), f"aiding.{kind}")
+        fixes[kind] = (_num(table, "rate", f"aiding.{kind}", positive=True),
+                       _num(table, "sigma", f"aiding.{kind}", positive=True))
     return Scenario(array, errors, motion, init, _num(data, "duration", "", positive=True),
-                    _num(data, "sample_rate", "", positive=True), seed)
+                    _num(data, "sample_rate", "", positive=True), seed, fixes)
+
+
+#: Aiding kinds a scenario can simulate, with their CSV value columns.
+AIDING_KINDS = {"position": ("px", "py", "pz"), "velocity": ("vx", "vy", "vz"), "attitude": ("qw", "qx", "qy", "qz")}
+
+
+def simulated_fixes(truth: Kinematics, kind: str, rate: float, sigma: float,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Noisy fixes (rows ``t, values..., sigma``) of the truth every 1/rate s, on the nearest samples.
+
+    Position (m) and velocity (m/s) get white noise σ per axis; attitude is
+    perturbed by a navigation-frame rotation vector with σ rad per axis.
+    """
+    times = np.arange(truth.t[0] + 1.0 / rate, truth.t[-1] + 1e-12, 1.0 / rate)
+    idx = np.unique(np.clip(np.searchsorted(truth.t, times), 0, len(truth.t) - 1))
+    noise = rng.standard_normal((len(idx), 3)) * sigma
+    if kind == "position":
+        values = truth.position[idx] + noise
+    elif kind == "velocity":
+        values = truth.velocity[idx] + noise
+    else:
+        values = quat_normalize(quat_multiply(quat_from_rotvec(noise), truth.attitude[idx]))
+    return np.column_stack([truth.t[idx], values, np.full(len(idx), sigma)])
 
 
 def read_scenario(path: str) -> Scenario:
