@@ -32,6 +32,13 @@ compensation b̂ −= δb̂, (α̂, β̂) −= (δα̂, δβ̂), and P ← G P G
 Jacobian G = I except ∂φ⁺/∂φ = I − ½[φ̂]×.  Between resets the error state
 keeps its mean, propagated with Φ.
 
+**Per-interval loop.**  Everything that does not depend on the filter's own
+feedback is computed per stretch, vectorised over its intervals (body-frame Φ,
+Q_d, noise cross-covariance, moments, measured quadratic terms).  The loop
+propagates the nominal q, ω in scalar Python and P in blocks: only the top
+12 rows of Φ are formed (Φ = [[Φ_nn, Φ_ns], [0, I]]), P_ss gets just the bias
+random walk, and P and x are updated in place in preallocated buffers.
+
 Sensor biases may follow a random walk (``sensors.bias_random_walk``); its
 default, 3·10⁻⁴ (m/s²)/√s, is also stabilising noise that keeps the EKF from
 over-trusting weakly observable bias/misalignment/attitude combinations.
@@ -74,6 +81,9 @@ __all__ = [
 
 #: Largest memory (bytes) the smoother's stored covariances may take.
 SMOOTHER_MEMORY_LIMIT = 4 * 2**30
+#: 4-point Gauss–Legendre nodes and weights on [−1, 1] (numpy.polynomial.legendre.leggauss(4)).
+_GL4_NODES = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526])
+_GL4_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538])
 _TERM_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # W11, W22, W33, W12, W13, W23
 
 
@@ -218,23 +228,21 @@ def _interval_matrices(t_len: np.ndarray, fbar: np.ndarray, qc: np.ndarray, cros
     e[:, 3:6, 0:3], e[:, 3:6, 3:6] = fx * tt**3 / 6, -eye * tt
     e[:, 6:9, 0:3] = -eye * tt**2 / 2
     e[:, 9:12, 0:3] = -eye * tt
-    # e^{Fτ} L = D Σ_a τ^a A_a (columns: ω̇ noise, f noise).
-    a = np.zeros((4, j, 12, 6))
-    a[0, :, 3:6, 3:6] = eye
-    a[0, :, 9:12, 0:3] = eye
-    a[1, :, 0:3, 3:6] = eye
-    a[1, :, 6:9, 0:3] = eye
-    a[2, :, 3:6, 0:3] = -fx / 2
-    a[3, :, 0:3, 0:3] = -fx / 6
-    aq = a @ qc
-    qd = np.zeros((j, 12, 12))
-    for i in range(4):
-        for k in range(4):
-            n = i + k + 1
-            qd += (aq[i] @ np.swapaxes(a[k], 1, 2)) * (tt**n / n)
-    m = np.zeros((j, 12, cross_uw.shape[1]))
-    for i in range(4):
-        m += (a[i] @ cross_uw) * (tt**i / (i + 1)) * dt_sample[:, None, None]
+    # e^{Fτ} L = D A(τ), A(τ) = Σ_a τ^a A_a (columns: ω̇ noise, f noise) of degree 3, so the degree-6
+    # integrand of Q_d is integrated exactly by 4-point Gauss–Legendre; ∫A(τ)dτ gives M.
+    tau = np.concatenate([(0.5 * (1.0 + _GL4_NODES))[None, :] * t_len[:, None], t_len[:, None] / 2], axis=1)
+    a = np.zeros((j, 12, 5, 6))  # A(τ_g) for the 4 nodes, then ∫A dτ / T (last; the τ^a become T^a/(a+1))
+    a[:, 3:6, :, 3:6] = a[:, 9:12, :, 0:3] = eye[:, None, :]
+    pw = tau[:, None, :, None]  # (J, 1, 5, 1)
+    a[:, 0:3, :, 3:6] = a[:, 6:9, :, 0:3] = eye[:, None, :] * pw
+    pw = np.concatenate([tau[:, :4] ** 2 / 2, t_len[:, None] ** 2 / 6], axis=1)[:, None, :, None]
+    a[:, 3:6, :, 0:3] = -fx[:, :, None, :] * pw
+    pw = np.concatenate([tau[:, :4] ** 3 / 6, t_len[:, None] ** 3 / 24], axis=1)[:, None, :, None]
+    a[:, 0:3, :, 0:3] = -fx[:, :, None, :] * pw
+    nodes = a[:, :, :4].reshape(j, 12, 24)  # [A(τ_1) … A(τ_4)] side by side
+    aq = ((nodes.reshape(-1, 6) @ qc).reshape(j, 12, 4, 6) * (0.5 * _GL4_WEIGHTS)[:, None]).reshape(j, 12, 24)
+    qd = (aq @ np.swapaxes(nodes, 1, 2)) * tt
+    m = (a[:, :, 4] @ cross_uw) * dt_sample[:, None, None]
     return phi, e, qd, m
 
 
@@ -285,23 +293,22 @@ class _Moments:
         def start_values(end):
             return np.where(is_first[:, None], 0.0, np.concatenate([np.zeros((1, end.shape[1])), end[:-1]]))
 
-        tau_e = prefix(h)
-        tau_s = start_values(tau_e)
-        dj_e = prefix(h * (dw[:-1] + dw[1:]) / 2)
-        dj_s = start_values(dj_e)
+        # Three batched segmented prefix sums (each depends on the previous one's start values).
+        first = prefix(np.concatenate([h, h * (dw[:-1] + dw[1:]) / 2], axis=1))
+        start = start_values(first)
+        tau_e, tau_s, dj_e, dj_s = first[:, :1], start[:, :1], first[:, 1:], start[:, 1:]
         eps = h * (dj_s + dj_e) / 2
-        l_e = prefix(eps)
-        l_s = start_values(l_e)
-        kk = prefix(eps * (tau_s + tau_e) + h**2 / 6 * (dj_e - dj_s)) - tau_e * l_e
         f_s, f_e = f[:-1], f[1:]
-
-        def trap(ws, we):
-            return prefix(h * (ws * f_s + we * f_e) / 2)
-
+        hf_s, hf_e = h / 2 * f_s, h / 2 * f_e
+        second = prefix(np.concatenate([eps, eps * (tau_s + tau_e) + h**2 / 6 * (dj_e - dj_s), hf_s + hf_e,
+                                        tau_s * hf_s + tau_e * hf_e, tau_s**2 * hf_s + tau_e**2 * hf_e,
+                                        tau_s**3 * hf_s + tau_e**3 * hf_e], axis=1))
+        l_e = second[:, 0:3]
+        l_s = start_values(l_e)
         lxf_s, lxf_e = _cross(l_s, f_s), _cross(l_e, f_e)
-        return cls(tau_e[:, 0], dj_e, l_e, kk, trap(1.0, 1.0), trap(tau_s, tau_e), trap(tau_s**2, tau_e**2),
-                   trap(tau_s**3, tau_e**3), prefix(h * (lxf_s + lxf_e) / 2),
-                   prefix(h * (tau_s * lxf_s + tau_e * lxf_e) / 2))
+        third = prefix(np.concatenate([h * (lxf_s + lxf_e) / 2, h * (tau_s * lxf_s + tau_e * lxf_e) / 2], axis=1))
+        return cls(tau_e[:, 0], dj_e, l_e, second[:, 3:6] - tau_e * l_e, second[:, 6:9], second[:, 9:12],
+                   second[:, 12:15], second[:, 15:18], third[:, 0:3], third[:, 3:6])
 
     def rotation(self, w: np.ndarray, idx) -> np.ndarray:
         """Rotation vector Θ since the interval start at step ends ``idx`` for interval rates w."""
@@ -344,7 +351,8 @@ def _unmixing(array: SensorArray, axes: np.ndarray, sigma: np.ndarray, observabl
     """Weighted least-squares unmixing (12, N) over the observable terms for the given axes."""
     m = design_matrix(array.positions, axes)[:, observable]
     u = np.zeros((12, array.n))
-    u[observable] = np.linalg.pinv(m / sigma[:, None]) / sigma[None, :]
+    a = m / sigma[:, None]  # full column rank: pinv = (AᵀA)⁻¹Aᵀ, ~10× cheaper than the SVD
+    u[observable] = np.linalg.solve(a.T @ a, a.T) / sigma[None, :]
     return u
 
 
@@ -495,18 +503,29 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     n_blocks = len(ends)
     rw_var = cfg.sensors_bias_random_walk**2
     gate_threshold = gate.threshold(len(obs_w)) if use_centripetal else np.inf
-    active = ~frozen
+    active = ~frozen if frozen.any() else None
+    # Preallocated loop buffers.  Φ = [[Φ_nn, Φ_ns], [0, I]]: only the top 12 rows are formed, and
+    # Φ P Φᵀ is computed in blocks (P_ss is unchanged, bar the bias random walk).
     dm = np.eye(12)
-    dm_blocks = dm.reshape(4, 3, 4, 3)  # view: dm_blocks[i, :, i, :] is diagonal block i
-    diag3 = np.arange(3)
-    phi = np.eye(dim)
-    hh = np.zeros((len(obs_w), dim))
+    st = dm.strides
+    dm_diag = np.lib.stride_tricks.as_strided(dm, (3, 3, 3), (3 * (st[0] + st[1]), st[0], st[1]))  # C blocks of D
+    rows = np.zeros((12 + len(obs_w), dim))  # [Φ_top; H]: their sensor columns share the factors (1, u1·a, u2·a)
+    phi_top, hh = rows[:12], rows[12:]
+    phi_nn, hh_w = phi_top[:, :12], hh[:, 9:12]
+    rows_b, rows_a, rows_be = rows[:, 12:12 + n], rows[:, 12 + n:12 + 2 * n], rows[:, 12 + 2 * n:]
+    top = np.empty((12, dim))
+    top_s = top[:, 12:]
+    pnn = np.empty((12, 12))
+    tmp12 = np.empty((12, 12))
+    phi = np.eye(dim) if store is not None else None
     pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w], dtype=int)
     pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w], dtype=int)
     flat_ab = pair_a * 3 + pair_b
     obs_pairs = [_TERM_PAIRS[i - 6] for i in obs_w]
-    ia_ia, ib_ib = np.ix_(pair_a, pair_a), np.ix_(pair_b, pair_b)
-    ia_ib, ib_ia = np.ix_(pair_a, pair_b), np.ix_(pair_b, pair_a)
+    jac_tensor = _centripetal_jacobian_tensor(obs_pairs)
+    # Flat indices into P_ωω for P_ac P_bd + P_ad P_bc (rows k = (a, b), columns l = (c, d)).
+    quad_1 = np.stack([3 * pair_a[:, None] + pair_a[None], 3 * pair_a[:, None] + pair_b[None]])
+    quad_2 = np.stack([3 * pair_b[:, None] + pair_b[None], 3 * pair_b[:, None] + pair_a[None]])
     for bi, (s0, s1) in enumerate(zip(starts, ends)):
         if progress is not None:
             progress(bi, n_blocks)
@@ -537,64 +556,84 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
         cross_uw = cov_terms[0:6][:, obs_w] if use_centripetal else np.zeros((6, 0))
         phib, emat, qdb, mcross = _interval_matrices(t_len, fbar, qc, cross_uw, np.diff(tb)[ep[:-1]])
         r_w = cov_terms[np.ix_(obs_w, obs_w)]
-        a_fixed = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T  # (J, 2N) sensitivity without W
-        m12w = m12[:, 6:12].T
+        # Sensor sensitivities [u1·a, u2·a] = [ω_aω_b (6), 1] @ sens_map[j]: the W part and the [ω̇, f] part.
+        sens_map = np.empty((n_int, 7, 2 * n))
+        sens_map[:, :6] = m12[:, 6:12].T
+        sens_map[:, 6] = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T
         ebu = emat @ umix[0:6]  # (J, 12, N)
-        uw = -umix[obs_w]
+        hh[:, 12:12 + n] = -umix[obs_w]
+        r_w_int = r_w / counts[:, None, None]
         kk_end, ll_end, dj_end = mom.kk[end_idx].tolist(), mom.ll[end_idx].tolist(), mom.dj[end_idx].tolist()
         t_list = t_len.tolist()
-        zmeas = wmeas[:, obs_w - 6] - dj_outer[:, obs_w - 6]
+        # Measured minus predicted mean of ω_aω_b, with ω = ω_j + ΔJ: the ΔJ-only part moved to the data side.
+        zmeas = (wmeas[:, obs_w - 6] - dj_outer[:, obs_w - 6] + dj_mean[:, pair_a] * dj_mean[:, pair_b])
         djm = dj_mean.tolist()
-        q_starts = np.empty((n_int, 4))
-        w_starts = np.empty((n_int, 3))
-        x_starts = np.zeros((n_int, dim))
+        qf, wf = q.tolist(), w.tolist()
+        q_starts, w_starts = [qf], [wf]
+        x_first = x.copy()
         cov_ends = np.empty((n_int, 9, 9))
         x_ends = np.empty((n_int, dim))
-        qf, wf = q.tolist(), w.tolist()
-        for j in range(n_int):
-            q_starts[j], w_starts[j] = qf, wf
-            x_starts[j] = x
-            th = _rotation_step(wf, t_list[j], ll_end[j], kk_end[j])
-            dm_blocks[diag3, :, diag3, :] = _quat_matrix(_quat_step(qf, [0.5 * v for v in th]))
-            wm = [wf[i] + 0.5 * dj_end[j][i] for i in range(3)]
-            sens = a_fixed[j] + np.array([wm[a] * wm[b] for a, b in _TERM_PAIRS]) @ m12w
-            sa, sb = sens[:n], sens[n:]
-            eu = ebu[j]
-            phi[:12, :12] = dm @ phib[j] @ dm.T
-            phi[:12, 12:] = dm @ sensitivity_blocks(eu, sa, sb)
-            p_cov = phi @ p_cov @ phi.T
-            p_cov[:12, :12] += dm @ qdb[j] @ dm.T
-            if rw_var > 0:
-                p_cov.reshape(-1)[bias_diag] += rw_var * t_list[j]
-            x = phi @ x
-            qf = _quat_step(qf, th)
-            ws = wf
-            wf = [wf[i] + dj_end[j][i] for i in range(3)]
-            if store is not None:
-                store["a"].append(phi @ g_prev)
-                store["x_pred"].append(x.copy())
-                store["p_pred"].append(p_cov.copy())
-            g_prev = eye_dim
-            if use_centripetal:
-                mj = djm[j]
-                wmean = [ws[i] + mj[i] for i in range(3)]
-                pred = [ws[a] * ws[b] + ws[a] * mj[b] + mj[a] * ws[b] for a, b in obs_pairs]
-                hh[:, 9:12] = _centripetal_jacobian(wmean, obs_pairs)
-                hh[:, 12:] = sensitivity_blocks(uw, sa, sb)
-                # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
-                # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
-                pw = p_cov[9:12, 9:12]
-                nu = zmeas[j] - np.array(pred) - pw.flat[flat_ab] - hh @ x
-                r_eff = r_w / counts[j] + pw[ia_ia] * pw[ib_ib] + pw[ia_ib] * pw[ib_ia]
-                x, p_cov, nis = cholesky_update(x, p_cov, nu, hh, r_eff, dm @ mcross[j], active, gate_threshold)
-                cnis.append(nis)
-            cov_ends[j] = p_cov[:9, :9]
-            x_ends[j] = x
-            if j < n_int - 1:
-                record_epoch([None, None, np.array(qf), np.array(wf)])
-                wf = [wf[i] - x[9 + i] for i in range(3)]
-                x[lay.w] = 0.0
+        # Views of P (updated in place within the stretch).
+        p_ns, p_sn, p_nn = p_cov[:12, 12:], p_cov[12:, :12], p_cov[:12, :12]
+        p_ww, p_9 = p_cov[9:12, 9:12], p_cov[:9, :9]
+        bias_var = p_cov.reshape(-1)[bias_diag]
+        with np.errstate(invalid="ignore", divide="ignore"):  # a failed Cholesky of S is raised as such
+            for j in range(n_int):
+                th = _rotation_step(wf, t_list[j], ll_end[j], kk_end[j])
+                dm_diag[...], qf = _attitude_step(qf, th)
+                dje = dj_end[j]
+                wm = [wf[0] + 0.5 * dje[0], wf[1] + 0.5 * dje[1], wf[2] + 0.5 * dje[2]]
+                sens = np.array([wm[a] * wm[b] for a, b in _TERM_PAIRS] + [1.0]).dot(sens_map[j])
+                sa, sb = sens[:n], sens[n:]
+                np.dot(dm, phib[j], out=tmp12)  # np.dot: less call overhead than matmul
+                np.matmul(tmp12, dm.T, out=phi_nn)
+                np.matmul(dm, ebu[j], out=rows_b[:12])
+                np.multiply(rows_b, sa, out=rows_a)
+                np.multiply(rows_b, sb, out=rows_be)
+                np.dot(phi_top, p_cov, out=top)  # [Φ_nn P_nn + Φ_ns P_sn, Φ_nn P_ns + Φ_ns P_ss]
+                np.dot(top, phi_top.T, out=pnn)
+                np.dot(dm, qdb[j], out=tmp12)
+                pnn += tmp12.dot(dm.T)
+                p_ns[...] = top_s
+                p_sn[...] = top_s.T
+                np.add(pnn, pnn.T, out=p_nn)
+                p_nn *= 0.5
+                if rw_var > 0:
+                    bias_var += rw_var * t_list[j]
+                x[:12] = phi_top.dot(x)
+                ws = wf
+                wf = [wf[0] + dje[0], wf[1] + dje[1], wf[2] + dje[2]]
+                if store is not None:
+                    phi[:12] = phi_top
+                    store["a"].append(phi @ g_prev)
+                    store["x_pred"].append(x.copy())
+                    store["p_pred"].append(p_cov.copy())
+                g_prev = eye_dim
+                if use_centripetal:
+                    mj = djm[j]
+                    wmean = [ws[i] + mj[i] for i in range(3)]
+                    np.matmul(jac_tensor, wmean, out=hh_w)
+                    # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
+                    # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
+                    pw = p_ww.ravel()
+                    nu = zmeas[j] - np.array([wmean[a] * wmean[b] for a, b in obs_pairs]) - pw[flat_ab] - hh.dot(x)
+                    quad = pw[quad_1] * pw[quad_2]
+                    r_eff = r_w_int[j] + quad[0] + quad[1]
+                    cnis.append(cholesky_update(x, p_cov, nu, hh, r_eff, dm.dot(mcross[j]), active, gate_threshold))
+                cov_ends[j] = p_9
+                x_ends[j] = x
+                if j < n_int - 1:
+                    if store is not None:
+                        record_epoch([None, None, np.array(qf), np.array(wf)])
+                    dw = x[9:12].tolist()
+                    wf = [wf[0] - dw[0], wf[1] - dw[1], wf[2] - dw[2]]
+                    x[lay.w] = 0.0
+                    q_starts.append(qf)
+                    w_starts.append(wf)
         q, w = np.array(qf), np.array(wf)
+        q_starts, w_starts = np.array(q_starts), np.array(w_starts)
+        x_starts = np.vstack([x_first, x_ends[:-1]])
+        x_starts[1:, lay.w] = 0.0
         sig_ends = np.sqrt(np.diagonal(cov_ends, axis1=1, axis2=2))
         # Velocity and position of the stretch (vectorised over intervals), then per-sample outputs.
         c_starts = quat_to_matrix(q_starts)
@@ -669,37 +708,36 @@ def _rotation_step(w: list, t_len: float, ll: list, kk: list) -> list:
             w[2] * t_len + ll[2] + 0.5 * (w[0] * kk[1] - w[1] * kk[0])]
 
 
-def _quat_step(q: list, th: list) -> list:
-    """q ⊗ exp(θ) for one quaternion (scalar Python), renormalised."""
-    angle = math.sqrt(th[0] ** 2 + th[1] ** 2 + th[2] ** 2)
-    k = 0.5 - angle**2 / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle
-    bw, bx, by, bz = math.cos(0.5 * angle), k * th[0], k * th[1], k * th[2]
+def _attitude_step(q: list, th: list) -> tuple[list, list]:
+    """Rotation matrix at q ⊗ exp(θ/2) (nested lists) and q ⊗ exp(θ), renormalised (scalar Python)."""
+    angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
+    k = 0.25 - angle**2 / 192.0 if angle < 1e-4 else math.sin(0.25 * angle) / angle
+    bw, bx, by, bz = math.cos(0.25 * angle), k * th[0], k * th[1], k * th[2]
     aw, ax, ay, az = q
-    out = [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-           aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw]
-    norm = math.sqrt(sum(v * v for v in out))
-    return [v / norm for v in out]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w * norm, x * norm, y * norm, z * norm
+    c = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+    ew = w * bw - x * bx - y * by - z * bz
+    ex = w * bx + x * bw + y * bz - z * by
+    ey = w * by - x * bz + y * bw + z * bx
+    ez = w * bz + x * by - y * bx + z * bw
+    norm = 1.0 / math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
+    return c, [ew * norm, ex * norm, ey * norm, ez * norm]
 
 
-def _quat_matrix(q: list) -> list:
-    """Rotation matrix of one quaternion as nested lists (scalar Python)."""
-    w, x, y, z = q
-    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-
-
-def _centripetal_jacobian(w: list, pairs: list) -> np.ndarray:
-    """−∂(ωₐω_b)/∂ω (k, 3) for the observed term pairs (a, b): the rate block of H (r ≈ H e)."""
-    rows = []
-    for a, b in pairs:
-        row = [0.0, 0.0, 0.0]
-        row[a] -= w[b]
-        row[b] -= w[a]
-        rows.append(row)
-    return np.array(rows)
-
-
+def _centripetal_jacobian_tensor(pairs: list) -> np.ndarray:
+    """T (k, 3, 3) with T @ ω = −∂(ωₐω_b)/∂ω for the observed term pairs (a, b): the rate block of H."""
+    tensor = np.zeros((len(pairs), 3, 3))
+    for k, (a, b) in enumerate(pairs):
+        tensor[k, a, b] -= 1.0
+        tensor[k, b, a] -= 1.0
+    return tensor
 
 
 def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:

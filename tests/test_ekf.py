@@ -95,7 +95,8 @@ def test_updates_match_gaussian_conditioning(rng):
     z = rng.normal(size=k)
     x_ref, p_ref = gaussian_condition(x, p, h, r, cross, z)
     xj, pj, _, _, ok = joseph_update(x, p, z - h @ x, h, r, cross=cross)
-    xc, pc, _ = cholesky_update(x, p, z - h @ x, h, r, cross[:4], np.ones(n, bool), np.inf)
+    xc, pc = x.copy(), p.copy()
+    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4], None, np.inf)
     assert ok
     for xx, pp in ((xj, pj), (xc, pc)):
         np.testing.assert_allclose(xx, x_ref, atol=1e-10)
@@ -104,7 +105,8 @@ def test_updates_match_gaussian_conditioning(rng):
     frozen = np.zeros(n, bool)
     frozen[5:] = True
     xj, pj, *_ = joseph_update(x, p, z - h @ x, h, r, cross=cross, frozen=frozen)
-    xc, pc, _ = cholesky_update(x, p, z - h @ x, h, r, cross[:4], ~frozen, np.inf)
+    xc, pc = x.copy(), p.copy()
+    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4], ~frozen, np.inf)
     np.testing.assert_allclose(xc, xj, atol=1e-10)
     np.testing.assert_allclose(pc, pj, atol=1e-10)
     np.testing.assert_array_equal(xj[5:], x[5:])
