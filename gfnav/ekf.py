@@ -66,6 +66,7 @@ from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, design_matrix, identifiable_terms
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix, skew
 from gfnav.sensor_model import misaligned_axes, tangent_basis
+from gfnav.solvers import restricted_unmixing
 from gfnav.state import InitialState, Trajectory
 
 __all__ = [
@@ -349,11 +350,7 @@ class FilterResult:
 
 def _unmixing(array: SensorArray, axes: np.ndarray, sigma: np.ndarray, observable: np.ndarray) -> np.ndarray:
     """Weighted least-squares unmixing (12, N) over the observable terms for the given axes."""
-    m = design_matrix(array.positions, axes)[:, observable]
-    u = np.zeros((12, array.n))
-    a = m / sigma[:, None]  # full column rank: pinv = (AᵀA)⁻¹Aᵀ, ~10× cheaper than the SVD
-    u[observable] = np.linalg.solve(a.T @ a, a.T) / sigma[None, :]
-    return u
+    return restricted_unmixing(design_matrix(array.positions, axes), sigma, observable)
 
 
 def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):

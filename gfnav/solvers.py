@@ -46,7 +46,8 @@ from gfnav.geometry import (
 )
 from gfnav.rotation import CHUNK
 
-__all__ = ["ArraySolver", "KinematicSolution", "integrate_trapezoid", "paper10_terms", "select_solver"]
+__all__ = ["ArraySolver", "KinematicSolution", "integrate_trapezoid", "paper10_terms", "restricted_unmixing",
+           "select_solver"]
 
 #: Output noise σ (m/s² per sample) assumed when none is given.
 DEFAULT_NOISE_STD = 1e-3
@@ -146,6 +147,19 @@ def _finite(x: np.ndarray) -> np.ndarray:
     return x if np.isfinite(x).all() else np.nan_to_num(x)
 
 
+def restricted_unmixing(design: np.ndarray, sigma: np.ndarray, observable: np.ndarray) -> np.ndarray:
+    """Weighted least-squares unmixing (12, N) of the ``observable`` terms only (the others taken as zero).
+
+    ``design`` (N, 12) must have full column rank on the observable columns (then the
+    normal equations are exact and ~10× cheaper than an SVD pseudo-inverse); ``sigma``
+    (N,) is the output noise σ.  Zero rows for the unobservable terms.
+    """
+    a = design[:, observable] / sigma[:, None]
+    unmix = np.zeros((12, design.shape[0]))
+    unmix[observable] = np.linalg.solve(a.T @ a, a.T) / sigma[None, :]
+    return unmix
+
+
 class ArraySolver:
     """Solver for one array; refuses (InputError) an array it cannot serve, naming why.
 
@@ -184,8 +198,7 @@ class ArraySolver:
             unmix[~self.observable] = 0.0
             self.leak = np.zeros((array.n, 0))
         else:
-            unmix = np.zeros((12, array.n))
-            unmix[self.observable] = np.linalg.pinv(m[:, self.observable] / sigma[:, None]) / sigma[None, :]
+            unmix = restricted_unmixing(m, sigma, self.observable)
             self.leak = m[:, ~self.observable]  # (N, n_unobservable): outputs per unobservable term
         self.leak_passes = int(leak_passes) if np.any(self.leak) else 0
         self.unmix = unmix  # (12, N): terms = unmix @ y on the observable rows
