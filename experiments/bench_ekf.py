@@ -21,7 +21,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -183,10 +182,9 @@ def main(argv: list[str] | None = None) -> dict:
            "baseline_samples_per_s": rate_base, "main_on_slice_samples_per_s": ns / el_sl,
            "ratio": rate_main / rate_base, "sigma_relative_difference": diff}
     if args.out:
-        from gfnav.io import atomic_write
+        from gfnav.io import write_json
 
-        with atomic_write(Path(args.out) / "bench_ekf.json") as handle:
-            json.dump(out, handle, indent=1)
+        write_json(Path(args.out) / "bench_ekf.json", out)
     return out
 
 

@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from calibration.design import (
 from calibration.model import CLASSES, PARAMS, sensor_constants
 from calibration.solver import Factors, LeastSquares, estimate, free_parameters
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
+from gfnav.io import write_json
 from gfnav.motion import ConstantMotion
 from gfnav.progress import progress, step
 from gfnav.sensor_model import SensorErrors, misaligned_axes, sensor_outputs
@@ -221,8 +221,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
         "navigation": nav,
         "runtime_s": time.perf_counter() - start,
     }
-    with open(out_dir / "results.json", "w", encoding="utf-8") as handle:
-        json.dump(results, handle, indent=1)
+    write_json(out_dir / "results.json", results)
     for name, s in stats.items():
         step(f"{name}: RMSE/√CRB {s['ratio']:.3f}, z mean {s['z_mean']:+.3f}, z std {s['z_std']:.3f}")
     step("navigation median error (m): " + ", ".join(f"{k} {v['median_m']:.3g}" for k, v in nav.items()))

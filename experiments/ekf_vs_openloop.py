@@ -18,7 +18,6 @@ ratio.  ``fast``: 6 runs of 30 s, release at 20 s.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +27,7 @@ import numpy as np
 from gfnav.aiding import AidingSeries
 from gfnav.ekf import load_filter_config, nis_band, run_filter
 from gfnav.geometry import builtin_array, kinematic_vector
-from gfnav.io import atomic_write
+from gfnav.io import write_json
 from gfnav.motion import Harmonic, HarmonicMotion
 from gfnav.plots_filter import navigation_errors
 from gfnav.progress import progress, step
@@ -172,9 +171,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
                           "centripetal_mean_nis": float(np.mean(stack["cnis"])), "centripetal_dim": 5}
     res["run_time_s"] = time.monotonic() - start
     out_dir = Path(out_dir)
-    with atomic_write(out_dir / "results.json") as handle:
-        json.dump(res, handle, indent=1)
-        handle.write("\n")
+    write_json(out_dir / "results.json", res)
     _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup)
     step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
