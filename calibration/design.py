@@ -120,6 +120,8 @@ def plot_comparison(array: SensorArray, comparison: dict, path: str | Path) -> N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from gfnav.plots import save_figure
+
     units = {"bias": (1e3, "mm/s²"), "scale": (1e6, "ppm"), "axis": (1e3, "mrad"), "position": (1e3, "mm")}
     fig, axes = plt.subplots(len(CLASSES), 1, figsize=(11, 10))
     for ax, (cls, slots) in zip(axes, CLASSES.items()):
@@ -138,5 +140,4 @@ def plot_comparison(array: SensorArray, comparison: dict, path: str | Path) -> N
         ax.set_title(f"{cls}: √CRB per minute of table time (× at the top: not identifiable)")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -102,6 +102,8 @@ def plot_report(result: CalibrationResult, path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from gfnav.plots import save_figure
+
     classes = [c for c in CLASSES if result.estimated[:, list(CLASSES[c])].any()]
     fig, axes = plt.subplots(1 + len(classes), 1, figsize=(10, 3 + 2.4 * len(classes)))
     seg = result.segment_rms() * 1e3
@@ -126,5 +128,4 @@ def plot_report(result: CalibrationResult, path: str | Path) -> None:
         if len(slots) > 1:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -141,6 +141,8 @@ def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from gfnav.plots import save_figure
+
     err = mc["estimate"] - mc["truth"]
     z = err / mc["sigma"]
     fig, axes = plt.subplots(1, len(CLASSES), figsize=(14, 3.6))
@@ -151,8 +153,7 @@ def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
         s = stats[name]
         ax.set_title(f"{name}: z mean {s['z_mean']:+.3f}, std {s['z_std']:.3f}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_dir / "zscores.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out_dir / "zscores.png")
 
     fig, ax = plt.subplots(figsize=(6, 5))
     for name, slots in CLASSES.items():
@@ -165,8 +166,7 @@ def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
     ax.legend(fontsize=8)
     ax.set_title(f"{len(err)} runs: every parameter's RMSE against its bound", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_dir / "rmse_vs_crb.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out_dir / "rmse_vs_crb.png")
 
     fig, ax = plt.subplots(figsize=(6, 4))
     names = list(nav)
@@ -175,8 +175,7 @@ def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
     ax.set_ylabel("median |position error| after 10 s (m)")
     ax.set_title("paper scenario: what calibration buys", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_dir / "navigation.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out_dir / "navigation.png")
 
 
 def run(out_dir: Path, fast: bool = False) -> dict:

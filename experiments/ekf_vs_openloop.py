@@ -183,7 +183,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gfnav.plots_filter import _save
+    from gfnav.plots import save_figure
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     for b, label in enumerate(("position (m)", "velocity (m/s)", "attitude (rad)")):
@@ -196,8 +196,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
         axes[b].set(title=f"RMSE of {label}, {setup.runs} runs", xlabel="t (s)")
     axes[0].legend()
     fig.tight_layout()
-    _save(fig, out_dir / "rmse.png")
-    plt.close(fig)
+    save_figure(fig, out_dir / "rmse.png")
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for b, label in enumerate(("position", "velocity", "attitude")):
         axes[b].plot(epoch_t, anees_t[:, b], lw=0.6)
@@ -206,8 +205,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
         axes[b].axhline(3, color="k", lw=0.5)
         axes[b].set(title=f"ANEES {label} (95 % band dashed)", xlabel="t (s)", yscale="log")
     fig.tight_layout()
-    _save(fig, out_dir / "anees.png")
-    plt.close(fig)
+    save_figure(fig, out_dir / "anees.png")
     fig, ax = plt.subplots(figsize=(7, 4.5))
     tr = t[: stack["release_open"].shape[1]] + 0.0
     ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0) + 1e-6, "r", label="open loop from truth")
@@ -216,5 +214,4 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
            ylabel="RMS position error growth (m)")
     ax.legend()
     fig.tight_layout()
-    _save(fig, out_dir / "release.png")
-    plt.close(fig)
+    save_figure(fig, out_dir / "release.png")

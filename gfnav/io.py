@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gfnav.exceptions import InputError
+from gfnav.exceptions import InputError, check_vector
 from gfnav.geometry import BUILTIN_ARRAYS, SensorArray, array_from_dict, builtin_array
 from gfnav.state import InitialState, Trajectory
 
@@ -304,14 +304,7 @@ def _vector(data: dict, key: str, size: int, source: str, default: object = None
         if default is None:
             raise InputError("missing key", source=source, where=key)
         return np.asarray(default, dtype=float)
-    value = data[key]
-    if (not isinstance(value, list) or len(value) != size
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise InputError(f"must be a list of {size} numbers", source=source, where=key)
-    out = np.array(value, dtype=float)
-    if not np.isfinite(out).all():
-        raise InputError("must be finite numbers", source=source, where=key)
-    return out
+    return check_vector(data[key], size, key, source)
 
 
 def init_from_dict(data: dict, source: str = "init") -> InitialState:

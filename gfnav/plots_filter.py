@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gfnav.plots import save_figure
 from gfnav.rotation import quat_conjugate, quat_multiply, quat_to_rotvec
 from gfnav.state import Trajectory
 
@@ -30,13 +31,6 @@ def navigation_errors(est: Trajectory, truth: Trajectory) -> np.ndarray:
     """Errors (T, 9), estimate minus truth: position (m), velocity (m/s), attitude φ (rad, navigation frame)."""
     phi = quat_to_rotvec(quat_multiply(est.attitude, quat_conjugate(truth.attitude)))
     return np.column_stack([est.position - truth.position, est.velocity - truth.velocity, phi])
-
-
-def _save(fig, path: Path) -> None:
-    from gfnav.io import atomic_write
-
-    with atomic_write(path, "wb") as handle:
-        fig.savefig(handle, format="png", dpi=110)
 
 
 def plot_tracks(path: Path, openloop: Trajectory, ekf: Trajectory, truth: Trajectory | None = None,
@@ -59,8 +53,7 @@ def plot_tracks(path: Path, openloop: Trajectory, ekf: Trajectory, truth: Trajec
     axes[1].set(xlabel="t (s)", ylabel="distance from start (m)", yscale="symlog", title="distance from start")
     axes[0].legend()
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_errors(path: Path, truth: Trajectory, ekf: Trajectory, sigma: np.ndarray,
@@ -84,8 +77,7 @@ def plot_errors(path: Path, truth: Trajectory, ekf: Trajectory, sigma: np.ndarra
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...],
@@ -109,5 +101,4 @@ def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: 
     axes[0].legend(ncol=min(n, 10), fontsize=7)
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gfnav.exceptions import InputError
+from gfnav.exceptions import InputError, check_vector
 from gfnav.geometry import SensorArray, kinematic_vector
 from gfnav.io import load_array, read_toml
 from gfnav.motion import ConstantMotion, Harmonic, HarmonicMotion, Segment, TableSchedule
@@ -69,13 +69,7 @@ def _vec(table: dict, key: str, where: str, default=None, size: int = 3) -> np.n
     name = f"{where}.{key}" if where else key
     if value is None:
         raise InputError("missing key", where=name)
-    if (not isinstance(value, list) or len(value) != size
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise InputError(f"must be a list of {size} numbers", where=name)
-    out = np.array(value, dtype=float)
-    if not np.isfinite(out).all():
-        raise InputError("must be finite numbers", where=name)
-    return out
+    return check_vector(value, size, name)
 
 
 def _known(table: dict, keys: tuple[str, ...], where: str) -> None:
