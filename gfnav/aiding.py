@@ -20,23 +20,10 @@ intervals ``t_start,t_end``.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
-
-try:  # numpy's LAPACK gufuncs without np.linalg's wrappers: 2.2 µs instead of 7.3 µs for a 5×5 S
-    from numpy.linalg import _umath_linalg as _lapack
-
-    def _cholesky_inverse(s: np.ndarray) -> np.ndarray:
-        return _lapack.inv(_lapack.cholesky_lo(s, signature="d->d"), signature="d->d")
-except (ImportError, AttributeError):  # a numpy without that private module: the public, slower path
-    def _cholesky_inverse(s: np.ndarray) -> np.ndarray:
-        try:
-            return np.linalg.inv(np.linalg.cholesky(s))
-        except np.linalg.LinAlgError:
-            return np.full_like(s, np.nan)
 
 from gfnav.exceptions import InputError
 from gfnav.io import read_numeric_csv
@@ -48,7 +35,6 @@ __all__ = [
     "AidingSeries",
     "Gate",
     "NavPoint",
-    "cholesky_update",
     "joseph_update",
     "measurement_model",
     "read_aiding_csv",
@@ -184,49 +170,6 @@ def joseph_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r
         term = ikh @ cross @ k.T
         new_p -= term + term.T
     return x + k @ nu, (new_p + new_p.T) * 0.5, nis, std, True
-
-
-def cholesky_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r: np.ndarray,
-                    cross_nav: np.ndarray, active: np.ndarray | None, threshold: float) -> float:
-    """Optimal-gain Kalman update through the Cholesky factor of S, in place (the filter's hot path).
-
-    With G = P Hᵀ + M (M = E[e vᵀ], non-zero in the first rows only: ``cross_nav``),
-    S = L Lᵀ and Z = L⁻¹ Gᵀ: P⁺ = P − ZᵀZ, x⁺ = x + Zᵀ L⁻¹ν, written into ``x`` and ``p``.
-    States with ``active`` False get zero gain (consider states; None: all active):
-    their block of P is restored, which is exact for that gain.  Skips the update
-    when the NIS exceeds ``threshold``.  Returns the NIS.  Calls numpy's LAPACK
-    gufuncs directly: ``np.linalg.cholesky``/``inv`` add ~5 µs of checks per call
-    on a 5×5 S (scipy's would bring its own BLAS threads).  A failed factorisation
-    gives NaN (and numpy's invalid-value warning unless the caller silences it),
-    raised as an InputError.
-    """
-    k = len(cross_nav)
-    pht = p.dot(h.T)  # ndarray.dot: less call overhead than @ on small matrices
-    hm = h[:, :k].dot(cross_nav)
-    s = h.dot(pht)
-    s += hm
-    s += hm.T
-    s += r
-    pht[:k] += cross_nav
-    low_inv = _cholesky_inverse(s)
-    if not math.isfinite(low_inv[-1, -1]):
-        raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
-                         "state and the filter configuration")
-    std = low_inv.dot(nu)
-    nis = float(std.dot(std))
-    if nis > threshold:
-        return nis
-    zt = pht.dot(low_inv.T)  # Zᵀ (n, m)
-    if active is None:
-        x += zt.dot(std)
-        p -= zt.dot(zt.T)
-        return nis
-    frozen = ~active
-    zf = zt[frozen]
-    p -= zt @ zt.T
-    p[np.ix_(frozen, frozen)] += zf @ zf.T
-    x += (zt * active[:, None]) @ std
-    return nis
 
 
 # --------------------------------------------------------------------------- files

@@ -58,7 +58,6 @@ from gfnav.aiding import (
     AidingSeries,
     Gate,
     NavPoint,
-    cholesky_update,
     joseph_update,
     measurement_model,
 )
@@ -420,7 +419,6 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     # Prior covariance.
     p_cov = np.zeros((dim, dim))
     idx = np.arange(dim)
-    bias_diag = slice(12 * (dim + 1), (12 + n) * (dim + 1), dim + 1)  # the bias variances in P's flat view
     b_sig = np.full(n, cfg.sensors_bias_sigma) if bias_sigma is None else np.asarray(bias_sigma, float)
     m_sig = np.full(n, cfg.sensors_misalignment_sigma) if misalignment_sigma is None else np.asarray(
         misalignment_sigma, float)
@@ -498,31 +496,15 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
 
     starts = np.concatenate([[0], ends[:-1]])
     n_blocks = len(ends)
+    from gfnav import ekf_kernel  # numba: compiled (and cached) on first use, not at import
+
     rw_var = cfg.sensors_bias_random_walk**2
-    gate_threshold = gate.threshold(len(obs_w)) if use_centripetal else np.inf
-    active = ~frozen if frozen.any() else None
-    # Preallocated loop buffers.  Φ = [[Φ_nn, Φ_ns], [0, I]]: only the top 12 rows are formed, and
-    # Φ P Φᵀ is computed in blocks (P_ss is unchanged, bar the bias random walk).
-    dm = np.eye(12)
-    st = dm.strides
-    dm_diag = np.lib.stride_tricks.as_strided(dm, (3, 3, 3), (3 * (st[0] + st[1]), st[0], st[1]))  # C blocks of D
-    rows = np.zeros((12 + len(obs_w), dim))  # [Φ_top; H]: their sensor columns share the factors (1, u1·a, u2·a)
-    phi_top, hh = rows[:12], rows[12:]
-    phi_nn, hh_w = phi_top[:, :12], hh[:, 9:12]
-    rows_b, rows_a, rows_be = rows[:, 12:12 + n], rows[:, 12 + n:12 + 2 * n], rows[:, 12 + 2 * n:]
-    top = np.empty((12, dim))
-    top_s = top[:, 12:]
-    pnn = np.empty((12, 12))
-    tmp12 = np.empty((12, 12))
-    phi = np.eye(dim) if store is not None else None
-    pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w], dtype=int)
-    pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w], dtype=int)
-    flat_ab = pair_a * 3 + pair_b
-    obs_pairs = [_TERM_PAIRS[i - 6] for i in obs_w]
-    jac_tensor = _centripetal_jacobian_tensor(obs_pairs)
-    # Flat indices into P_ωω for P_ac P_bd + P_ad P_bc (rows k = (a, b), columns l = (c, d)).
-    quad_1 = np.stack([3 * pair_a[:, None] + pair_a[None], 3 * pair_a[:, None] + pair_b[None]])
-    quad_2 = np.stack([3 * pair_b[:, None] + pair_b[None], 3 * pair_b[:, None] + pair_a[None]])
+    m_obs = len(obs_w) if use_centripetal else 0
+    gate_threshold = gate.threshold(m_obs) if use_centripetal else np.inf
+    active = ~frozen
+    pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w[:m_obs]], dtype=np.int64)
+    pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w[:m_obs]], dtype=np.int64)
+    no_store = np.empty((0, 12, dim)), np.empty((0, dim)), np.empty((0, dim, dim))
     for bi, (s0, s1) in enumerate(zip(starts, ends)):
         if progress is not None:
             progress(bi, n_blocks)
@@ -550,85 +532,48 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
         cov_terms = (umix * sigma_y**2) @ umix.T
         qc = cov_terms[0:6, 0:6] * h_med
         qc[np.flatnonzero(unobs_dw), np.flatnonzero(unobs_dw)] += cfg.motion_unobserved_angular_accel_psd
-        cross_uw = cov_terms[0:6][:, obs_w] if use_centripetal else np.zeros((6, 0))
+        cross_uw = cov_terms[0:6][:, obs_w[:m_obs]]
         phib, emat, qdb, mcross = _interval_matrices(t_len, fbar, qc, cross_uw, np.diff(tb)[ep[:-1]])
-        r_w = cov_terms[np.ix_(obs_w, obs_w)]
+        r_w = cov_terms[np.ix_(obs_w[:m_obs], obs_w[:m_obs])] / counts[:, None, None]
         # Sensor sensitivities [u1·a, u2·a] = [ω_aω_b (6), 1] @ sens_map[j]: the W part and the [ω̇, f] part.
         sens_map = np.empty((n_int, 7, 2 * n))
         sens_map[:, :6] = m12[:, 6:12].T
         sens_map[:, 6] = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T
         ebu = emat @ umix[0:6]  # (J, 12, N)
-        hh[:, 12:12 + n] = -umix[obs_w]
-        r_w_int = r_w / counts[:, None, None]
-        kk_end, ll_end, dj_end = mom.kk[end_idx].tolist(), mom.ll[end_idx].tolist(), mom.dj[end_idx].tolist()
-        t_list = t_len.tolist()
         # Measured minus predicted mean of ω_aω_b, with ω = ω_j + ΔJ: the ΔJ-only part moved to the data side.
-        zmeas = (wmeas[:, obs_w - 6] - dj_outer[:, obs_w - 6] + dj_mean[:, pair_a] * dj_mean[:, pair_b])
-        djm = dj_mean.tolist()
-        qf, wf = q.tolist(), w.tolist()
-        q_starts, w_starts = [qf], [wf]
+        zmeas = (wmeas[:, obs_w[:m_obs] - 6] - dj_outer[:, obs_w[:m_obs] - 6]
+                 + dj_mean[:, pair_a] * dj_mean[:, pair_b])
         x_first = x.copy()
-        cov_ends = np.empty((n_int, 9, 9))
-        x_ends = np.empty((n_int, dim))
-        # Views of P (updated in place within the stretch).
-        p_ns, p_sn, p_nn = p_cov[:12, 12:], p_cov[12:, :12], p_cov[:12, :12]
-        p_ww, p_9 = p_cov[9:12, 9:12], p_cov[:9, :9]
-        bias_var = p_cov.reshape(-1)[bias_diag]
-        with np.errstate(invalid="ignore", divide="ignore"):  # a failed Cholesky of S is raised as such
+        q_starts, w_starts, w_post = np.empty((n_int, 4)), np.empty((n_int, 3)), np.empty((n_int, 3))
+        cov_ends, x_ends = np.empty((n_int, 9, 9)), np.empty((n_int, dim))
+        nis, accepted = np.zeros(n_int), np.ones(n_int, dtype=bool)
+        kept = ((np.empty((n_int, 12, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
+                if store is not None else no_store)
+        p_post = np.empty((n_int, dim, dim)) if store is not None else no_store[2]
+        status = ekf_kernel.propagate_stretch(
+            q, w, x, p_cov, phib, ebu, qdb, mcross, sens_map, np.ascontiguousarray(-umix[obs_w[:m_obs]]), zmeas,
+            r_w, t_len, mom.ll[end_idx], mom.kk[end_idx], mom.dj[end_idx], dj_mean, pair_a, pair_b, rw_var,
+            active, gate_threshold, q_starts, w_starts, w_post, cov_ends, x_ends, nis, accepted, *kept, p_post)
+        if status != ekf_kernel.OK:
+            raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
+                             "state and the filter configuration")
+        if m_obs:
+            cnis.extend(nis.tolist())
+            c_counts = gate.counts.setdefault("centripetal", {"accepted": 0, "rejected": 0})
+            c_counts["accepted"] += int(accepted.sum())
+            c_counts["rejected"] += int(n_int - accepted.sum())
+        if store is not None:
+            phi = np.eye(dim)
             for j in range(n_int):
-                th = _rotation_step(wf, t_list[j], ll_end[j], kk_end[j])
-                dm_diag[...], qf = _attitude_step(qf, th)
-                dje = dj_end[j]
-                wm = [wf[0] + 0.5 * dje[0], wf[1] + 0.5 * dje[1], wf[2] + 0.5 * dje[2]]
-                sens = np.array([wm[a] * wm[b] for a, b in _TERM_PAIRS] + [1.0]).dot(sens_map[j])
-                sa, sb = sens[:n], sens[n:]
-                np.dot(dm, phib[j], out=tmp12)  # np.dot: less call overhead than matmul
-                np.matmul(tmp12, dm.T, out=phi_nn)
-                np.matmul(dm, ebu[j], out=rows_b[:12])
-                np.multiply(rows_b, sa, out=rows_a)
-                np.multiply(rows_b, sb, out=rows_be)
-                np.dot(phi_top, p_cov, out=top)  # [Φ_nn P_nn + Φ_ns P_sn, Φ_nn P_ns + Φ_ns P_ss]
-                np.dot(top, phi_top.T, out=pnn)
-                np.dot(dm, qdb[j], out=tmp12)
-                pnn += tmp12.dot(dm.T)
-                p_ns[...] = top_s
-                p_sn[...] = top_s.T
-                np.add(pnn, pnn.T, out=p_nn)
-                p_nn *= 0.5
-                if rw_var > 0:
-                    bias_var += rw_var * t_list[j]
-                x[:12] = phi_top.dot(x)
-                ws = wf
-                wf = [wf[0] + dje[0], wf[1] + dje[1], wf[2] + dje[2]]
-                if store is not None:
-                    phi[:12] = phi_top
-                    store["a"].append(phi @ g_prev)
-                    store["x_pred"].append(x.copy())
-                    store["p_pred"].append(p_cov.copy())
+                phi[:12] = kept[0][j]
+                store["a"].append(phi @ g_prev)
                 g_prev = eye_dim
-                if use_centripetal:
-                    mj = djm[j]
-                    wmean = [ws[i] + mj[i] for i in range(3)]
-                    np.matmul(jac_tensor, wmean, out=hh_w)
-                    # Second-order terms (exact Gaussian moments of a quadratic): E[ωaωb] gains P_ab and the
-                    # measurement variance P_ac P_bd + P_ad P_bc, so the update stays sound as ω → 0.
-                    pw = p_ww.ravel()
-                    nu = zmeas[j] - np.array([wmean[a] * wmean[b] for a, b in obs_pairs]) - pw[flat_ab] - hh.dot(x)
-                    quad = pw[quad_1] * pw[quad_2]
-                    r_eff = r_w_int[j] + quad[0] + quad[1]
-                    cnis.append(cholesky_update(x, p_cov, nu, hh, r_eff, dm.dot(mcross[j]), active, gate_threshold))
-                cov_ends[j] = p_9
-                x_ends[j] = x
+                store["x_pred"].append(kept[1][j])
+                store["p_pred"].append(kept[2][j])
                 if j < n_int - 1:
-                    if store is not None:
-                        record_epoch([None, None, np.array(qf), np.array(wf)])
-                    dw = x[9:12].tolist()
-                    wf = [wf[0] - dw[0], wf[1] - dw[1], wf[2] - dw[2]]
-                    x[lay.w] = 0.0
-                    q_starts.append(qf)
-                    w_starts.append(wf)
-        q, w = np.array(qf), np.array(wf)
-        q_starts, w_starts = np.array(q_starts), np.array(w_starts)
+                    store["x_post"].append(x_ends[j])
+                    store["p_post"].append(p_post[j])
+                    store["nominal"].append([None, None, q_starts[j + 1], w_post[j]])
         x_starts = np.vstack([x_first, x_ends[:-1]])
         x_starts[1:, lay.w] = 0.0
         sig_ends = np.sqrt(np.diagonal(cov_ends, axis1=1, axis2=2))
@@ -696,45 +641,6 @@ def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) 
     ell[3:6, 3:6] = c
     ell[9:12, 0:3] = np.eye(3)
     return f, ell
-
-
-def _rotation_step(w: list, t_len: float, ll: list, kk: list) -> list:
-    """Θ = ω T + L + ½ ω × K for one interval (scalar Python: the loop is overhead-bound)."""
-    return [w[0] * t_len + ll[0] + 0.5 * (w[1] * kk[2] - w[2] * kk[1]),
-            w[1] * t_len + ll[1] + 0.5 * (w[2] * kk[0] - w[0] * kk[2]),
-            w[2] * t_len + ll[2] + 0.5 * (w[0] * kk[1] - w[1] * kk[0])]
-
-
-def _attitude_step(q: list, th: list) -> tuple[list, list]:
-    """Rotation matrix at q ⊗ exp(θ/2) (nested lists) and q ⊗ exp(θ), renormalised (scalar Python)."""
-    angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
-    k = 0.25 - angle**2 / 192.0 if angle < 1e-4 else math.sin(0.25 * angle) / angle
-    bw, bx, by, bz = math.cos(0.25 * angle), k * th[0], k * th[1], k * th[2]
-    aw, ax, ay, az = q
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w * norm, x * norm, y * norm, z * norm
-    c = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-    ew = w * bw - x * bx - y * by - z * bz
-    ex = w * bx + x * bw + y * bz - z * by
-    ey = w * by - x * bz + y * bw + z * bx
-    ez = w * bz + x * by - y * bx + z * bw
-    norm = 1.0 / math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
-    return c, [ew * norm, ex * norm, ey * norm, ez * norm]
-
-
-def _centripetal_jacobian_tensor(pairs: list) -> np.ndarray:
-    """T (k, 3, 3) with T @ ω = −∂(ωₐω_b)/∂ω for the observed term pairs (a, b): the rate block of H."""
-    tensor = np.zeros((len(pairs), 3, 3))
-    for k, (a, b) in enumerate(pairs):
-        tensor[k, a, b] -= 1.0
-        tensor[k, b, a] -= 1.0
-    return tensor
 
 
 def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:

@@ -10,7 +10,7 @@ from ekf_data import GRAVITY, INIT, fixes, simulated
 from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
-from gfnav.aiding import cholesky_update, joseph_update
+from gfnav.aiding import joseph_update
 from gfnav.ekf import (
     FilterConfig,
     _interval_matrices,
@@ -19,6 +19,7 @@ from gfnav.ekf import (
     reset_jacobian,
     run_filter,
 )
+from gfnav.ekf_kernel import cholesky_update
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.plots_filter import navigation_errors
@@ -96,7 +97,7 @@ def test_updates_match_gaussian_conditioning(rng):
     x_ref, p_ref = gaussian_condition(x, p, h, r, cross, z)
     xj, pj, _, _, ok = joseph_update(x, p, z - h @ x, h, r, cross=cross)
     xc, pc = x.copy(), p.copy()
-    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4], None, np.inf)
+    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4].copy(), np.ones(n, bool), np.inf)
     assert ok
     for xx, pp in ((xj, pj), (xc, pc)):
         np.testing.assert_allclose(xx, x_ref, atol=1e-10)
@@ -106,7 +107,7 @@ def test_updates_match_gaussian_conditioning(rng):
     frozen[5:] = True
     xj, pj, *_ = joseph_update(x, p, z - h @ x, h, r, cross=cross, frozen=frozen)
     xc, pc = x.copy(), p.copy()
-    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4], ~frozen, np.inf)
+    cholesky_update(xc, pc, z - h @ x, h, r, cross[:4].copy(), ~frozen, np.inf)
     np.testing.assert_allclose(xc, xj, atol=1e-10)
     np.testing.assert_allclose(pc, pj, atol=1e-10)
     np.testing.assert_array_equal(xj[5:], x[5:])
