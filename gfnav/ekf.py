@@ -63,7 +63,7 @@ from gfnav.aiding import (
 )
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, design_matrix, identifiable_terms
-from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix, skew
+from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate, skew
 from gfnav.sensor_model import misaligned_axes, tangent_basis
 from gfnav.solvers import restricted_unmixing
 from gfnav.state import InitialState, Trajectory
@@ -81,9 +81,6 @@ __all__ = [
 
 #: Largest memory (bytes) the smoother's stored covariances may take.
 SMOOTHER_MEMORY_LIMIT = 4 * 2**30
-#: 4-point Gauss–Legendre nodes and weights on [−1, 1] (numpy.polynomial.legendre.leggauss(4)).
-_GL4_NODES = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526])
-_GL4_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538])
 _TERM_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # W11, W22, W33, W12, W13, W23
 
 
@@ -201,128 +198,6 @@ def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
     g = np.eye(dim)
     g[6:9, 6:9] -= 0.5 * skew(phi)
     return g
-
-
-def _interval_matrices(t_len: np.ndarray, fbar: np.ndarray, qc: np.ndarray, cross_uw: np.ndarray,
-                       dt_sample: np.ndarray):
-    """Body-frame blocks of Φ, Q_d and the noise cross-covariance for intervals of length T (J,).
-
-    Navigation rows/cols ``[δp, δv, φ, δω]`` rotated later by D = diag(C, C, C, I).  ``qc`` (6, 6)
-    is the PSD of the [ω̇, f] noise, ``cross_uw`` (6, m) the per-sample covariance of that noise with
-    the quadratic-term noise, ``dt_sample`` (J,) the sample step.  Returns Φ_nn (J,12,12), E (J,12,6)
-    with Φ_ns = E @ B_[ω̇,f], Q_d (J,12,12) and M (J,12,m).
-    """
-    j = len(t_len)
-    tt = t_len[:, None, None]
-    fx = skew(fbar)
-    eye = np.eye(3)
-    phi = np.broadcast_to(np.eye(12), (j, 12, 12)).copy()
-    phi[:, 0:3, 3:6] = eye * tt
-    phi[:, 0:3, 6:9] = -fx * tt**2 / 2
-    phi[:, 0:3, 9:12] = -fx * tt**3 / 6
-    phi[:, 3:6, 6:9] = -fx * tt
-    phi[:, 3:6, 9:12] = -fx * tt**2 / 2
-    phi[:, 6:9, 9:12] = eye * tt
-    e = np.zeros((j, 12, 6))
-    e[:, 0:3, 0:3], e[:, 0:3, 3:6] = fx * tt**4 / 24, -eye * tt**2 / 2
-    e[:, 3:6, 0:3], e[:, 3:6, 3:6] = fx * tt**3 / 6, -eye * tt
-    e[:, 6:9, 0:3] = -eye * tt**2 / 2
-    e[:, 9:12, 0:3] = -eye * tt
-    # e^{Fτ} L = D A(τ), A(τ) = Σ_a τ^a A_a (columns: ω̇ noise, f noise) of degree 3, so the degree-6
-    # integrand of Q_d is integrated exactly by 4-point Gauss–Legendre; ∫A(τ)dτ gives M.
-    tau = np.concatenate([(0.5 * (1.0 + _GL4_NODES))[None, :] * t_len[:, None], t_len[:, None] / 2], axis=1)
-    a = np.zeros((j, 12, 5, 6))  # A(τ_g) for the 4 nodes, then ∫A dτ / T (last; the τ^a become T^a/(a+1))
-    a[:, 3:6, :, 3:6] = a[:, 9:12, :, 0:3] = eye[:, None, :]
-    pw = tau[:, None, :, None]  # (J, 1, 5, 1)
-    a[:, 0:3, :, 3:6] = a[:, 6:9, :, 0:3] = eye[:, None, :] * pw
-    pw = np.concatenate([tau[:, :4] ** 2 / 2, t_len[:, None] ** 2 / 6], axis=1)[:, None, :, None]
-    a[:, 3:6, :, 0:3] = -fx[:, :, None, :] * pw
-    pw = np.concatenate([tau[:, :4] ** 3 / 6, t_len[:, None] ** 3 / 24], axis=1)[:, None, :, None]
-    a[:, 0:3, :, 0:3] = -fx[:, :, None, :] * pw
-    nodes = a[:, :, :4].reshape(j, 12, 24)  # [A(τ_1) … A(τ_4)] side by side
-    aq = ((nodes.reshape(-1, 6) @ qc).reshape(j, 12, 4, 6) * (0.5 * _GL4_WEIGHTS)[:, None]).reshape(j, 12, 24)
-    qd = (aq @ np.swapaxes(nodes, 1, 2)) * tt
-    m = (a[:, :, 4] @ cross_uw) * dt_sample[:, None, None]
-    return phi, e, qd, m
-
-
-def _segment_prefix(steps: np.ndarray, first_step: np.ndarray) -> np.ndarray:
-    """Within-interval running sums of per-step values (S, ...): value after each step."""
-    cs = np.cumsum(steps, axis=0)
-    base = np.concatenate([np.zeros((1,) + steps.shape[1:]), cs[:-1]])[first_step]
-    return cs - base
-
-
-def _reduce_mean(values: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    return np.add.reduceat(values, starts, axis=0) / counts.reshape((-1,) + (1,) * (values.ndim - 1))
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.stack((a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]), axis=-1)
-
-
-@dataclass
-class _Moments:
-    """Within-interval integrals of one stretch (body frame), at every step end (S = samples − 1).
-
-    With ω̂(τ) = ω_j + ΔJ(τ) in interval j, the nominal rotation since the interval start is
-    Θ = ω_j τ + L + ½ ω_j × K (second-order Magnus/coning), the body velocity increment
-    ∫R f = F0 + ω×F1 + LF + ½ ω×(ω×F2) and the position moment ∫τ R f = F1 + ω×F2 + LF1 + ½ω×(ω×F3).
-    """
-
-    tau: np.ndarray
-    dj: np.ndarray
-    ll: np.ndarray
-    kk: np.ndarray
-    f0: np.ndarray
-    f1: np.ndarray
-    f2: np.ndarray
-    f3: np.ndarray
-    lf: np.ndarray
-    lf1: np.ndarray
-
-    @classmethod
-    def compute(cls, t: np.ndarray, dw: np.ndarray, f: np.ndarray, first_step: np.ndarray,
-                is_first: np.ndarray) -> _Moments:
-        h = np.diff(t)[:, None]
-
-        def prefix(steps):
-            return _segment_prefix(steps, first_step)
-
-        def start_values(end):
-            return np.where(is_first[:, None], 0.0, np.concatenate([np.zeros((1, end.shape[1])), end[:-1]]))
-
-        # Three batched segmented prefix sums (each depends on the previous one's start values).
-        first = prefix(np.concatenate([h, h * (dw[:-1] + dw[1:]) / 2], axis=1))
-        start = start_values(first)
-        tau_e, tau_s, dj_e, dj_s = first[:, :1], start[:, :1], first[:, 1:], start[:, 1:]
-        eps = h * (dj_s + dj_e) / 2
-        f_s, f_e = f[:-1], f[1:]
-        hf_s, hf_e = h / 2 * f_s, h / 2 * f_e
-        second = prefix(np.concatenate([eps, eps * (tau_s + tau_e) + h**2 / 6 * (dj_e - dj_s), hf_s + hf_e,
-                                        tau_s * hf_s + tau_e * hf_e, tau_s**2 * hf_s + tau_e**2 * hf_e,
-                                        tau_s**3 * hf_s + tau_e**3 * hf_e], axis=1))
-        l_e = second[:, 0:3]
-        l_s = start_values(l_e)
-        lxf_s, lxf_e = _cross(l_s, f_s), _cross(l_e, f_e)
-        third = prefix(np.concatenate([h * (lxf_s + lxf_e) / 2, h * (tau_s * lxf_s + tau_e * lxf_e) / 2], axis=1))
-        return cls(tau_e[:, 0], dj_e, l_e, second[:, 3:6] - tau_e * l_e, second[:, 6:9], second[:, 9:12],
-                   second[:, 12:15], second[:, 15:18], third[:, 0:3], third[:, 3:6])
-
-    def rotation(self, w: np.ndarray, idx) -> np.ndarray:
-        """Rotation vector Θ since the interval start at step ends ``idx`` for interval rates w."""
-        return w * self.tau[idx, None] + self.ll[idx] + 0.5 * _cross(w, self.kk[idx])
-
-    def velocity(self, w: np.ndarray, idx) -> np.ndarray:
-        """Body-frame ∫R f since the interval start."""
-        return self.f0[idx] + _cross(w, self.f1[idx]) + self.lf[idx] + 0.5 * _cross(w, _cross(w, self.f2[idx]))
-
-    def position(self, w: np.ndarray, idx) -> np.ndarray:
-        """Body-frame ∫(τ_k − τ) R f since the interval start."""
-        moment = (self.f1[idx] + _cross(w, self.f2[idx]) + self.lf1[idx]
-                  + 0.5 * _cross(w, _cross(w, self.f3[idx])))
-        return self.tau[idx, None] * self.velocity(w, idx) - moment
 
 
 @dataclass
@@ -504,7 +379,8 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     active = ~frozen
     pair_a = np.array([_TERM_PAIRS[i - 6][0] for i in obs_w[:m_obs]], dtype=np.int64)
     pair_b = np.array([_TERM_PAIRS[i - 6][1] for i in obs_w[:m_obs]], dtype=np.int64)
-    no_store = np.empty((0, 12, dim)), np.empty((0, dim)), np.empty((0, dim, dim))
+    no_store = (np.empty((0, 12, dim)), np.empty((0, dim)), np.empty((0, dim, dim)), np.empty((0, dim)),
+                np.empty((0, dim, dim)))
     for bi, (s0, s1) in enumerate(zip(starts, ends)):
         if progress is not None:
             progress(bi, n_blocks)
@@ -512,48 +388,24 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
             raise InputError(f"the filter diverged before t = {t[s0]:.6g} s; check the initial state (rate, "
                              "attitude) and the filter configuration")
         ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
-        tb = t[s0:s1 + 1]
+        n_int = len(ep) - 1
         umix = _unmixing(array, misaligned_axes(array.axes, mis_hat), sigma_y, observable)
         terms = (y[s0:s1 + 1] - bias_hat) @ umix.T
-        counts = np.diff(ep)
-        n_int = len(counts)
-        step_interval = np.repeat(np.arange(n_int), counts)
-        first_step = ep[:-1][step_interval]
-        is_first = np.arange(len(step_interval)) == first_step
-        mom = _Moments.compute(tb, terms[:, 0:3], terms[:, 3:6], first_step, is_first)
-        end_idx = ep[1:] - 1
-        t_len = mom.tau[end_idx]
-        fbar = _reduce_mean(terms[1:, 3:6], ep[:-1], counts)
-        dwbar = _reduce_mean(terms[1:, 0:3], ep[:-1], counts)
-        dj_mean = _reduce_mean(mom.dj, ep[:-1], counts)
-        dj_outer = _reduce_mean(np.stack([mom.dj[:, a] * mom.dj[:, b] for a, b in _TERM_PAIRS], axis=1),
-                                ep[:-1], counts)
-        wmeas = _reduce_mean(terms[1:, 6:12], ep[:-1], counts)
         cov_terms = (umix * sigma_y**2) @ umix.T
         qc = cov_terms[0:6, 0:6] * h_med
         qc[np.flatnonzero(unobs_dw), np.flatnonzero(unobs_dw)] += cfg.motion_unobserved_angular_accel_psd
-        cross_uw = cov_terms[0:6][:, obs_w[:m_obs]]
-        phib, emat, qdb, mcross = _interval_matrices(t_len, fbar, qc, cross_uw, np.diff(tb)[ep[:-1]])
-        r_w = cov_terms[np.ix_(obs_w[:m_obs], obs_w[:m_obs])] / counts[:, None, None]
-        # Sensor sensitivities [u1·a, u2·a] = [ω_aω_b (6), 1] @ sens_map[j]: the W part and the [ω̇, f] part.
-        sens_map = np.empty((n_int, 7, 2 * n))
-        sens_map[:, :6] = m12[:, 6:12].T
-        sens_map[:, 6] = np.concatenate([dwbar, fbar], axis=1) @ m12[:, 0:6].T
-        ebu = emat @ umix[0:6]  # (J, 12, N)
-        # Measured minus predicted mean of ω_aω_b, with ω = ω_j + ΔJ: the ΔJ-only part moved to the data side.
-        zmeas = (wmeas[:, obs_w[:m_obs] - 6] - dj_outer[:, obs_w[:m_obs] - 6]
-                 + dj_mean[:, pair_a] * dj_mean[:, pair_b])
-        x_first = x.copy()
-        q_starts, w_starts, w_post = np.empty((n_int, 4)), np.empty((n_int, 3)), np.empty((n_int, 3))
-        cov_ends, x_ends = np.empty((n_int, 9, 9)), np.empty((n_int, dim))
+        obs = obs_w[:m_obs]
+        cov_ends = np.empty((n_int, 9, 9))
         nis, accepted = np.zeros(n_int), np.ones(n_int, dtype=bool)
-        kept = ((np.empty((n_int, 12, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
-                if store is not None else no_store)
-        p_post = np.empty((n_int, dim, dim)) if store is not None else no_store[2]
+        nominal_ends = np.empty((n_int, 13))
+        kept = ((np.empty((n_int, 12, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)),
+                 np.empty((n_int, dim)), np.empty((n_int, dim, dim))) if store is not None else no_store)
+        ks = slice(s0, s1 + 1)
         status = ekf_kernel.propagate_stretch(
-            q, w, x, p_cov, phib, ebu, qdb, mcross, sens_map, np.ascontiguousarray(-umix[obs_w[:m_obs]]), zmeas,
-            r_w, t_len, mom.ll[end_idx], mom.kk[end_idx], mom.dj[end_idx], dj_mean, pair_a, pair_b, rw_var,
-            active, gate_threshold, q_starts, w_starts, w_post, cov_ends, x_ends, nis, accepted, *kept, p_post)
+            q, w, vel, pos, x, p_cov, t[ks], terms, ep, g, qc, cov_terms[0:6][:, obs], umix[0:6], m12,
+            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], pair_a, pair_b, rw_var, active,
+            gate_threshold, out_p[ks], out_v[ks], out_q[ks], out_w[ks], out_sig[ks], cov_ends, nis, accepted,
+            nominal_ends, *kept)
         if status != ekf_kernel.OK:
             raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
                              "state and the filter configuration")
@@ -571,40 +423,11 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
                 store["x_pred"].append(kept[1][j])
                 store["p_pred"].append(kept[2][j])
                 if j < n_int - 1:
-                    store["x_post"].append(x_ends[j])
-                    store["p_post"].append(p_post[j])
-                    store["nominal"].append([None, None, q_starts[j + 1], w_post[j]])
-        x_starts = np.vstack([x_first, x_ends[:-1]])
-        x_starts[1:, lay.w] = 0.0
-        sig_ends = np.sqrt(np.diagonal(cov_ends, axis1=1, axis2=2))
-        # Velocity and position of the stretch (vectorised over intervals), then per-sample outputs.
-        c_starts = quat_to_matrix(q_starts)
-        dv = np.einsum("jab,jb->ja", c_starts, mom.velocity(w_starts, end_idx)) + g * t_len[:, None]
-        v_starts = vel + np.concatenate([np.zeros((1, 3)), np.cumsum(dv, axis=0)])
-        dp = (v_starts[:-1] * t_len[:, None] + 0.5 * g * t_len[:, None] ** 2
-              + np.einsum("jab,jb->ja", c_starts, mom.position(w_starts, end_idx)))
-        p_starts = pos + np.concatenate([np.zeros((1, 3)), np.cumsum(dp, axis=0)])
-        if store is not None and n_int > 1:
-            for j, entry in enumerate(store["nominal"][-(n_int - 1):], start=1):
-                entry[0], entry[1] = p_starts[j], v_starts[j]
-        si = step_interval
-        tau = mom.tau[:, None]
-        xs = x_starts[si]
-        xs[end_idx] = x_ends
-        cs = c_starts[si]
-        ks = slice(s0 + 1, s1 + 1)
-        q_nom = quat_multiply(q_starts[si], quat_from_rotvec(mom.rotation(w_starts[si], slice(None))))
-        out_q[ks] = quat_multiply(quat_from_rotvec(-xs[:, 6:9]), q_nom)
-        out_w[ks] = w_starts[si] + mom.dj - xs[:, 9:12]
-        out_v[ks] = (v_starts[si] + np.einsum("kab,kb->ka", cs, mom.velocity(w_starts[si], slice(None)))
-                     + g * tau - xs[:, 3:6])
-        out_p[ks] = (p_starts[si] + v_starts[si] * tau + 0.5 * g * tau**2
-                     + np.einsum("kab,kb->ka", cs, mom.position(w_starts[si], slice(None))) - xs[:, 0:3])
-        sig = np.vstack([out_sig[s0:s0 + 1], sig_ends[:-1]])[si]
-        sig[end_idx] = sig_ends
-        out_sig[ks] = sig
+                    store["x_post"].append(kept[3][j])
+                    store["p_post"].append(kept[4][j])
+                    nm = nominal_ends[j]
+                    store["nominal"].append([nm[0:3], nm[3:6], nm[6:10], nm[10:13]])
         epoch_cov.append(cov_ends[:-1])
-        pos, vel = p_starts[-1], v_starts[-1]
         aiding_updates(s1, terms[-1, 3:6])
         record_epoch((pos.copy(), vel.copy(), q.copy(), w.copy()))
         g_prev = full_reset(s1)

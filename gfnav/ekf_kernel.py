@@ -21,7 +21,9 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["cholesky_update", "propagate_stretch"]
+from gfnav.strapdown import mechanize_step, rotate, rotation_step
+
+__all__ = ["cholesky_update", "interval_blocks", "propagate_stretch"]
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -29,28 +31,108 @@ _jit = numba.njit(cache=True, nogil=True)
 OK, NOT_POSITIVE_DEFINITE = 0, 1
 
 
+#: 4-point Gauss–Legendre nodes and weights on [−1, 1] (numpy.polynomial.legendre.leggauss(4)).
+_GL4_NODES = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526])
+_GL4_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538])
+
+
 @_jit
-def _attitude_step(q: np.ndarray, th: np.ndarray, c_half: np.ndarray) -> None:
-    """q ← q ⊗ exp(θ) renormalised, in place; ``c_half`` ← matrix of q ⊗ exp(θ/2) (mid-interval)."""
-    angle = math.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
-    k = 0.25 - angle * angle / 192.0 if angle < 1e-4 else math.sin(0.25 * angle) / angle
-    bw, bx, by, bz = math.cos(0.25 * angle), k * th[0], k * th[1], k * th[2]
-    aw, ax, ay, az = q[0], q[1], q[2], q[3]
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w * norm, x * norm, y * norm, z * norm
-    c_half[0, 0], c_half[0, 1], c_half[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    c_half[1, 0], c_half[1, 1], c_half[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    c_half[2, 0], c_half[2, 1], c_half[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    ew = w * bw - x * bx - y * by - z * bz
-    ex = w * bx + x * bw + y * bz - z * by
-    ey = w * by - x * bz + y * bw + z * bx
-    ez = w * bz + x * by - y * bx + z * bw
-    norm = 1.0 / math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
-    q[0], q[1], q[2], q[3] = ew * norm, ex * norm, ey * norm, ez * norm
+def _noise_input(tau: float, fbar: np.ndarray, mean: bool, a: np.ndarray) -> None:
+    """a ← A(τ) (12, 6) with e^{Fτ} L = D A(τ) (columns: ω̇ noise, f noise); with ``mean``, ∫₀^τ A / τ."""
+    t1, t2, t3 = (tau / 2, tau * tau / 6, tau**3 / 24) if mean else (tau, tau * tau / 2, tau**3 / 6)
+    a[:, :] = 0.0
+    for i in range(3):
+        a[3 + i, 3 + i] = a[9 + i, i] = 1.0
+        a[i, 3 + i] = a[6 + i, i] = t1
+    # −[f̄]× blocks: rows of δv (τ²/2) and δp (τ³/6) against the ω̇ noise.
+    fx, fy, fz = fbar[0], fbar[1], fbar[2]
+    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    for i in range(3):
+        for k in range(3):
+            a[3 + i, k] = -skew_f[i][k] * t2
+            a[i, k] = -skew_f[i][k] * t3
+
+
+@_jit
+def interval_blocks(t_len: float, fbar: np.ndarray, qc: np.ndarray, cross_uw: np.ndarray, dt_sample: float,
+                    phi: np.ndarray, e: np.ndarray, qd: np.ndarray, mc: np.ndarray) -> None:
+    """Body-frame Φ_nn (12,12), E (12,6) with Φ_ns = D E B, Q_d (12,12) and M (12,m) of one interval.
+
+    Rows/columns [δp, δv, φ, δω], rotated later by D = diag(C, C, C, I); ``fbar`` the interval-mean
+    specific force (3,), ``qc`` (6,6) the PSD of the [ω̇, f] noise, ``cross_uw`` (6,m) its per-sample
+    covariance with the quadratic-term noise, ``dt_sample`` the sample step.  The navigation block
+    of F is nilpotent, so Φ and E are exact polynomials in T; A(τ) is of degree 3, so 4-point
+    Gauss–Legendre integrates Q_d = ∫ A qc Aᵀ dτ exactly (equal to Van Loan's result).
+    """
+    tt = t_len
+    fx, fy, fz = fbar[0], fbar[1], fbar[2]
+    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    phi[:, :] = 0.0
+    e[:, :] = 0.0
+    for i in range(12):
+        phi[i, i] = 1.0
+    for i in range(3):
+        phi[i, 3 + i] = phi[6 + i, 9 + i] = tt
+        e[i, 3 + i] = e[6 + i, i] = -tt * tt / 2
+        e[3 + i, 3 + i] = e[9 + i, i] = -tt
+        for k in range(3):
+            sk = skew_f[i][k]
+            phi[i, 6 + k] = -sk * tt**2 / 2
+            phi[i, 9 + k] = -sk * tt**3 / 6
+            phi[3 + i, 6 + k] = -sk * tt
+            phi[3 + i, 9 + k] = -sk * tt**2 / 2
+            e[i, k] = sk * tt**4 / 24
+            e[3 + i, k] = sk * tt**3 / 6
+    a, aq = np.empty((12, 6)), np.empty((12, 6))
+    qd[:, :] = 0.0
+    for g in range(4):
+        _noise_input(0.5 * (1.0 + _GL4_NODES[g]) * tt, fbar, False, a)
+        wg = 0.5 * _GL4_WEIGHTS[g] * tt
+        for i in range(12):
+            for k in range(6):
+                v = 0.0
+                for c in range(6):
+                    v += a[i, c] * qc[c, k]
+                aq[i, k] = v * wg
+        for i in range(12):
+            for k in range(i, 12):
+                v = 0.0
+                for c in range(6):
+                    v += aq[i, c] * a[k, c]
+                qd[i, k] += v
+    for i in range(12):
+        for k in range(i):
+            qd[i, k] = qd[k, i]
+    if mc.shape[1] > 0:
+        _noise_input(tt, fbar, True, a)
+        mc[:, :] = np.dot(a, cross_uw) * dt_sample
+
+
+@_jit
+def _quat_matrix(q: np.ndarray, c: np.ndarray) -> None:
+    """c ← body→navigation matrix of the unit quaternion q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    c[0, 0], c[0, 1], c[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    c[1, 0], c[1, 1], c[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    c[2, 0], c[2, 1], c[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+@_jit
+def _error_quaternion(phi: np.ndarray, out: np.ndarray) -> None:
+    """out ← exp(−φ): removes the left attitude error φ (rad) from a nominal attitude."""
+    out[0], out[1], out[2], out[3] = 1.0, 0.0, 0.0, 0.0
+    rotation_step(out, -phi[0], -phi[1], -phi[2])
+
+
+@_jit
+def _left_multiply(a: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
+    """out ← a ⊗ q (Hamilton product)."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = q[0], q[1], q[2], q[3]
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
 
 
 @_jit
@@ -139,74 +221,128 @@ def cholesky_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray,
         if active[i]:
             for k in range(m):
                 x[i] += zt[i, k] * std[k]
-        for j in range(dim):
+        for j in range(i, dim):
             if active[i] or active[j]:
-                p[i, j] -= ztz[i, j]
+                v = p[i, j] - 0.5 * (ztz[i, j] + ztz[j, i])
+                p[i, j] = v
+                p[j, i] = v
     return nis, OK
 
 
 @_jit
-def propagate_stretch(q: np.ndarray, w: np.ndarray, x: np.ndarray, p: np.ndarray,
-                      phib: np.ndarray, ebu: np.ndarray, qdb: np.ndarray, mcross: np.ndarray,
-                      sens_map: np.ndarray, hh_bias: np.ndarray, zmeas: np.ndarray, r_w: np.ndarray,
-                      t_len: np.ndarray, ll_end: np.ndarray, kk_end: np.ndarray, dj_end: np.ndarray,
-                      dj_mean: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray, rw_var: float,
-                      active: np.ndarray, threshold: float,
-                      q_starts: np.ndarray, w_starts: np.ndarray, w_post: np.ndarray, cov_ends: np.ndarray,
-                      x_ends: np.ndarray, nis: np.ndarray, accepted: np.ndarray,
-                      phi_store: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray, p_post: np.ndarray) -> int:
-    """Run the J intervals of one stretch, updating q (4,), w (3,), x (dim,) and P (dim, dim) in place.
+def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarray, x: np.ndarray,
+                      p: np.ndarray, t: np.ndarray, terms: np.ndarray, ep: np.ndarray, gravity: np.ndarray,
+                      qc: np.ndarray, cross_uw: np.ndarray, umix_f: np.ndarray, m12: np.ndarray,
+                      hh_bias: np.ndarray, r_w: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray,
+                      rw_var: float, active: np.ndarray, threshold: float,
+                      out_p: np.ndarray, out_v: np.ndarray, out_q: np.ndarray, out_w: np.ndarray,
+                      out_sig: np.ndarray, cov_ends: np.ndarray, nis: np.ndarray, accepted: np.ndarray,
+                      nominal_ends: np.ndarray, phi_store: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray,
+                      x_post: np.ndarray, p_post: np.ndarray) -> int:
+    """Run one stretch between resets: nominal q, ω, v, p (in place), x and P (in place), per-sample outputs.
 
-    Inputs per interval j (body-frame blocks from :mod:`gfnav.ekf`): ``phib`` Φ_nn (J,12,12),
-    ``ebu`` (J,12,N) with Φ_ns's bias block = D ebu, ``qdb`` Q_d (J,12,12), ``mcross`` the noise
-    cross-covariance (J,12,m), ``sens_map`` (J,7,2N) giving [u1·a, u2·a] from [ωₐω_b (6), 1],
-    ``zmeas`` (J,m) measured quadratic terms (ΔJ part removed), ``r_w`` (J,m,m) their noise, the
-    moments ``t_len`` (J,), ``ll_end``/``kk_end``/``dj_end``/``dj_mean`` (J,3) and the observed pairs
-    (a, b) of the m quadratic terms; ``hh_bias`` (m,N) the bias columns of H.  Outputs per
-    interval: nominal q and ω at its start, ω after the update (``w_post``), P[:9,:9] and x at
-    its end, the centripetal NIS and whether the gate accepted it; with ``phi_store`` non-empty
-    also Φ's top rows, the predicted x and P and the updated P (for the smoother).
+    ``t`` (S+1,) and ``terms`` (S+1, 12) = [ω̇, f, ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃] of the compensated
+    outputs; ``ep`` (J+1,) the local sample indices of the covariance epochs (ep[0] = 0, ep[J] = S).
+    Within interval j the nominal rate is ω_j + ΔJ(τ), ΔJ the trapezoid integral of the measured ω̇
+    since the interval start (components the array cannot sense have ω̇ = 0 in ``terms``).
+    ``qc``, ``cross_uw``: see :func:`interval_blocks`; ``umix_f`` (6,N) the [ω̇, f] rows of the unmixing
+    matrix; ``m12`` (2N,12) the design matrices of the tangent axes u1, u2 (sensitivities u·a);
+    ``hh_bias`` (m,N) the bias columns of the centripetal H; ``r_w`` (m,m) the per-sample noise of
+    the m observed quadratic terms (a, b) = (``pair_a``, ``pair_b``).
+    Outputs: rows 1..S of ``out_*`` (nominal minus the error-state mean, σ of δp, δv, φ), and per
+    interval P[:9,:9] at its end, the centripetal NIS, whether the gate accepted it and the nominal
+    [p, v, q, ω] at its end before δω is folded in; with ``phi_store`` non-empty also Φ's top rows,
+    the predicted and updated x and P (for the smoother).
     Returns :data:`OK` or :data:`NOT_POSITIVE_DEFINITE`.
     """
-    n_int = len(t_len)
+    n_int = len(ep) - 1
     dim = p.shape[0]
     n = hh_bias.shape[1]
     m = len(pair_a)
     store = phi_store.shape[0] > 0
     c_half = np.empty((3, 3))
-    th = np.empty(3)
+    q_mid = np.empty(4)
+    q_err = np.empty(4)
+    acc = np.empty(3)
+    w0, w1, dj, wmean = np.empty(3), np.empty(3), np.zeros(3), np.empty(3)
     phi_top = np.zeros((12, dim))
     hh = np.zeros((m, dim))
-    sens_in = np.empty(7)
-    phi_nn = np.empty((12, 12))
-    qd = np.empty((12, 12))
-    b_rows = np.empty((12, n))
-    cross = np.empty((12, m))
-    nu = np.empty(m)
-    r_eff = np.empty((m, m))
+    phib, emat, qdb = np.empty((12, 12)), np.empty((12, 6)), np.empty((12, 12))
+    mcross, cross = np.empty((12, m)), np.empty((12, m))
+    phi_nn, qd, b_rows = np.empty((12, 12)), np.empty((12, 12)), np.empty((12, n))
+    nu, r_eff = np.empty(m), np.empty((m, m))
+    means = np.empty(12 + 6 + 3)  # interval means of terms (12), of ΔJ_a ΔJ_b (6) and of ΔJ (3)
     x_top = np.empty(12)
+    sens_in = np.empty(12)
+    sens = np.empty(2 * n)
+    sig_prev = np.empty(9)
+    for i in range(9):
+        sig_prev[i] = math.sqrt(p[i, i])
     for i in range(m):
         for s in range(n):
             hh[i, 12 + s] = hh_bias[i, s]
+    rotate(q, terms[0, 3:6], acc)
+    acc += gravity
     for j in range(n_int):
-        q_starts[j, :] = q
-        w_starts[j, :] = w
-        tl = t_len[j]
-        ll, kk, dje = ll_end[j], kk_end[j], dj_end[j]
-        # Nominal rotation over the interval: Θ = ω T + L + ½ ω × K.
-        th[0] = w[0] * tl + ll[0] + 0.5 * (w[1] * kk[2] - w[2] * kk[1])
-        th[1] = w[1] * tl + ll[1] + 0.5 * (w[2] * kk[0] - w[0] * kk[2])
-        th[2] = w[2] * tl + ll[2] + 0.5 * (w[0] * kk[1] - w[1] * kk[0])
-        _attitude_step(q, th, c_half)
-        # Sensor sensitivities at the mid-interval rate.
-        wm0, wm1, wm2 = w[0] + 0.5 * dje[0], w[1] + 0.5 * dje[1], w[2] + 0.5 * dje[2]
-        sens_in[0], sens_in[1], sens_in[2] = wm0 * wm0, wm1 * wm1, wm2 * wm2
-        sens_in[3], sens_in[4], sens_in[5], sens_in[6] = wm0 * wm1, wm0 * wm2, wm1 * wm2, 1.0
-        sens = np.dot(sens_in, sens_map[j])  # (2N,) = [u1·a, u2·a]
-        # Φ's top rows: [D Φ_nn Dᵀ, D ebu, D ebu·(u1·a), D ebu·(u2·a)].
-        _rotate_blocks(c_half, phib[j], phi_nn, True)
-        _rotate_blocks(c_half, ebu[j], b_rows, False)
-        _rotate_blocks(c_half, qdb[j], qd, True)
+        k0, k1 = ep[j], ep[j + 1]
+        count = k1 - k0
+        means[:] = 0.0
+        dj[:] = 0.0
+        q_mid[:] = q
+        _error_quaternion(x[6:9], q_err)
+        for i in range(3):
+            w1[i] = w[i]
+        # Nominal mechanization over the interval's samples, with the per-sample outputs.
+        for k in range(k0 + 1, k1 + 1):
+            h = t[k] - t[k - 1]
+            for i in range(3):
+                dj[i] += h * (terms[k - 1, i] + terms[k, i]) / 2
+                w0[i] = w1[i]
+                w1[i] = w[i] + dj[i]
+            mechanize_step(h, w0, w1, terms[k, 3:6], gravity, q, v, pos, acc)
+            for i in range(12):
+                means[i] += terms[k, i]
+            means[12] += dj[0] * dj[0]
+            means[13] += dj[1] * dj[1]
+            means[14] += dj[2] * dj[2]
+            means[15] += dj[0] * dj[1]
+            means[16] += dj[0] * dj[2]
+            means[17] += dj[1] * dj[2]
+            for i in range(3):
+                means[18 + i] += dj[i]
+            if 2 * (k - k0) == count:
+                q_mid[:] = q
+            elif 2 * (k - k0) == count + 1:  # odd count: between the two middle samples
+                q_mid += q
+                q_mid /= math.sqrt(q_mid[0] ** 2 + q_mid[1] ** 2 + q_mid[2] ** 2 + q_mid[3] ** 2)
+            elif 2 * (k - k0) == count - 1:
+                q_mid[:] = q
+            if k < k1:  # interior samples: corrected by the error-state mean at the interval start
+                _left_multiply(q_err, q, out_q[k])
+                for i in range(3):
+                    out_p[k, i] = pos[i] - x[i]
+                    out_v[k, i] = v[i] - x[3 + i]
+                    out_w[k, i] = w1[i] - x[9 + i]
+                out_sig[k] = sig_prev
+        means /= count
+        tl = t[k1] - t[k0]
+        _quat_matrix(q_mid, c_half)
+        # Sensor sensitivities [u1·a, u2·a] at the mid-interval rate and the mean [ω̇, f].
+        wm0, wm1, wm2 = w[0] + 0.5 * dj[0], w[1] + 0.5 * dj[1], w[2] + 0.5 * dj[2]
+        for i in range(6):
+            sens_in[i] = means[i]
+        sens_in[6], sens_in[7], sens_in[8] = wm0 * wm0, wm1 * wm1, wm2 * wm2
+        sens_in[9], sens_in[10], sens_in[11] = wm0 * wm1, wm0 * wm2, wm1 * wm2
+        for r in range(2 * n):
+            val = 0.0
+            for i in range(12):
+                val += m12[r, i] * sens_in[i]
+            sens[r] = val
+        # Φ's top rows: [D Φ_nn Dᵀ, D E umix_f, (D E umix_f)·(u1·a), (D E umix_f)·(u2·a)].
+        interval_blocks(tl, means[3:6], qc, cross_uw, t[k0 + 1] - t[k0], phib, emat, qdb, mcross)
+        _rotate_blocks(c_half, phib, phi_nn, True)
+        _rotate_blocks(c_half, np.dot(emat, umix_f), b_rows, False)
+        _rotate_blocks(c_half, qdb, qd, True)
         for i in range(12):
             for k in range(12):
                 phi_top[i, k] = phi_nn[i, k]
@@ -220,9 +356,9 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, x: np.ndarray, p: np.ndarray
         pnn = np.dot(top, np.ascontiguousarray(phi_top.T))
         for i in range(12):
             for k in range(i, 12):
-                v = 0.5 * (pnn[i, k] + pnn[k, i]) + 0.5 * (qd[i, k] + qd[k, i])
-                p[i, k] = v
-                p[k, i] = v
+                val = 0.5 * (pnn[i, k] + pnn[k, i]) + 0.5 * (qd[i, k] + qd[k, i])
+                p[i, k] = val
+                p[k, i] = val
             for c in range(12, dim):
                 p[i, c] = top[i, c]
                 p[c, i] = top[i, c]
@@ -230,23 +366,24 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, x: np.ndarray, p: np.ndarray
             for s in range(n):
                 p[12 + s, 12 + s] += rw_var * tl
         for i in range(12):
-            v = 0.0
+            val = 0.0
             for k in range(dim):
-                v += phi_top[i, k] * x[k]
-            x_top[i] = v
+                val += phi_top[i, k] * x[k]
+            x_top[i] = val
         x[:12] = x_top
         if store:
             phi_store[j] = phi_top
             x_pred[j] = x
             p_pred[j] = p
-        ws0, ws1, ws2 = w[0], w[1], w[2]
-        w[0], w[1], w[2] = ws0 + dje[0], ws1 + dje[1], ws2 + dje[2]
         if m > 0:
             # Centripetal update: measured mean of ωₐω_b against its Gaussian expectation at the interval-mean
-            # rate; E[ωₐω_b] gains P_ab and the noise P_ac P_bd + P_ad P_bc (exact moments of a quadratic).
-            wmean = np.array([ws0 + dj_mean[j, 0], ws1 + dj_mean[j, 1], ws2 + dj_mean[j, 2]])
+            # rate ω_j + mean ΔJ (the ΔJ-only part moved to the data side); E[ωₐω_b] gains P_ab and the
+            # noise P_ac P_bd + P_ad P_bc (exact moments of a quadratic), so the update stays sound as ω → 0.
+            for i in range(3):
+                wmean[i] = w[i] + means[18 + i]
             for i in range(m):
                 a, b = pair_a[i], pair_b[i]
+                term = _term_index(a, b)
                 for k in range(3):
                     hh[i, 9 + k] = 0.0
                 hh[i, 9 + a] -= wmean[b]
@@ -254,29 +391,48 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, x: np.ndarray, p: np.ndarray
                 for s in range(n):
                     hh[i, 12 + n + s] = hh_bias[i, s] * sens[s]
                     hh[i, 12 + 2 * n + s] = hh_bias[i, s] * sens[n + s]
-                v = zmeas[j, i] - wmean[a] * wmean[b] - p[9 + a, 9 + b]
+                val = (means[6 + term] - means[12 + term] + means[18 + a] * means[18 + b]
+                       - wmean[a] * wmean[b] - p[9 + a, 9 + b])
                 for k in range(9, dim):
-                    v -= hh[i, k] * x[k]
-                nu[i] = v
+                    val -= hh[i, k] * x[k]
+                nu[i] = val
                 for k in range(m):
                     c, d = pair_a[k], pair_b[k]
-                    r_eff[i, k] = (r_w[j, i, k] + p[9 + a, 9 + c] * p[9 + b, 9 + d]
+                    r_eff[i, k] = (r_w[i, k] / count + p[9 + a, 9 + c] * p[9 + b, 9 + d]
                                    + p[9 + a, 9 + d] * p[9 + b, 9 + c])
-            _rotate_blocks(c_half, mcross[j], cross, False)
+            _rotate_blocks(c_half, mcross, cross, False)
             value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)
             if status != OK:
                 return status
             nis[j] = value
             accepted[j] = value <= threshold
         for i in range(9):
+            sig_prev[i] = math.sqrt(p[i, i])
             for k in range(9):
                 cov_ends[j, i, k] = p[i, k]
-        x_ends[j] = x
-        w_post[j] = w
+        # The interval's last sample, corrected by the updated error-state mean.
+        _error_quaternion(x[6:9], q_err)
+        _left_multiply(q_err, q, out_q[k1])
+        for i in range(3):
+            out_p[k1, i] = pos[i] - x[i]
+            out_v[k1, i] = v[i] - x[3 + i]
+            out_w[k1, i] = w1[i] - x[9 + i]
+            w[i] = w1[i]
+        out_sig[k1] = sig_prev
+        nominal_ends[j, 0:3], nominal_ends[j, 3:6], nominal_ends[j, 6:10], nominal_ends[j, 10:13] = pos, v, q, w
         if store:
+            x_post[j] = x
             p_post[j] = p
         if j < n_int - 1:  # fold δω into the nominal rate
             for k in range(3):
                 w[k] -= x[9 + k]
                 x[9 + k] = 0.0
     return OK
+
+
+@_jit
+def _term_index(a: int, b: int) -> int:
+    """Index of ωₐω_b in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]."""
+    if a == b:
+        return a
+    return 2 + a + b  # (0, 1) → 3, (0, 2) → 4, (1, 2) → 5

@@ -1,75 +1,108 @@
-"""Gyro-free strapdown mechanization (open loop), vectorised over samples.
+"""Gyro-free strapdown mechanization (open loop and the EKF's nominal state), compiled with numba.
 
-Attitude: q_k = q_{k−1} ⊗ exp(θ_k) with the two-sample rotation vector
-θ_k = h/2 (ω_{k−1} + ω_k) + h²/12 (ω_{k−1} × ω_k) (exact for a constant rate),
-chained by :func:`gfnav.rotation.cumulative_quat_product`.  Velocity and
-position: trapezoid rule on the navigation-frame acceleration C f + g, and
+One step from sample k−1 to k (step h): attitude q_k = q_{k−1} ⊗ exp(θ_k) with
+the two-sample rotation vector θ_k = h/2 (ω_{k−1} + ω_k) + h²/12 (ω_{k−1} × ω_k)
+(exact for a constant rate), renormalised; velocity by the trapezoid rule on the
+navigation-frame acceleration a = C f + g, and
 p_k = p_{k−1} + h v_{k−1} + h² (2 a_{k−1} + a_k) / 6 (exact for a linear a).
-
-The work is done on component-first arrays (3, T), in chunks of samples that
-stay in the processor cache; results are returned as (T, 3) views.
+:func:`mechanize_step` is that one step; :func:`mechanize` runs it over a log and
+:mod:`gfnav.ekf_kernel` runs it for the filter's nominal state, so both navigate
+with the same rules.  A sequential compiled loop: about 20 ns a sample.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
-from gfnav.rotation import CHUNK, cumulative_quat_product_components, rotate_components, rotvec_to_quat_components
 from gfnav.state import InitialState, Trajectory
 
-__all__ = ["mechanize", "navigate_open_loop", "rotation_increments"]
+__all__ = ["mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def rotate(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """out ← C(q) v for a unit quaternion q (scalar first, body→navigation)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    tx = 2.0 * (y * v[2] - z * v[1])
+    ty = 2.0 * (z * v[0] - x * v[2])
+    tz = 2.0 * (x * v[1] - y * v[0])
+    out[0] = v[0] + w * tx + y * tz - z * ty
+    out[1] = v[1] + w * ty + z * tx - x * tz
+    out[2] = v[2] + w * tz + x * ty - y * tx
+
+
+@_jit
+def rotation_step(q: np.ndarray, th0: float, th1: float, th2: float) -> None:
+    """q ← q ⊗ exp(θ), renormalised, in place (θ a rotation vector, rad)."""
+    angle = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
+    k = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle
+    bw, bx, by, bz = math.cos(0.5 * angle), k * th0, k * th1, k * th2
+    aw, ax, ay, az = q[0], q[1], q[2], q[3]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    q[0], q[1], q[2], q[3] = w * norm, x * norm, y * norm, z * norm
+
+
+@_jit
+def mechanize_step(h: float, w0: np.ndarray, w1: np.ndarray, f1: np.ndarray, gravity: np.ndarray,
+                   q: np.ndarray, v: np.ndarray, p: np.ndarray, acc: np.ndarray) -> None:
+    """Advance q, v, p in place from one sample to the next.
+
+    ``w0``, ``w1`` body rates (rad/s) at both ends, ``f1`` body specific force (m/s²) at the end,
+    ``acc`` the navigation-frame acceleration C f + g at the start, replaced by the one at the end.
+    """
+    rotation_step(q, h / 2 * (w0[0] + w1[0]) + h * h / 12 * (w0[1] * w1[2] - w0[2] * w1[1]),
+                  h / 2 * (w0[1] + w1[1]) + h * h / 12 * (w0[2] * w1[0] - w0[0] * w1[2]),
+                  h / 2 * (w0[2] + w1[2]) + h * h / 12 * (w0[0] * w1[1] - w0[1] * w1[0]), )
+    a0x, a0y, a0z = acc[0], acc[1], acc[2]
+    rotate(q, f1, acc)
+    acc[0] += gravity[0]
+    acc[1] += gravity[1]
+    acc[2] += gravity[2]
+    p[0] += h * v[0] + h * h * (2 * a0x + acc[0]) / 6
+    p[1] += h * v[1] + h * h * (2 * a0y + acc[1]) / 6
+    p[2] += h * v[2] + h * h * (2 * a0z + acc[2]) / 6
+    v[0] += h * (a0x + acc[0]) / 2
+    v[1] += h * (a0y + acc[1]) / 2
+    v[2] += h * (a0z + acc[2]) / 2
+
+
+@_jit
+def _mechanize(t, f, w, gravity, q, v, p, out_q, out_v, out_p) -> None:
+    acc = np.empty(3)
+    rotate(q, f[0], acc)
+    acc += gravity
+    out_q[0], out_v[0], out_p[0] = q, v, p
+    for k in range(1, len(t)):
+        mechanize_step(t[k] - t[k - 1], w[k - 1], w[k], f[k], gravity, q, v, p, acc)
+        out_q[k], out_v[k], out_p[k] = q, v, p
 
 
 def rotation_increments(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
-    """Rotation vectors θ_k (T−1, 3) between consecutive samples of the body rate (rad)."""
+    """Rotation vectors θ_k (T−1, 3) of :func:`mechanize_step` between consecutive samples (rad)."""
     rate = np.asarray(rate, dtype=float)
-    return _increments(np.diff(np.asarray(t, dtype=float)), rate.T).T
-
-
-def _increments(h: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """θ (3, T−1) from steps h (T−1,) and component-first rates w (3, T)."""
-    w0, w1 = w[:, :-1], w[:, 1:]
-    cross = np.stack((w0[1] * w1[2] - w0[2] * w1[1],
-                      w0[2] * w1[0] - w0[0] * w1[2],
-                      w0[0] * w1[1] - w0[1] * w1[0]))
-    return h / 2 * (w0 + w1) + h**2 / 12 * cross
+    h = np.diff(np.asarray(t, dtype=float))[:, None]
+    return h / 2 * (rate[:-1] + rate[1:]) + h**2 / 12 * np.cross(rate[:-1], rate[1:])
 
 
 def mechanize(t: np.ndarray, specific_force: np.ndarray, rate: np.ndarray, init: InitialState) -> Trajectory:
     """Integrate body specific force (T, 3) and body rate (T, 3) from ``init`` at t[0]."""
-    t = np.asarray(t, dtype=float)
-    rate = np.asarray(rate, dtype=float)
-    w = np.ascontiguousarray(rate.T)
-    f = np.ascontiguousarray(np.asarray(specific_force, dtype=float).T)
+    t = np.ascontiguousarray(t, dtype=float)
+    rate = np.ascontiguousarray(rate, dtype=float)
     n = len(t)
-    h = np.diff(t)
-    dq = np.empty((4, n - 1))
-    for s in range(0, n - 1, CHUNK):
-        e = min(s + CHUNK, n - 1)
-        dq[:, s:e] = rotvec_to_quat_components(_increments(h[s:e], w[:, s:e + 1]))
-    attitude = cumulative_quat_product_components(init.attitude, dq)
-    gravity = np.asarray(init.gravity, dtype=float)[:, None]
-    acc = np.empty((3, n))
-    velocity = np.empty((3, n))
-    position = np.empty((3, n))
-    velocity[:, 0] = init.velocity
-    position[:, 0] = init.position
-    for s in range(0, n, CHUNK):
-        e = min(s + CHUNK, n)
-        acc[:, s:e] = rotate_components(attitude[:, s:e], f[:, s:e]) + gravity
-        lo = max(s, 1)  # samples lo..e−1 are integrated from their predecessors
-        if lo == e:
-            continue
-        hk = h[lo - 1:e - 1]
-        a0, a1 = acc[:, lo - 1:e - 1], acc[:, lo:e]
-        v, p = velocity[:, lo:e], position[:, lo:e]
-        v[...] = hk * (a0 + a1) / 2
-        v[:, 0] += velocity[:, lo - 1]
-        np.cumsum(v, axis=1, out=v)
-        p[...] = hk * velocity[:, lo - 1:e - 1] + hk**2 * (2 * a0 + a1) / 6
-        p[:, 0] += position[:, lo - 1]
-        np.cumsum(p, axis=1, out=p)
-    return Trajectory(t, position.T, velocity.T, attitude.T, rate)
+    out_q, out_v, out_p = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+    _mechanize(t, np.ascontiguousarray(specific_force, dtype=float), rate,
+               np.asarray(init.gravity, dtype=float), np.array(init.attitude, dtype=float),
+               np.array(init.velocity, dtype=float), np.array(init.position, dtype=float), out_q, out_v, out_p)
+    return Trajectory(t, out_p, out_v, out_q, rate)
 
 
 def navigate_open_loop(solver, t: np.ndarray, outputs: np.ndarray, init: InitialState) -> Trajectory:

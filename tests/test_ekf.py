@@ -13,13 +13,12 @@ from scipy.linalg import expm
 from gfnav.aiding import joseph_update
 from gfnav.ekf import (
     FilterConfig,
-    _interval_matrices,
     continuous_error_model,
     load_filter_config,
     reset_jacobian,
     run_filter,
 )
-from gfnav.ekf_kernel import cholesky_update
+from gfnav.ekf_kernel import cholesky_update, interval_blocks
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.plots_filter import navigation_errors
@@ -37,19 +36,20 @@ def test_discretisation_matches_van_loan(rng):
     qc = a @ a.T * 1e-3
     cross_uw = rng.normal(size=(6, 2)) * 1e-3
     big_t, h = 0.05, 1e-3
-    phib, emat, qdb, mb = _interval_matrices(np.array([big_t]), f_body[None], qc, cross_uw, np.array([h]))
+    phib, emat, qdb, mb = np.empty((12, 12)), np.empty((12, 6)), np.empty((12, 12)), np.empty((12, 2))
+    interval_blocks(big_t, f_body, qc, cross_uw, h, phib, emat, qdb, mb)
     dm = np.eye(12)
     dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = c
     f, ell = continuous_error_model(c, f_body, bmat)
     phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
-    np.testing.assert_allclose(dm @ phib[0] @ dm.T, phi_ref[:12, :12], atol=1e-12)
-    np.testing.assert_allclose(dm @ emat[0] @ bmat, phi_ref[:12, 12:], atol=1e-12)
-    np.testing.assert_allclose(dm @ qdb[0] @ dm.T, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
+    np.testing.assert_allclose(dm @ phib @ dm.T, phi_ref[:12, :12], atol=1e-12)
+    np.testing.assert_allclose(dm @ emat @ bmat, phi_ref[:12, 12:], atol=1e-12)
+    np.testing.assert_allclose(dm @ qdb @ dm.T, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
     # M = (h/T) ∫₀ᵀ e^{Fs} L ds Σ_uW: the top-right block of expm([[F, L], [0, 0]] T).
     aug = np.zeros((18, 18))
     aug[:12, :12], aug[:12, 12:] = f[:12, :12], ell[:12]
     integral = expm(aug * big_t)[:12, 12:]
-    np.testing.assert_allclose(dm @ mb[0], h / big_t * integral @ cross_uw, atol=1e-15)
+    np.testing.assert_allclose(dm @ mb, h / big_t * integral @ cross_uw, atol=1e-15)
 
 
 def test_reset_jacobian_against_finite_differences(rng):
