@@ -32,12 +32,13 @@ compensation b̂ −= δb̂, (α̂, β̂) −= (δα̂, δβ̂), and P ← G P G
 Jacobian G = I except ∂φ⁺/∂φ = I − ½[φ̂]×.  Between resets the error state
 keeps its mean, propagated with Φ.
 
-**Per-interval loop.**  Everything that does not depend on the filter's own
-feedback is computed per stretch, vectorised over its intervals (body-frame Φ,
-Q_d, noise cross-covariance, moments, measured quadratic terms).  The loop
-propagates the nominal q, ω in scalar Python and P in blocks: only the top
-12 rows of Φ are formed (Φ = [[Φ_nn, Φ_ns], [0, I]]), P_ss gets just the bias
-random walk, and P and x are updated in place in preallocated buffers.
+**Where the work is done.**  Per stretch between resets, this module unmixes
+the compensated outputs (one matrix product) and :func:`gfnav.ekf_kernel.
+propagate_stretch` (compiled with numba) does the rest sample by sample: the
+nominal mechanization with :func:`gfnav.strapdown.mechanize_step` (the open
+loop's rules), per interval the discretisation, P in blocks (only the top 12
+rows of Φ = [[Φ_nn, Φ_ns], [0, I]] are formed; P_ss gets just the bias random
+walk) and the centripetal update; aiding updates and resets stay here.
 
 Sensor biases may follow a random walk (``sensors.bias_random_walk``); its
 default, 3·10⁻⁴ (m/s²)/√s, is also stabilising noise that keeps the EKF from

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gfnav.exceptions import InputError
+from gfnav.exceptions import InputError, check_vector
 
 __all__ = [
     "BUILTIN_ARRAYS",
@@ -202,24 +202,14 @@ def array_from_dict(data: dict) -> SensorArray:
         if entry["id"] in ids:
             raise InputError(f"duplicate sensor id {entry['id']!r}", where=f"{where}.id")
         ids.append(entry["id"])
-        positions.append(_vector3(entry["position"], f"{where}.position"))
-        axes.append(_vector3(entry["axis"], f"{where}.axis"))
+        positions.append(check_vector(entry["position"], 3, f"{where}.position"))
+        axes.append(check_vector(entry["axis"], 3, f"{where}.axis"))
         if np.linalg.norm(axes[-1]) < 1e-9:
             raise InputError("zero sensitive axis", where=f"{where}.axis")
     name = data.get("name", "custom")
     if not isinstance(name, str):
         raise InputError("name must be a string", where="name")
     return SensorArray(name, tuple(ids), positions, axes)
-
-
-def _vector3(value: object, where: str) -> np.ndarray:
-    if (not isinstance(value, list) or len(value) != 3
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise InputError("must be a list of three numbers", where=where)
-    out = np.array(value, dtype=float)
-    if not np.isfinite(out).all():
-        raise InputError("must be finite", where=where)
-    return out
 
 
 # --------------------------------------------------------------------------- observability

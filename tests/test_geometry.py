@@ -161,8 +161,8 @@ def test_array_from_toml_file(tmp_path):
     (('id = "a2"\n', ''), "sensor[1]", "missing key 'id'"),
     (('position = [0.1, 0.0, 0.0]\n', ''), "sensor[0]", "missing key 'position'"),
     (('axis = [1.0, 0.0, 0.0]\n', ''), "sensor[0]", "missing key 'axis'"),
-    (('position = [0.0, 0.1, 0]', 'position = [0.0, 0.1]'), "sensor[1].position", "three numbers"),
-    (('position = [0.0, 0.1, 0]', 'position = [0.0, "x", 0]'), "sensor[1].position", "three numbers"),
+    (('position = [0.0, 0.1, 0]', 'position = [0.0, 0.1]'), "sensor[1].position", "list of 3 numbers"),
+    (('position = [0.0, 0.1, 0]', 'position = [0.0, "x", 0]'), "sensor[1].position", "list of 3 numbers"),
     (('id = "a1"', 'id = 3'), "sensor[0].id", "must be a string"),
     (('name = "my-array"', 'name = 5'), "name", "must be a string"),
 ])
