@@ -173,6 +173,14 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     out_dir = Path(out_dir)
     write_json(out_dir / "results.json", res)
     _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup)
+    ekf = rmse["ekf"]
+    step(f"position RMSE 3-D: open loop {rmse['open']['position_m']:.0f} m, EKF {ekf['position_m']:.2f} m "
+         f"(x, y, z {', '.join(f'{v:.2f}' for v in ekf['position_per_axis_m'])}), "
+         f"smoother {rmse['smooth']['position_m']:.2f} m")
+    step("ANEES, band [{:.2f}, {:.2f}]: ".format(*band) + ", ".join(
+        f"{name} {a['mean_over_time']:.2f} ({100 * a['fraction_of_epochs_inside']:.0f} % of epochs inside)"
+        for name, a in res["anees"].items()))
+    step(f"release test: EKF/open-loop error growth {res['release']['ratio_ekf_over_openloop']:.3f} (≤ 0.2 required)")
     step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
 
