@@ -194,3 +194,23 @@ def test_attitude_error_definition(rng):
     q_hat = quat_multiply(quat_from_rotvec(phi), q)
     np.testing.assert_allclose(quat_to_rotvec(quat_multiply(q_hat, quat_conjugate(q))), phi, atol=1e-12)
     np.testing.assert_allclose(quat_to_matrix(q_hat), (np.eye(3) + skew(phi)) @ quat_to_matrix(q), atol=1e-7)
+
+
+def test_centripetal_gate_rejects_and_counts_an_output_spike(rng):
+    """A 2 m/s² spike on one sensor for one sample: its interval's centripetal update is gated and counted."""
+    arr, _errs, sim = simulated("paper10", 3.0, rng)
+    y = sim.outputs.copy()
+    y[1505, 0] += 2.0
+    res = run_filter(arr, sim.truth.t, y, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    counts = res.gate_counts["centripetal"]
+    assert counts["accepted"] + counts["rejected"] == len(res.centripetal_nis) == 300  # one per 10 ms interval
+    assert 1 <= counts["rejected"] <= 3
+    assert res.centripetal_nis[150] > gate_threshold_for(res.centripetal_dim)
+    clean = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    assert clean.gate_counts["centripetal"]["rejected"] == 0
+
+
+def gate_threshold_for(dim: int) -> float:
+    from scipy.special import chdtri
+
+    return float(chdtri(dim, 1.0 - load_filter_config().aiding_gate_probability))
