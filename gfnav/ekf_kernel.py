@@ -230,6 +230,52 @@ def cholesky_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray,
 
 
 @_jit
+def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np.ndarray, mcross: np.ndarray,
+                          r_eff: np.ndarray, xi_cross: np.ndarray, mc_eff: np.ndarray) -> None:
+    """Noise terms of the centripetal measurement from seeing the interval-*mean* rate, in place.
+
+    The measurement depends on δω averaged over the interval, δω_end − ξ with ξ = ∫₀ᵀ n(s) s/T ds
+    (n the [ω̇, f] noise's ω̇ part, PSD ``qc``), while the state holds δω at the interval end.  So the
+    noise v of the measurement becomes v − H_ω ξ: R gains H_ω (Q_ω̇ T/3) H_ωᵀ − H_ω E[ξvᵀ] − E[vξᵀ] H_ωᵀ
+    (E[ξvᵀ] ≈ ½ M_ω, the s/T weight averaging ½ over the samples) and the cross-covariance with the
+    state, M (body frame, ``mcross``), loses E[e ξᵀ] H_ωᵀ with E[e ξᵀ] = ∫₀ᵀ A(T−s) (s/T) ds qc[:, ω̇]
+    (A of :func:`interval_blocks`, ``fbar`` the mean specific force; ∫ (T−s)^k s/T ds = T^(k+1)/((k+1)(k+2))).
+    Writes ``mc_eff`` and ``xi_cross`` (12, 3) = E[e ξᵀ].
+    """
+    m = hh.shape[0]
+    tt = t_len
+    # E[e ξᵀ] = W qc[:, 0:3] with W = ∫ A(T−s) s/T ds, by rows [δp; δv; φ; δω] and columns [ω̇ noise, f noise]:
+    # [−[f̄]× T⁴/120, I T²/6; −[f̄]× T³/24, I T/2; I T²/6, 0; I T/2, 0].
+    fx, fy, fz = fbar[0], fbar[1], fbar[2]
+    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    for i in range(3):
+        for k in range(3):
+            fq = 0.0  # (−[f̄]× qc[ω̇, ω̇])_ik
+            for c in range(3):
+                fq -= skew_f[i][c] * qc[c, k]
+            xi_cross[i, k] = fq * tt**4 / 120 + qc[3 + i, k] * tt * tt / 6
+            xi_cross[3 + i, k] = fq * tt**3 / 24 + qc[3 + i, k] * tt / 2
+            xi_cross[6 + i, k] = qc[i, k] * tt * tt / 6
+            xi_cross[9 + i, k] = qc[i, k] * tt / 2
+    for i in range(m):
+        for k in range(m):
+            val = 0.0
+            for a in range(3):
+                for b in range(3):
+                    val += hh[i, 9 + a] * qc[a, b] * hh[k, 9 + b]
+            val *= tt / 3
+            for a in range(3):
+                val -= 0.5 * (hh[i, 9 + a] * mcross[9 + a, k] + hh[k, 9 + a] * mcross[9 + a, i])
+            r_eff[i, k] += val
+    for r in range(12):
+        for k in range(m):
+            val = mcross[r, k]
+            for a in range(3):
+                val -= xi_cross[r, a] * hh[k, 9 + a]
+            mc_eff[r, k] = val
+
+
+@_jit
 def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarray, x: np.ndarray,
                       p: np.ndarray, t: np.ndarray, terms: np.ndarray, ep: np.ndarray, gravity: np.ndarray,
                       qc: np.ndarray, cross_uw: np.ndarray, umix_f: np.ndarray, m12: np.ndarray,
@@ -268,7 +314,8 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
     phi_top = np.zeros((12, dim))
     hh = np.zeros((m, dim))
     phib, emat, qdb = np.empty((12, 12)), np.empty((12, 6)), np.empty((12, 12))
-    mcross, cross = np.empty((12, m)), np.empty((12, m))
+    mcross, cross, mc_eff = np.empty((12, m)), np.empty((12, m)), np.empty((12, m))
+    xi_cross = np.empty((12, 3))
     phi_nn, qd, b_rows = np.empty((12, 12)), np.empty((12, 12)), np.empty((12, n))
     nu, r_eff = np.empty(m), np.empty((m, m))
     means = np.empty(12 + 6 + 3)  # interval means of terms (12), of ΔJ_a ΔJ_b (6) and of ΔJ (3)
@@ -400,7 +447,8 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                     c, d = pair_a[k], pair_b[k]
                     r_eff[i, k] = (r_w[i, k] / count + p[9 + a, 9 + c] * p[9 + b, 9 + d]
                                    + p[9 + a, 9 + d] * p[9 + b, 9 + c])
-            _rotate_blocks(c_half, mcross, cross, False)
+            _mean_rate_correction(tl, means[3:6], qc, hh, mcross, r_eff, xi_cross, mc_eff)
+            _rotate_blocks(c_half, mc_eff, cross, False)
             value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)
             if status != OK:
                 return status
