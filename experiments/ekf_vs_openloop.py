@@ -1,19 +1,25 @@
 """Experiment ``ekf-vs-openloop``: Monte Carlo of the aided error-state EKF against open-loop navigation.
 
-Scenario (issue 3): 60 s, gravity [0, 0, 9.80665] m/s² (NED), ``paper10`` with
-d = 0.1 m at 1 kHz, a manoeuvre with rates of a few rad/s (every component
-changes direction, ω_x and ω_z cross zero), per-run sensor errors drawn with
-bias σ 0.03 m/s², misalignment σ 1.5 mrad (0.086°), noise density
-5·10⁻⁴ (m/s²)/√Hz; position fixes at 1 Hz with σ = 1 m.  The filter uses
-the shipped defaults (whose priors are these σ).
+Scenario (issue 3): 60 s, gravity [0, 0, 9.80665] m/s² (NED), ``paper10`` at
+1 kHz, a manoeuvre with rates of a few rad/s (every component changes
+direction, ω_x and ω_z cross zero), per-run sensor errors drawn with bias σ
+0.03 m/s², misalignment σ 1.5 mrad (0.086°), noise density 5·10⁻⁴ (m/s²)/√Hz;
+position fixes at 1 Hz with σ = 1 m.  The filter uses the shipped defaults
+(whose priors are these σ).  The campaign runs for each lever arm of
+LEVER_ARMS (accelerometers d = 0.2 m, then d = 0.1 m from the centre): the
+quadratic terms that carry ω scale with d, so the smaller array shows where
+the same sensors stop being enough (see README).
 
 Per run: open loop (paper10 closed form, uncompensated), EKF + RTS smoother
 with fixes over the whole run, and a release run (fixes stop at 50 s) whose
 error growth over the next 10 s is compared with an open-loop run started at
-50 s from the true state with uncompensated sensors.  Reported: RMSE of
-position, velocity and attitude (3-D norms; position also per axis); ANEES of each with its 95 % χ² band;
-final sensor-error estimation error against the filter's σ; the release
-ratio.  ``fast``: 6 runs of 30 s, release at 20 s.
+50 s from the true state with uncompensated sensors.  Reported per lever arm
+(``results.json`` → ``lever_arms`` → ``"0.2"``, ``"0.1"``): RMSE of position,
+velocity and attitude (3-D norms; position also per axis); ANEES of each with
+its 95 % χ² band and the fraction of epochs inside it; final sensor-error
+estimation error against the filter's σ; the release ratio.  Figures
+``rmse_d<d>.png``, ``anees_d<d>.png``, ``release_d<d>.png``.  ``fast``: 6 runs
+of 30 s, release at 20 s.
 """
 
 from __future__ import annotations
@@ -40,6 +46,8 @@ from gfnav.strapdown import navigate_open_loop
 GRAVITY = np.array([0.0, 0.0, 9.80665])
 RATE = 1000.0
 BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, FIX_SIGMA = 0.03, 1.5e-3, 5e-4, 1.0
+#: paper10 lever arms d (m) run by the experiment: the acceptance array first, then a smaller one.
+LEVER_ARMS = (0.2, 0.1)
 MOTION = HarmonicMotion(
     rate=Harmonic(np.array([0.3, 1.0, -0.5]), np.array([2.0, 1.5, 1.5]), np.array([0.05, 0.07, 0.11]),
                   np.array([0.0, 1.0, 2.0])),
@@ -109,15 +117,31 @@ def _rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
 
 
 def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the Monte Carlo; writes results.json and figures to ``out_dir``; returns the results."""
+    """Run the Monte Carlo for every lever arm of LEVER_ARMS; writes results.json and figures; returns the results."""
     setup = Setup(6, 30.0, 20.0) if fast else Setup(50, 60.0, 50.0)
     start = time.monotonic()
-    arr = builtin_array("paper10", 0.1)
     init0 = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), GRAVITY)
     t = np.arange(int(round(setup.duration * RATE)) + 1) / RATE
     step(f"ekf-vs-openloop: truth for {setup.duration:g} s at {RATE:g} Hz")
     truth = MOTION.kinematics(t, init0.position, init0.velocity, init0.attitude, GRAVITY)
     kin = kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
+    res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "release_s": setup.release,
+                           "array": "paper10", "lever_arms_m": list(LEVER_ARMS), "sample_rate_hz": RATE,
+                           "bias_sigma": BIAS_SIGMA, "misalignment_sigma_rad": MIS_SIGMA,
+                           "noise_density": NOISE_DENSITY, "fix_sigma_m": FIX_SIGMA, "fix_rate_hz": 1.0,
+                           "gravity": GRAVITY.tolist()}, "lever_arms": {}}
+    out_dir = Path(out_dir)
+    for d in LEVER_ARMS:
+        step(f"ekf-vs-openloop: paper10 with d = {d:g} m")
+        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, kin, setup, out_dir, f"_d{d:g}")
+    res["run_time_s"] = time.monotonic() - start
+    write_json(out_dir / "results.json", res)
+    step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
+    return res
+
+
+def _campaign(arr, truth, kin, setup: Setup, out_dir: Path, suffix: str) -> dict:
+    """One Monte Carlo campaign for one array: its results and figures (names ending in ``suffix``)."""
     init = truth.initial_state(GRAVITY)
     cfg = load_filter_config()
     rng = np.random.default_rng(20260613)
@@ -125,10 +149,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
             for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
-    res: dict = {"setup": {"runs": m, "duration_s": setup.duration, "release_s": setup.release, "array": "paper10",
-                           "d_m": 0.1, "sample_rate_hz": RATE, "bias_sigma": BIAS_SIGMA,
-                           "misalignment_sigma_rad": MIS_SIGMA, "noise_density": NOISE_DENSITY,
-                           "fix_sigma_m": FIX_SIGMA, "fix_rate_hz": 1.0, "gravity": GRAVITY.tolist()}}
+    res: dict = {}
     rmse = {}
     for name in ("open", "ekf", "smooth"):
         e = stack[f"err_{name}"]
@@ -169,10 +190,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
                       "openloop_attitude_error_rad": float(_rms_norm(stack["release_open"][:, -1, 6:9]))}
     res["innovations"] = {"position_mean_nis": float(np.mean(stack["pos_nis"])), "position_dim": 3,
                           "centripetal_mean_nis": float(np.mean(stack["cnis"])), "centripetal_dim": 5}
-    res["run_time_s"] = time.monotonic() - start
-    out_dir = Path(out_dir)
-    write_json(out_dir / "results.json", res)
-    _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup)
+    _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup, suffix)
     ekf = rmse["ekf"]
     step(f"position RMSE 3-D: open loop {rmse['open']['position_m']:.0f} m, EKF {ekf['position_m']:.2f} m "
          f"(x, y, z {', '.join(f'{v:.2f}' for v in ekf['position_per_axis_m'])}), "
@@ -181,11 +199,10 @@ def run(out_dir: Path, fast: bool = False) -> dict:
         f"{name} {a['mean_over_time']:.2f} ({100 * a['fraction_of_epochs_inside']:.0f} % of epochs inside)"
         for name, a in res["anees"].items()))
     step(f"release test: EKF/open-loop error growth {res['release']['ratio_ekf_over_openloop']:.3f} (≤ 0.2 required)")
-    step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
 
 
-def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> None:
+def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup, suffix: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -204,7 +221,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
         axes[b].set(title=f"RMSE of {label}, {setup.runs} runs", xlabel="t (s)")
     axes[0].legend()
     fig.tight_layout()
-    save_figure(fig, out_dir / "rmse.png")
+    save_figure(fig, out_dir / f"rmse{suffix}.png")
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for b, label in enumerate(("position", "velocity", "attitude")):
         axes[b].plot(epoch_t, anees_t[:, b], lw=0.6)
@@ -213,7 +230,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
         axes[b].axhline(3, color="k", lw=0.5)
         axes[b].set(title=f"ANEES {label} (95 % band dashed)", xlabel="t (s)", yscale="log")
     fig.tight_layout()
-    save_figure(fig, out_dir / "anees.png")
+    save_figure(fig, out_dir / f"anees{suffix}.png")
     fig, ax = plt.subplots(figsize=(7, 4.5))
     tr = t[: stack["release_open"].shape[1]] + 0.0
     ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0) + 1e-6, "r", label="open loop from truth")
@@ -222,4 +239,4 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup) -> N
            ylabel="RMS position error growth (m)")
     ax.legend()
     fig.tight_layout()
-    save_figure(fig, out_dir / "release.png")
+    save_figure(fig, out_dir / f"release{suffix}.png")
