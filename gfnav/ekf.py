@@ -93,6 +93,7 @@ class FilterConfig:
     sensors_bias_sigma: float = 0.03
     sensors_misalignment_sigma: float = 1.5e-3
     sensors_bias_random_walk: float = 3e-4
+    sensors_misalignment_random_walk: float = 0.0
     sensors_estimate_misalignment: bool = True
     motion_unobserved_angular_accel_psd: float = 0.3
     initial_position_sigma: float = 0.01
@@ -374,7 +375,9 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
     n_blocks = len(ends)
     from gfnav import ekf_kernel  # numba: compiled (and cached) on first use, not at import
 
-    rw_var = cfg.sensors_bias_random_walk**2
+    rw_var = np.concatenate([np.full(n, cfg.sensors_bias_random_walk**2),
+                             np.full(2 * n, cfg.sensors_misalignment_random_walk**2)])
+    rw_var[frozen[12:]] = 0.0  # states kept at their prior stay there
     m_obs = len(obs_w) if use_centripetal else 0
     gate_threshold = gate.threshold(m_obs) if use_centripetal else np.inf
     active = ~frozen

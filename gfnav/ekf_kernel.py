@@ -280,7 +280,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                       p: np.ndarray, t: np.ndarray, terms: np.ndarray, ep: np.ndarray, gravity: np.ndarray,
                       qc: np.ndarray, cross_uw: np.ndarray, umix_f: np.ndarray, m12: np.ndarray,
                       hh_bias: np.ndarray, r_w: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray,
-                      rw_var: float, active: np.ndarray, threshold: float,
+                      rw_var: np.ndarray, active: np.ndarray, threshold: float,
                       out_p: np.ndarray, out_v: np.ndarray, out_q: np.ndarray, out_w: np.ndarray,
                       out_sig: np.ndarray, cov_ends: np.ndarray, nis: np.ndarray, accepted: np.ndarray,
                       nominal_ends: np.ndarray, phi_store: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray,
@@ -294,7 +294,8 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
     ``qc``, ``cross_uw``: see :func:`interval_blocks`; ``umix_f`` (6,N) the [ω̇, f] rows of the unmixing
     matrix; ``m12`` (2N,12) the design matrices of the tangent axes u1, u2 (sensitivities u·a);
     ``hh_bias`` (m,N) the bias columns of the centripetal H; ``r_w`` (m,m) the per-sample noise of
-    the m observed quadratic terms (a, b) = (``pair_a``, ``pair_b``).
+    the m observed quadratic terms (a, b) = (``pair_a``, ``pair_b``); ``rw_var`` (3N,) the random-walk
+    variance rates of the sensor states (per second).
     Outputs: rows 1..S of ``out_*`` (nominal minus the error-state mean, σ of δp, δv, φ), and per
     interval P[:9,:9] at its end, the centripetal NIS, whether the gate accepted it and the nominal
     [p, v, q, ω] at its end before δω is folded in; with ``phi_store`` non-empty also Φ's top rows,
@@ -398,7 +399,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                 phi_top[i, 12 + s] = b
                 phi_top[i, 12 + n + s] = b * sens[s]
                 phi_top[i, 12 + 2 * n + s] = b * sens[n + s]
-        # P ← Φ P Φᵀ + Q_d in blocks (P_ss unchanged but for the bias random walk).
+        # P ← Φ P Φᵀ + Q_d in blocks (P_ss unchanged but for the sensor-error random walks).
         top = np.dot(phi_top, p)  # [Φ_nn P_nn + Φ_ns P_sn, Φ_nn P_ns + Φ_ns P_ss]
         pnn = np.dot(top, np.ascontiguousarray(phi_top.T))
         for i in range(12):
@@ -409,9 +410,8 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
             for c in range(12, dim):
                 p[i, c] = top[i, c]
                 p[c, i] = top[i, c]
-        if rw_var > 0.0:
-            for s in range(n):
-                p[12 + s, 12 + s] += rw_var * tl
+        for s in range(3 * n):
+            p[12 + s, 12 + s] += rw_var[s] * tl
         for i in range(12):
             val = 0.0
             for k in range(dim):

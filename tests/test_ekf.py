@@ -214,3 +214,15 @@ def gate_threshold_for(dim: int) -> float:
     from scipy.special import chdtri
 
     return float(chdtri(dim, 1.0 - load_filter_config().aiding_gate_probability))
+
+
+def test_sensor_random_walks_grow_the_variance_exactly_without_measurements(rng):
+    """No aiding, no centripetal update: each bias/misalignment variance is prior² + q² t, exactly."""
+    arr, _errs, sim = simulated("triad12", 2.0, rng, errors=False)
+    cfg = replace(load_filter_config(), numerics_centripetal=False, sensors_bias_random_walk=1e-3,
+                  sensors_misalignment_random_walk=2e-4)
+    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, cfg)
+    n, t_end = arr.n, sim.truth.t[-1]
+    np.testing.assert_allclose(res.sensor_sigma[-1, :n] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
+    np.testing.assert_allclose(res.sensor_sigma[-1, n:] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end,
+                               rtol=1e-9)
