@@ -24,7 +24,9 @@ the unmixed quadratic terms (ωᵢωⱼ, those the array observes) is compared w
 the mean of ω̂ω̂ᵀ: a measurement of δω (and of the sensor errors) that keeps
 the sign of ω by continuity and loses information gracefully as ω → 0.  Its
 noise comes from the same samples as the process noise; the cross-covariance
-E[e vᵀ] is carried into the update.  ω is reset after every such update.
+E[e vᵀ] is carried into the update, and so is the difference between the
+interval-mean rate it sees and the interval-end rate the state holds
+(:func:`gfnav.ekf_kernel._mean_rate_correction`).  ω is reset after every such update.
 
 **Resets.**  At every aiding epoch (and at least every ``reset_interval``) the
 whole error state is fed back: p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor
@@ -40,7 +42,8 @@ loop's rules), per interval the discretisation, P in blocks (only the top 12
 rows of Φ = [[Φ_nn, Φ_ns], [0, I]] are formed; P_ss gets just the bias random
 walk) and the centripetal update; aiding updates and resets stay here.
 
-Sensor biases may follow a random walk (``sensors.bias_random_walk``); its
+Sensor biases (and misalignments, ``sensors.misalignment_random_walk``) may follow
+a random walk (``sensors.bias_random_walk``); the bias one's
 default, 3·10⁻⁴ (m/s²)/√s, is also stabilising noise that keeps the EKF from
 over-trusting weakly observable bias/misalignment/attitude combinations.
 """
