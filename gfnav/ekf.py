@@ -410,7 +410,7 @@ def run_filter(array: SensorArray, t: np.ndarray, y: np.ndarray, init: InitialSt
         ks = slice(s0, s1 + 1)
         status = ekf_kernel.propagate_stretch(
             q, w, vel, pos, x, p_cov, t[ks], terms, ep, g, qc, cov_terms[0:6][:, obs], umix[0:6], m12,
-            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], pair_a, pair_b, rw_var, active,
+            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], pair_a, pair_b, obs - 6, rw_var, active,
             gate_threshold, out_p[ks], out_v[ks], out_q[ks], out_w[ks], out_sig[ks], cov_ends, nis, accepted,
             nominal_ends, *kept)
         if status != ekf_kernel.OK:

@@ -21,7 +21,7 @@ import math
 import numba
 import numpy as np
 
-from gfnav.strapdown import mechanize_step, rotate, rotation_step
+from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
 __all__ = ["cholesky_update", "interval_blocks", "propagate_stretch"]
 
@@ -37,6 +37,12 @@ _GL4_WEIGHTS = np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625
 
 
 @_jit
+def _skew(f: np.ndarray) -> tuple:
+    """[f]× as nested tuples (rows)."""
+    return ((0.0, -f[2], f[1]), (f[2], 0.0, -f[0]), (-f[1], f[0], 0.0))
+
+
+@_jit
 def _noise_input(tau: float, fbar: np.ndarray, mean: bool, a: np.ndarray) -> None:
     """a ← A(τ) (12, 6) with e^{Fτ} L = D A(τ) (columns: ω̇ noise, f noise); with ``mean``, ∫₀^τ A / τ."""
     t1, t2, t3 = (tau / 2, tau * tau / 6, tau**3 / 24) if mean else (tau, tau * tau / 2, tau**3 / 6)
@@ -45,8 +51,7 @@ def _noise_input(tau: float, fbar: np.ndarray, mean: bool, a: np.ndarray) -> Non
         a[3 + i, 3 + i] = a[9 + i, i] = 1.0
         a[i, 3 + i] = a[6 + i, i] = t1
     # −[f̄]× blocks: rows of δv (τ²/2) and δp (τ³/6) against the ω̇ noise.
-    fx, fy, fz = fbar[0], fbar[1], fbar[2]
-    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    skew_f = _skew(fbar)
     for i in range(3):
         for k in range(3):
             a[3 + i, k] = -skew_f[i][k] * t2
@@ -65,8 +70,7 @@ def interval_blocks(t_len: float, fbar: np.ndarray, qc: np.ndarray, cross_uw: np
     Gauss–Legendre integrates Q_d = ∫ A qc Aᵀ dτ exactly (equal to Van Loan's result).
     """
     tt = t_len
-    fx, fy, fz = fbar[0], fbar[1], fbar[2]
-    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    skew_f = _skew(fbar)
     phi[:, :] = 0.0
     e[:, :] = 0.0
     for i in range(12):
@@ -122,17 +126,6 @@ def _error_quaternion(phi: np.ndarray, out: np.ndarray) -> None:
     """out ← exp(−φ): removes the left attitude error φ (rad) from a nominal attitude."""
     out[0], out[1], out[2], out[3] = 1.0, 0.0, 0.0, 0.0
     rotation_step(out, -phi[0], -phi[1], -phi[2])
-
-
-@_jit
-def _left_multiply(a: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
-    """out ← a ⊗ q (Hamilton product)."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = q[0], q[1], q[2], q[3]
-    out[0] = aw * bw - ax * bx - ay * by - az * bz
-    out[1] = aw * bx + ax * bw + ay * bz - az * by
-    out[2] = aw * by - ax * bz + ay * bw + az * bx
-    out[3] = aw * bz + ax * by - ay * bx + az * bw
 
 
 @_jit
@@ -246,8 +239,7 @@ def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np
     tt = t_len
     # E[e ξᵀ] = W qc[:, 0:3] with W = ∫ A(T−s) s/T ds, by rows [δp; δv; φ; δω] and columns [ω̇ noise, f noise]:
     # [−[f̄]× T⁴/120, I T²/6; −[f̄]× T³/24, I T/2; I T²/6, 0; I T/2, 0].
-    fx, fy, fz = fbar[0], fbar[1], fbar[2]
-    skew_f = ((0.0, -fz, fy), (fz, 0.0, -fx), (-fy, fx, 0.0))
+    skew_f = _skew(fbar)
     for i in range(3):
         for k in range(3):
             fq = 0.0  # (−[f̄]× qc[ω̇, ω̇])_ik
@@ -280,6 +272,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                       p: np.ndarray, t: np.ndarray, terms: np.ndarray, ep: np.ndarray, gravity: np.ndarray,
                       qc: np.ndarray, cross_uw: np.ndarray, umix_f: np.ndarray, m12: np.ndarray,
                       hh_bias: np.ndarray, r_w: np.ndarray, pair_a: np.ndarray, pair_b: np.ndarray,
+                      pair_term: np.ndarray,
                       rw_var: np.ndarray, active: np.ndarray, threshold: float,
                       out_p: np.ndarray, out_v: np.ndarray, out_q: np.ndarray, out_w: np.ndarray,
                       out_sig: np.ndarray, cov_ends: np.ndarray, nis: np.ndarray, accepted: np.ndarray,
@@ -294,7 +287,8 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
     ``qc``, ``cross_uw``: see :func:`interval_blocks`; ``umix_f`` (6,N) the [ω̇, f] rows of the unmixing
     matrix; ``m12`` (2N,12) the design matrices of the tangent axes u1, u2 (sensitivities u·a);
     ``hh_bias`` (m,N) the bias columns of the centripetal H; ``r_w`` (m,m) the per-sample noise of
-    the m observed quadratic terms (a, b) = (``pair_a``, ``pair_b``); ``rw_var`` (3N,) the random-walk
+    the m observed quadratic terms ωₐω_b, (a, b) = (``pair_a``, ``pair_b``), at ``pair_term`` in
+    [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]; ``rw_var`` (3N,) the random-walk
     variance rates of the sensor states (per second).
     Outputs: rows 1..S of ``out_*`` (nominal minus the error-state mean, σ of δp, δv, φ), and per
     interval P[:9,:9] at its end, the centripetal NIS, whether the gate accepted it and the nominal
@@ -366,7 +360,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
             elif 2 * (k - k0) == count - 1:
                 q_mid[:] = q
             if k < k1:  # interior samples: corrected by the error-state mean at the interval start
-                _left_multiply(q_err, q, out_q[k])
+                out_q[k] = hamilton(q_err[0], q_err[1], q_err[2], q_err[3], q[0], q[1], q[2], q[3])
                 for i in range(3):
                     out_p[k, i] = pos[i] - x[i]
                     out_v[k, i] = v[i] - x[3 + i]
@@ -430,7 +424,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                 wmean[i] = w[i] + means[18 + i]
             for i in range(m):
                 a, b = pair_a[i], pair_b[i]
-                term = _term_index(a, b)
+                term = pair_term[i]
                 for k in range(3):
                     hh[i, 9 + k] = 0.0
                 hh[i, 9 + a] -= wmean[b]
@@ -460,7 +454,7 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                 cov_ends[j, i, k] = p[i, k]
         # The interval's last sample, corrected by the updated error-state mean.
         _error_quaternion(x[6:9], q_err)
-        _left_multiply(q_err, q, out_q[k1])
+        out_q[k1] = hamilton(q_err[0], q_err[1], q_err[2], q_err[3], q[0], q[1], q[2], q[3])
         for i in range(3):
             out_p[k1, i] = pos[i] - x[i]
             out_v[k1, i] = v[i] - x[3 + i]
@@ -476,11 +470,3 @@ def propagate_stretch(q: np.ndarray, w: np.ndarray, v: np.ndarray, pos: np.ndarr
                 w[k] -= x[9 + k]
                 x[9 + k] = 0.0
     return OK
-
-
-@_jit
-def _term_index(a: int, b: int) -> int:
-    """Index of ωₐω_b in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]."""
-    if a == b:
-        return a
-    return 2 + a + b  # (0, 1) → 3, (0, 2) → 4, (1, 2) → 5

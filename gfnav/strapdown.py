@@ -19,7 +19,7 @@ import numpy as np
 
 from gfnav.state import InitialState, Trajectory
 
-__all__ = ["mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
+__all__ = ["hamilton", "mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -37,16 +37,20 @@ def rotate(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
 
 
 @_jit
+def hamilton(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
+             bz: float) -> tuple[float, float, float, float]:
+    """The Hamilton product a ⊗ b of two quaternions given by their components (scalar first)."""
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+@_jit
 def rotation_step(q: np.ndarray, th0: float, th1: float, th2: float) -> None:
     """q ← q ⊗ exp(θ), renormalised, in place (θ a rotation vector, rad)."""
     angle = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
     k = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle
     bw, bx, by, bz = math.cos(0.5 * angle), k * th0, k * th1, k * th2
-    aw, ax, ay, az = q[0], q[1], q[2], q[3]
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
+    w, x, y, z = hamilton(q[0], q[1], q[2], q[3], bw, bx, by, bz)
     norm = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
     q[0], q[1], q[2], q[3] = w * norm, x * norm, y * norm, z * norm
 
