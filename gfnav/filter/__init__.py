@@ -1,0 +1,1 @@
+"""The aided error-state EKF: error state, configuration, model, compiled kernel, runner, smoother, reports."""

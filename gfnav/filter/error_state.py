@@ -1,0 +1,158 @@
+"""The error state of the gyro-free EKF: the one definition of its blocks, offsets, labels and units.
+
+Every component is *estimate minus truth*::
+
+    e = [δp (3), δv (3), φ (3), δω (3) | one block of N values per sensor-error kind]
+
+* δp, δv — navigation frame, m and m/s;
+* φ — attitude error on the **left**, navigation frame: q̂ = exp(φ) ⊗ q, Ĉ ≈ (I + [φ]×) C, rad;
+* δω — body frame, rad/s;
+* per-sensor blocks, in the order of :data:`SENSOR_BLOCKS`, each holding one value per sensor in
+  array order: δb (m/s²), δα, δβ (rad, the tangent-plane misalignment angles of
+  :mod:`gfnav.sensor_model`).
+
+The navigation offsets are module-level integers, so the compiled kernel reads them as
+compile-time constants; the per-sensor offsets depend on N and on which blocks a run
+estimates and are given by :class:`ErrorState`.  Adding a per-sensor block means adding a
+:class:`SensorBlock` here and its Jacobian terms in the model, nothing else.
+
+Example
+-------
+>>> es = ErrorState(n=10)
+>>> es.dim, es.block("alpha")
+(42, slice(22, 32, None))
+>>> es.names(tuple(f"m{k}" for k in range(1, 11)))[12:14]
+['m1_bias', 'm2_bias']
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "RATE", "SENSOR_BLOCKS", "VEL", "ErrorState", "SensorBlock"]
+
+#: Offsets of the navigation blocks (3 components each).
+POS, VEL, ATT, RATE = 0, 3, 6, 9
+#: Size of the navigation part of the error state.
+NAV_DIM = 12
+
+
+@dataclass(frozen=True)
+class SensorBlock:
+    """One per-sensor error kind: its state name, unit and a readable label."""
+
+    name: str
+    unit: str
+    label: str
+
+
+#: Navigation blocks: (name, offset, unit, label, component labels).
+NAV_BLOCKS = (
+    ("position", POS, "m", "position error δp", ("x", "y", "z")),
+    ("velocity", VEL, "m/s", "velocity error δv", ("x", "y", "z")),
+    ("attitude", ATT, "rad", "attitude error φ", ("x", "y", "z")),
+    ("rate", RATE, "rad/s", "rate error δω", ("x", "y", "z")),
+)
+_NAV_PREFIX = {"position": "dp", "velocity": "dv", "attitude": "phi", "rate": "dw"}
+
+#: Every per-sensor block the filter knows, in state order.
+SENSOR_BLOCKS = (
+    SensorBlock("bias", "m/s²", "bias"),
+    SensorBlock("alpha", "rad", "misalignment α"),
+    SensorBlock("beta", "rad", "misalignment β"),
+)
+_BY_NAME = {b.name: b for b in SENSOR_BLOCKS}
+
+
+@dataclass(frozen=True)
+class ErrorState:
+    """Layout of the error state for ``n`` sensors and the per-sensor blocks a run estimates.
+
+    ``blocks`` names the per-sensor blocks in state order (a subsequence of
+    :data:`SENSOR_BLOCKS`); by default all of them.
+    """
+
+    n: int
+    blocks: tuple[str, ...] = tuple(b.name for b in SENSOR_BLOCKS)
+
+    def __post_init__(self) -> None:
+        order = [b.name for b in SENSOR_BLOCKS]
+        unknown = [b for b in self.blocks if b not in _BY_NAME]
+        if unknown:
+            raise ValueError(f"unknown sensor-error block(s) {unknown}; known: {order}")
+        if list(self.blocks) != sorted(self.blocks, key=order.index):
+            raise ValueError(f"sensor-error blocks must follow the order {order}")
+
+    # ---- sizes and slices
+    @property
+    def dim(self) -> int:
+        """Length of the error state, 12 + N · (number of per-sensor blocks)."""
+        return NAV_DIM + self.n * len(self.blocks)
+
+    position = slice(POS, POS + 3)
+    velocity = slice(VEL, VEL + 3)
+    attitude = slice(ATT, ATT + 3)
+    rate = slice(RATE, RATE + 3)
+    nav = slice(0, NAV_DIM)
+
+    @property
+    def sensors(self) -> slice:
+        """All per-sensor blocks."""
+        return slice(NAV_DIM, self.dim)
+
+    def has(self, name: str) -> bool:
+        """Whether the per-sensor block ``name`` is part of this state."""
+        return name in self.blocks
+
+    def offset(self, name: str) -> int:
+        """Index of sensor 0's component of block ``name`` (KeyError if not estimated)."""
+        if name not in self.blocks:
+            raise KeyError(f"sensor-error block {name!r} is not part of this error state")
+        return NAV_DIM + self.blocks.index(name) * self.n
+
+    def block(self, name: str) -> slice:
+        """Slice of block ``name`` (N components, one per sensor in array order)."""
+        start = self.offset(name)
+        return slice(start, start + self.n)
+
+    def offsets(self) -> np.ndarray:
+        """Offsets of every known block in :data:`SENSOR_BLOCKS` order, −1 where not estimated (int64).
+
+        The form the compiled kernel takes the per-sensor layout in.
+        """
+        return np.array([self.offset(b.name) if b.name in self.blocks else -1 for b in SENSOR_BLOCKS],
+                        dtype=np.int64)
+
+    # ---- names and labels
+    def names(self, ids: tuple[str, ...]) -> list[str]:
+        """Component names: ``dpx … dwz``, then ``<id>_<block>`` per block and sensor."""
+        nav = [f"{_NAV_PREFIX[name]}{c}" for name, _o, _u, _l, comps in NAV_BLOCKS for c in comps]
+        return nav + [f"{sid}_{b}" for b in self.blocks for sid in ids]
+
+    @staticmethod
+    def unit(name: str) -> str:
+        """Unit of a navigation or per-sensor block."""
+        for nav_name, _o, unit, _l, _c in NAV_BLOCKS:
+            if nav_name == name:
+                return unit
+        return _BY_NAME[name].unit
+
+    @staticmethod
+    def label(name: str) -> str:
+        """Readable label of a navigation or per-sensor block."""
+        for nav_name, _o, _u, label, _c in NAV_BLOCKS:
+            if nav_name == name:
+                return label
+        return _BY_NAME[name].label
+
+    # ---- pack and unpack the sensor part
+    def unpack_sensors(self, values: np.ndarray) -> dict[str, np.ndarray]:
+        """``values`` (..., N·B) in state order → {block name: (..., N)}."""
+        values = np.asarray(values)
+        return {b: values[..., k * self.n:(k + 1) * self.n] for k, b in enumerate(self.blocks)}
+
+    def pack_sensors(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
+        """{block name: (..., N)} → (..., N·B) in state order (every estimated block required)."""
+        return np.concatenate([np.asarray(blocks[b], dtype=float) for b in self.blocks], axis=-1)
