@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.model import CLASSES, PARAMS, coefficient_functions, features, sensor_constants
+from calibration.model import CLASS_LABELS, CLASSES, PARAMS, coefficient_functions, features, sensor_constants
 from calibration.solver import free_mask, identifiability
 from gfnav.geometry import SensorArray
 from gfnav.motion import TableSchedule
@@ -112,32 +112,33 @@ def compare_schedules(array: SensorArray, noise_density: float, schedules: dict[
     return out
 
 
+_SHORT = {"alpha": "α", "beta": "β", "dx": "x", "dy": "y", "dz": "z"}  # parameter names in tick labels
+
+
 def plot_comparison(array: SensorArray, comparison: dict, path: str | Path) -> None:
     """PNG: √CRB per minute of every parameter, one panel per class, one marker per schedule
     (unidentifiable parameters drawn at the top edge as ×)."""
-    import matplotlib
+    from gfnav.plots import COLORS, UNITS, figure_legend, new_figure, plain_log_ticks, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from gfnav.plots import save_figure
-
-    units = {"bias": (1e3, "mm/s²"), "scale": (1e6, "ppm"), "axis": (1e3, "mrad"), "position": (1e3, "mm")}
-    fig, axes = plt.subplots(len(CLASSES), 1, figsize=(11, 10))
-    for ax, (cls, slots) in zip(axes, CLASSES.items()):
-        factor, unit = units[cls]
-        labels = [f"{sid}.{PARAMS[j]}" if len(slots) > 1 else sid for sid in array.ids for j in slots]
+    fig, axes = new_figure(len(CLASSES), 1, (12.0, 2.6 * len(CLASSES) + 1.0), "Which table schedule calibrates "
+                           "best? The σ one minute of each schedule gives (Cramér–Rao bound; lower is better)")
+    width = 0.8 / len(comparison)
+    for ax, (cls, slots) in zip(axes[:, 0], CLASSES.items()):
+        unit = UNITS[PARAMS[slots[0]]]
+        labels = [f"{sid} {_SHORT.get(PARAMS[j], PARAMS[j])}" if len(slots) > 1 else sid
+                  for sid in array.ids for j in slots]
         x = np.arange(len(labels))
-        finite_max = max((np.nanmax(np.where(np.isfinite(r["sigma_per_minute"][:, slots]),
-                                             r["sigma_per_minute"][:, slots], np.nan)) for r in comparison.values()
-                          if np.isfinite(r["sigma_per_minute"][:, slots]).any()), default=1.0) * factor
-        for name, r in comparison.items():
-            v = r["sigma_per_minute"][:, slots].ravel() * factor
-            line = ax.semilogy(x[np.isfinite(v)], v[np.isfinite(v)], "o-", ms=3, label=name)[0]
-            ax.semilogy(x[np.isinf(v)], np.full(np.isinf(v).sum(), finite_max * 3), "x", color=line.get_color())
-        ax.set_xticks(x, labels, rotation=90, fontsize=6)
-        ax.set_ylabel(f"{unit} · √min")
-        ax.set_title(f"{cls}: √CRB per minute of table time (× at the top: not identifiable)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+        values = {name: r["sigma_per_minute"][:, slots].ravel() * unit.factor for name, r in comparison.items()}
+        top = max((v[np.isfinite(v)].max() for v in values.values() if np.isfinite(v).any()), default=1.0) * 3
+        for k, (name, v) in enumerate(values.items()):
+            xk, ok = x + (k - (len(values) - 1) / 2) * width, np.isfinite(v)
+            ax.semilogy(xk[ok], v[ok], "o", label=name)
+            if not ok.all():
+                ax.semilogy(xk[~ok], np.full((~ok).sum(), top), "x", color=COLORS["reference"],
+                            label="× not identifiable by that schedule (no bound)")
+        ax.set_xticks(x, labels, rotation=90 if len(labels) > 12 else 0)
+        ax.set(title=CLASS_LABELS[cls], xlabel="sensor" + (" and parameter" if len(slots) > 1 else ""),
+               ylabel=unit.axis("σ from 1 min of table time"))
+        plain_log_ticks(ax)
+    figure_legend(fig)
     save_figure(fig, path)

@@ -40,6 +40,7 @@ from gfnav.sensor_model import tangent_basis
 
 __all__ = [
     "CLASSES",
+    "CLASS_LABELS",
     "PARAMS",
     "PARAM_SCALE",
     "coefficient_functions",
@@ -54,6 +55,9 @@ __all__ = [
 PARAMS = ("bias", "scale", "alpha", "beta", "dx", "dy", "dz")
 #: Parameter classes (the ``--estimate`` names) and their slots in θ_k.
 CLASSES = {"bias": (0,), "scale": (1,), "axis": (2, 3), "position": (4, 5, 6)}
+#: The classes in a reader's words (figures and reports).
+CLASS_LABELS = {"bias": "bias", "scale": "scale-factor error", "axis": "axis misalignment (α, β)",
+                "position": "position offset (x, y, z)"}
 #: Typical magnitudes (m/s², 1, rad, rad, m, m, m): the solver works in these units.
 PARAM_SCALE = np.array([1e-2, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])
 

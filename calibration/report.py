@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.model import CLASSES, PARAMS
+from calibration.model import CLASS_LABELS, CLASSES, PARAMS
 from calibration.solver import CalibrationResult
 from gfnav.calfile import Calibration
 from gfnav.sensor_model import misaligned_axes
@@ -97,35 +97,31 @@ def text_report(result: CalibrationResult, cal: Calibration) -> str:
 
 def plot_report(result: CalibrationResult, path: str | Path) -> None:
     """PNG: RMS residual per segment and sensor, and every estimate with its ±1σ error bar."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from gfnav.plots import save_figure
+    from gfnav.plots import UNITS, new_figure, save_figure, side_legend
 
     classes = [c for c in CLASSES if result.estimated[:, list(CLASSES[c])].any()]
-    fig, axes = plt.subplots(1 + len(classes), 1, figsize=(10, 3 + 2.4 * len(classes)))
-    seg = result.segment_rms() * 1e3
-    ax = axes[0]
-    ax.imshow(seg.T, aspect="auto", cmap="viridis", interpolation="nearest")
+    fig, axes = new_figure(1 + len(classes), 1, (10.0, 3.2 + 2.6 * len(classes)),
+                           f"Calibration of {result.array.name}: residuals and estimates")
+    residual = UNITS["residual"]
+    ax = axes[0, 0]
+    image = ax.imshow(result.segment_rms().T * residual.factor, aspect="auto", cmap="viridis",
+                      interpolation="nearest")
     ax.set_yticks(range(result.array.n), result.array.ids)
-    ax.set_xlabel("segment")
-    ax.set_title("RMS residual per segment and sensor (mm/s²)")
-    fig.colorbar(ax.images[0], ax=ax)
-    units = {"bias": (1e3, "mm/s²"), "scale": (1e6, "ppm"), "axis": (1e3, "mrad"), "position": (1e3, "mm")}
+    ax.set(title="RMS residual per segment of the schedule and sensor (should be the noise level everywhere)",
+           xlabel="segment of the schedule (in time order)", ylabel="sensor")
+    ax.grid(False)
+    fig.colorbar(image, ax=ax, label=residual.axis("RMS residual"))
     x = np.arange(result.array.n)
-    for ax, name in zip(axes[1:], classes):
-        factor, unit = units[name]
+    for ax, name in zip(axes[1:, 0], classes):
         slots = CLASSES[name]
+        unit = UNITS[PARAMS[slots[0]]]
         for j, slot in enumerate(slots):
-            ax.errorbar(x + 0.12 * (j - (len(slots) - 1) / 2), result.theta[:, slot] * factor,
-                        yerr=result.sigma[:, slot] * factor, fmt="o", capsize=3, label=PARAMS[slot])
+            ax.errorbar(x + 0.12 * (j - (len(slots) - 1) / 2), result.theta[:, slot] * unit.factor,
+                        yerr=result.sigma[:, slot] * unit.factor, fmt="o", capsize=3,
+                        label=f"{UNITS[PARAMS[slot]].label} ±1σ")
         ax.set_xticks(x, result.array.ids)
-        ax.set_ylabel(unit)
-        med = float(np.median(result.sigma[:, list(slots)])) * factor
-        ax.set_title(f"{name} estimates ±1σ (median σ {med:.3g} {unit})")
-        if len(slots) > 1:
-            ax.legend(fontsize=8)
-    fig.tight_layout()
+        med = float(np.median(result.sigma[:, list(slots)])) * unit.factor
+        ax.set(title=f"{CLASS_LABELS[name]}: estimates ±1σ (median σ {med:.3g} {unit.unit})", xlabel="sensor",
+               ylabel=unit.axis(CLASS_LABELS[name]))
+        side_legend(ax)
     save_figure(fig, path)

@@ -31,7 +31,7 @@ from calibration.design import (
     schedule_kinematics,
     standard_schedules,
 )
-from calibration.model import CLASSES, PARAMS, sensor_constants
+from calibration.model import CLASS_LABELS, CLASSES, PARAMS, sensor_constants
 from calibration.solver import Factors, LeastSquares, estimate, free_parameters
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.io import write_json
@@ -136,45 +136,55 @@ def navigation(array: SensorArray, mc: dict, n_draws: int, seed: int = 11) -> di
 
 
 def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from gfnav.plots import save_figure
+    from gfnav.plots import COLORS, UNITS, figure_legend, new_figure, save_figure
 
     err = mc["estimate"] - mc["truth"]
     z = err / mc["sigma"]
-    fig, axes = plt.subplots(1, len(CLASSES), figsize=(14, 3.6))
+    runs = len(err)
+    fig, axes = new_figure(1, len(CLASSES), (14.0, 4.0), f"Are the calibration's σ honest? z-scores of {runs} "
+                           "Monte Carlo runs", sharey=True)
     grid = np.linspace(-4, 4, 200)
-    for ax, (name, slots) in zip(axes, CLASSES.items()):
-        ax.hist(z[:, :, slots].ravel(), bins=40, range=(-4, 4), density=True, alpha=0.7)
-        ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k-", lw=1)
+    for ax, (name, slots) in zip(axes[0], CLASSES.items()):
+        ax.hist(z[:, :, slots].ravel(), bins=40, range=(-4, 4), density=True, alpha=0.7, color=COLORS["EKF"],
+                label="z of every run, sensor and parameter")
+        ax.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), color=COLORS["reference"], ls="--",
+                label="N(0, 1): the z of honest σ")
         s = stats[name]
-        ax.set_title(f"{name}: z mean {s['z_mean']:+.3f}, std {s['z_std']:.3f}", fontsize=9)
-    fig.tight_layout()
+        ax.set(title=f"{CLASS_LABELS[name]}\nz mean {s['z_mean']:+.3f}, std {s['z_std']:.3f}",
+               xlabel=UNITS["ratio"].axis("z = (estimate − truth) / σ"))
+    axes[0, 0].set_ylabel(UNITS["ratio"].axis("probability density"))
+    figure_legend(fig)
     save_figure(fig, out_dir / "zscores.png")
 
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, axes = new_figure(1, 1, (7.0, 6.0), "Does the calibration reach its Cramér–Rao bound?")
+    ax = axes[0, 0]
     for name, slots in CLASSES.items():
-        ax.loglog(mc["crb"][:, slots].ravel(), np.sqrt(np.mean(err[:, :, slots] ** 2, axis=0)).ravel(), "o", ms=4,
-                  label=f"{name} (RMSE/√CRB {stats[name]['ratio']:.3f})")
-    lim = [np.nanmin(mc["crb"]) / 2, np.nanmax(mc["crb"]) * 2]
-    ax.loglog(lim, lim, "k--", lw=1)
-    ax.set_xlabel("√CRB (parameter units)")
-    ax.set_ylabel("Monte Carlo RMSE")
-    ax.legend(fontsize=8)
-    ax.set_title(f"{len(err)} runs: every parameter's RMSE against its bound", fontsize=9)
-    fig.tight_layout()
+        unit = UNITS[PARAMS[slots[0]]]
+        ax.loglog(unit.factor * mc["crb"][:, slots].ravel(),
+                  unit.factor * np.sqrt(np.mean(err[:, :, slots] ** 2, axis=0)).ravel(), "o",
+                  label=f"{CLASS_LABELS[name]} [{unit.unit}]: RMSE/√CRB {stats[name]['ratio']:.3f}")
+    lo, hi = ax.get_xlim()
+    lim = np.array([lo, hi])
+    spread = 2 / np.sqrt(2 * runs)  # RMSE of `runs` draws scatters by about σ/√(2·runs)
+    ax.fill_between(lim, lim * (1 - spread), lim * (1 + spread), color=COLORS["sensors"], alpha=0.2, lw=0,
+                    label=f"95 % scatter of the RMSE of {runs} runs")
+    ax.plot(lim, lim, color=COLORS["reference"], ls="--", lw=1, label="RMSE = √CRB (the bound is reached)")
+    ax.set(xlim=lim, title=f"every parameter of every sensor, {runs} runs",
+           xlabel="√CRB, the best possible σ [unit of the parameter, see legend]",
+           ylabel="Monte Carlo RMSE [unit of the parameter]")
+    figure_legend(fig, ncols=2)
     save_figure(fig, out_dir / "rmse_vs_crb.png")
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    names = list(nav)
-    ax.bar(names, [nav[n]["median_m"] for n in names])
-    ax.set_yscale("log")
-    ax.set_ylabel("median |position error| after 10 s (m)")
-    ax.set_title("paper scenario: what calibration buys", fontsize=9)
-    fig.tight_layout()
+    labels = {"uncalibrated": "uncalibrated", "calibrated": "calibrated\n(estimates)",
+              "true values": "corrected with\nthe true errors", "noise only": "ideal sensors\n(noise only)"}
+    fig, axes = new_figure(1, 1, (7.0, 4.5), "What calibration buys: the paper's 10 s scenario")
+    ax = axes[0, 0]
+    bars = ax.bar([labels[n] for n in nav], [nav[n]["median_m"] for n in nav], color=COLORS["EKF"])
+    ax.bar_label(bars, fmt="%.3g m")
+    draws = len(nav["uncalibrated"]["per_draw_m"])
+    ax.set(yscale="log", title=f"median over {draws} draws of the sensor errors",
+           xlabel="sensor errors in the navigation",
+           ylabel=UNITS["position"].axis("median |position error| after 10 s"))
     save_figure(fig, out_dir / "navigation.png")
 
 

@@ -203,40 +203,44 @@ def _campaign(arr, truth, kin, setup: Setup, out_dir: Path, suffix: str) -> dict
 
 
 def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup, suffix: str) -> None:
-    import matplotlib
+    from gfnav.plots import COLORS, UNITS, figure_legend, log_floor, new_figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from gfnav.plots import save_figure
-
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    for b, label in enumerate(("position (m)", "velocity (m/s)", "attitude (rad)")):
-        s = slice(3 * b, 3 * b + 3)
-        for name, color in (("open", "tab:red"), ("ekf", "tab:blue"), ("smooth", "tab:green")):
-            axes[b].semilogy(t, _rms_norm(stack[f"err_{name}"][..., s], axis=0), color=color,
-                             label={"open": "open loop", "ekf": "EKF", "smooth": "smoother"}[name])
-        axes[b].semilogy(t, np.sqrt(np.mean(np.sum(stack["sigma_ekf"][..., s] ** 2, axis=-1), axis=0)), "b:",
-                         label="EKF σ (rss)")
-        axes[b].set(title=f"RMSE of {label}, {setup.runs} runs", xlabel="t (s)")
-    axes[0].legend()
-    fig.tight_layout()
+    what = f"{setup.runs} Monte Carlo runs, paper10 with d = {suffix.removeprefix('_d')} m"
+    blocks = ("position", "velocity", "attitude")
+    fig, axes = new_figure(1, 3, (15.0, 4.8), f"RMS navigation error over {what}")
+    for b, (ax, block) in enumerate(zip(axes[0], blocks)):
+        s, unit = slice(3 * b, 3 * b + 3), UNITS[block]
+        for name, label in (("open", "open loop"), ("ekf", "EKF"), ("smooth", "smoother")):
+            ax.semilogy(t, unit.factor * _rms_norm(stack[f"err_{name}"][..., s], axis=0), color=COLORS[label],
+                        label=f"{label} RMSE", nonpositive="mask")
+        ax.semilogy(t, unit.factor * np.sqrt(np.mean(np.sum(stack["sigma_ekf"][..., s] ** 2, axis=-1), axis=0)),
+                    color=COLORS["sigma"], ls="--", label="EKF's own σ (RMS over runs, 3-D)", nonpositive="mask")
+        ax.set(title=f"{block} (3-D norm)", xlabel=UNITS["time"].axis(), ylabel=unit.axis(f"RMSE of {block}"))
+        log_floor(ax, 6.0)
+    figure_legend(fig, ncols=4)
     save_figure(fig, out_dir / f"rmse{suffix}.png")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for b, label in enumerate(("position", "velocity", "attitude")):
-        axes[b].plot(epoch_t, anees_t[:, b], lw=0.6)
-        for v in band:
-            axes[b].axhline(v, color="r", ls="--")
-        axes[b].axhline(3, color="k", lw=0.5)
-        axes[b].set(title=f"ANEES {label} (95 % band dashed)", xlabel="t (s)", yscale="log")
-    fig.tight_layout()
+
+    fig, axes = new_figure(1, 3, (15.0, 4.4), f"Filter consistency: ANEES over {what}", sharey=True)
+    for b, (ax, block) in enumerate(zip(axes[0], blocks)):
+        ax.axhspan(*band, color=COLORS["sensors"], alpha=0.2, lw=0,
+                   label=f"95 % band of a consistent filter (mean of {setup.runs} χ²₃ values)")
+        ax.axhline(3, color=COLORS["reference"], ls="--", lw=0.8, label="expected value 3 (3 degrees of freedom)")
+        ax.plot(epoch_t, anees_t[:, b], color=COLORS["EKF"], lw=0.7, label="EKF ANEES (mean NEES over the runs)")
+        ax.set(title=f"{block} error", xlabel=UNITS["time"].axis(), ylim=(0, None))
+    axes[0, 0].set_ylabel(UNITS["ratio"].axis("ANEES"))
+    figure_legend(fig, ncols=3)
     save_figure(fig, out_dir / f"anees{suffix}.png")
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    tr = t[: stack["release_open"].shape[1]] + 0.0
-    ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0) + 1e-6, "r", label="open loop from truth")
-    ax.semilogy(tr, _rms_norm(stack["release_ekf"][..., 0:3], axis=0) + 1e-6, "b", label="EKF-compensated")
-    ax.set(title=f"release at {setup.release:g} s: position error growth", xlabel="time since release (s)",
-           ylabel="RMS position error growth (m)")
-    ax.legend()
-    fig.tight_layout()
+
+    fig, axes = new_figure(1, 1, (8.0, 5.0), f"After the fixes stop at {setup.release:g} s: position error growth "
+                           f"({what})")
+    ax = axes[0, 0]
+    tr = t[: stack["release_open"].shape[1]]
+    ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0), color=COLORS["open loop"],
+                label="open loop from the true state, uncorrected sensors", nonpositive="mask")
+    ax.semilogy(tr, _rms_norm(stack["release_ekf"][..., 0:3], axis=0), color=COLORS["EKF"],
+                label="EKF without fixes (its sensor-error estimates)", nonpositive="mask")
+    ax.set(title="RMS over the runs of the growth since the release", xlabel=UNITS["time"].axis("time since release"),
+           ylabel=UNITS["position"].axis("position error growth"))
+    log_floor(ax, 6.0)
+    figure_legend(fig, ncols=2)
     save_figure(fig, out_dir / f"release{suffix}.png")

@@ -12,7 +12,8 @@ error case the position error after 10 s is computed three ways:
 * ``first_order`` — the solver Jacobian and linear error propagation
   (:mod:`gfnav.error_analysis`), valid while the attitude error stays small.
 
-Run: ``gfnav experiment paper-section6 --out DIR`` → DIR/results.json and PNGs.
+Run: ``gfnav experiment paper-section6 --out DIR`` → DIR/results.json and PNGs (``euler_angles``, ``position``,
+``position_error_<case>``).
 """
 
 from __future__ import annotations
@@ -108,27 +109,38 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     return results
 
 
+#: What each error case is, in the figures' words.
+CASE_TITLES = {"equal_bias": "equal biases of 1 m/s² on every sensor",
+               "distinct_bias": "distinct biases (σ 0.01 m/s²)",
+               "misalignment": "misaligned sensor axes (tilts up to 0.1°)",
+               "combined": "distinct biases and misaligned axes"}
+
+
 def _figures(out_dir: Path, truth, series: dict) -> None:
-    from gfnav.plots import plot_axes_series, plot_trajectory_3d
+    from gfnav.plots import COLORS
+    from gfnav.plots.series import plot_axes_series
 
     step("paper-section6: figures")
     t = truth.t
     nav = series["combined"][3]
-    plot_axes_series(out_dir / "euler_angles.png", t,
-                     {"truth": np.degrees(quat_to_euler(truth.attitude)),
-                      "navigated (combined errors)": np.degrees(quat_to_euler(nav.attitude))},
-                     "deg", "Euler angles (roll, pitch, yaw; z-y-x)", ("roll", "pitch", "yaw"), {"truth": "k-"})
-    plot_axes_series(out_dir / "position.png", t,
-                     {"truth": truth.position, "navigated (combined errors)": nav.position},
-                     "m", "Position in the inertial frame", styles={"truth": "k-"})
-    plot_trajectory_3d(out_dir / "trajectory_3d.png",
-                       {"truth": truth.position, "navigated (combined errors)": nav.position},
-                       "Trajectory in the inertial frame")
+    navigated = f"navigated with {CASE_TITLES['combined']}"
+    styles = {"truth": {"color": COLORS["truth"], "lw": 4.0, "alpha": 0.3}}
+    euler = {"truth": quat_to_euler(truth.attitude), navigated: quat_to_euler(nav.attitude)}
+    for angles in euler.values():  # no vertical lines where an angle wraps at ±180°
+        angles[1:][np.abs(np.diff(angles, axis=0)) > np.pi] = np.nan
+    plot_axes_series(out_dir / "euler_angles.png", t, euler, "angle",
+                     "Attitude as Euler angles (z-y-x: roll, pitch, yaw), 10 s of the paper's manoeuvre",
+                     components=("roll", "pitch", "yaw"), styles=styles)
+    plot_axes_series(out_dir / "position.png", t, {"truth": truth.position, navigated: nav.position}, "position",
+                     "Position in the inertial frame, 10 s of the paper's manoeuvre", styles=styles)
     for name, (numerical, analytical, first_order, _) in series.items():
         plot_axes_series(out_dir / f"position_error_{name}.png", t,
-                         {"numerical": numerical, "analytical": analytical, "first order": first_order},
-                         "m", f"Position error, case {name}",
-                         styles={"numerical": "-", "analytical": "--", "first order": ":"})
+                         {"numerical (full simulation)": numerical,
+                          "analytical (the paper's closed form)": analytical,
+                          "first order (linear error propagation)": first_order},
+                         "position", f"Position error (navigated − true) with {CASE_TITLES[name]}",
+                         "position error", styles={"analytical (the paper's closed form)": {"ls": "--"},
+                                                   "first order (linear error propagation)": {"ls": ":"}})
 
 
 def _print_table(results: dict) -> None:

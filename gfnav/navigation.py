@@ -153,7 +153,8 @@ def run(args: argparse.Namespace) -> None:
         summary["truth"] = _truth_stats(truth, runs)
 
     # ---- write
-    from gfnav.plots_filter import plot_errors, plot_sensor_errors, plot_tracks
+    from gfnav.filter.error_state import ErrorState
+    from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
 
     io.write_trajectory_csv(out / "openloop.csv", openloop)
     io.write_trajectory_csv(out / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
@@ -166,7 +167,7 @@ def run(args: argparse.Namespace) -> None:
     io.write_json(out / "summary.json", summary)
     plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
     plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                       array.ids)
+                       ErrorState(array.n), array.ids)
     if truth is not None:
         plot_errors(out / "errors_3sigma.png", truth, result.trajectory, result.sigma, smoothed,
                     smoothed_sigma if smoothed is not None else None)

@@ -97,3 +97,22 @@ def rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
 def rng() -> np.random.Generator:
     """A fixed-seed generator: every statistical check is reproducible."""
     return np.random.default_rng(20260613)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def readable_figures():
+    """Every figure saved during the tests is titled and labelled on every axes (gfnav.plots.missing_labels)."""
+    from matplotlib.figure import Figure
+
+    from gfnav.plots import missing_labels
+
+    savefig = Figure.savefig
+
+    def checked(fig, *args, **kwargs):
+        problems = missing_labels(fig)
+        assert not problems, f"figure {args[0] if args else ''} is not readable: {problems}"
+        return savefig(fig, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(Figure, "savefig", checked)
+        yield

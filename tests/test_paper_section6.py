@@ -22,7 +22,7 @@ def test_results_file_contract(results):
     assert set(data["cases"]) >= {"equal_bias", "distinct_bias", "misalignment", "combined"}
     for case in data["cases"].values():
         assert len(case["analytical"]) == 3 and len(case["numerical"]) == 3
-    for name in ["euler_angles", "position", "trajectory_3d", "position_error_combined"]:
+    for name in ["euler_angles", "position", "position_error_equal_bias", "position_error_combined"]:
         assert (out / f"{name}.png").stat().st_size > 10_000
     assert not list(out.glob("*.part"))
 
