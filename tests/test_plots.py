@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,10 +34,16 @@ def _trajectory(rng, offset: float = 0.0) -> Trajectory:
 def test_save_figure_is_atomic(tmp_path):
     path = tmp_path / "figure.png"
     path.write_bytes(b"previous")
+
+    def disk_full(target, **kwargs):
+        Path(target).write_bytes(b"partial")
+        raise OSError("disk full")
+
     fig, axes = new_figure(title="a figure")
     axes[0, 0].set(title="t", xlabel="x [m]", ylabel="y [m]")
-    with pytest.raises(ValueError):
-        save_figure(fig, tmp_path / "figure.unknown-format")
+    fig.savefig = disk_full
+    with pytest.raises(OSError, match="disk full"):
+        save_figure(fig, path)
     assert path.read_bytes() == b"previous" and not list(tmp_path.glob(".*.part"))
     fig, axes = new_figure()
     axes[0, 0].set(title="t", xlabel="x [m]", ylabel="y [m]")
@@ -99,3 +106,13 @@ def test_the_plotting_layer_imports_matplotlib_only_for_a_figure():
     code = ("import sys, gfnav.plots, gfnav.plots.filter, gfnav.plots.series; "
             "assert 'matplotlib' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_units_table_covers_every_error_state_block_and_calibration_parameter():
+    from calibration.model import PARAMS
+    from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS
+    from gfnav.plots import UNITS
+
+    names = [b[0] for b in NAV_BLOCKS] + [b.name for b in SENSOR_BLOCKS] + list(PARAMS)
+    assert all(name in UNITS for name in names)
+    assert UNITS["attitude"].axis("attitude error") == "attitude error [mrad]" and UNITS["bias"].factor == 1e3
