@@ -23,8 +23,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python -m experiments.bench_openloop
-	$(BIN)/python -m experiments.bench_ekf
+	$(BIN)/python -m gfnav.experiments.bench_openloop
+	$(BIN)/python -m gfnav.experiments.bench_ekf
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -3,19 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
-from gfnav.exceptions import InputError
+from gfnav import validation as check
 
-__all__ = ["add_arguments", "parse_gravity", "run"]
+__all__ = ["add_arguments", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``gfnav calibrate``."""
-    p.add_argument("--array", required=True, help="built-in array name or array TOML file")
-    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
+    """Arguments of ``gfnav calibrate`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
     p.add_argument("--table", required=True,
                    help="table CSV: t,qw,qx,qy,qz,wx,wy,wz[,dwx,dwy,dwz][,ax,ay,az] (body->navigation attitude, "
@@ -27,31 +24,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                       "identify is an error, a default one is fixed at its prior)")
 
 
-def parse_gravity(text: str) -> list[float]:
-    """``GX,GY,GZ`` → three finite numbers (m/s²)."""
-    try:
-        g = [float(v) for v in text.split(",")]
-    except ValueError:
-        g = []
-    if len(g) != 3 or not all(math.isfinite(v) for v in g):
-        raise InputError(f"--gravity must be three numbers GX,GY,GZ in m/s², got {text!r}")
-    return g
-
-
 def run(args: argparse.Namespace) -> None:
     """Run ``gfnav calibrate``: writes cal.json and <stem>_report.png, prints a short report."""
     import numpy as np
+    from gfnav.calibration.calfile import write_calibration
+    from gfnav.calibration.report import plot_report, schedule_summary, text_report, to_calibration
+    from gfnav.calibration.schedule import align_logs, read_table_csv, segment_log
+    from gfnav.calibration.solver import calibrate, model_inputs, parse_estimate
 
-    from calibration.report import plot_report, schedule_summary, text_report, to_calibration
-    from calibration.solver import calibrate, model_inputs, parse_estimate
     from gfnav import io
-    from gfnav.calfile import write_calibration
     from gfnav.progress import step
-    from gfnav.table import align_logs, read_table_csv, segment_log
 
     start = time.perf_counter()
     estimate, explicit = parse_estimate(args.estimate)
-    gravity = np.array(parse_gravity(args.gravity))
+    gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
     array = io.load_array(args.array, args.d)
     step(f"reading {args.accel} and {args.table}")
     t, y = io.read_accel_csv(args.accel, array)

@@ -16,12 +16,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from gfnav.calibration.model import CLASSES, PARAMS, coefficient_functions, features, sensor_constants
+from gfnav.calibration.schedule import AXES, default_plan, schedule_from_plan
+from gfnav.calibration.solver import free_mask, identifiability
 
-from calibration.model import CLASSES, PARAMS, coefficient_functions, features, sensor_constants
-from calibration.solver import free_mask, identifiability
 from gfnav.geometry import SensorArray
 from gfnav.motion import TableSchedule
-from gfnav.table import AXES, default_plan, schedule_from_plan
 
 __all__ = ["compare_schedules", "crb_sigma", "optimise_schedule", "plot_comparison", "schedule_kinematics",
            "standard_schedules"]

@@ -29,8 +29,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from calibration.model import (
+from gfnav.calibration.model import (
     CLASSES,
     PARAM_SCALE,
     PARAMS,
@@ -41,9 +40,10 @@ from calibration.model import (
     one_sample_function,
     sensor_constants,
 )
+from gfnav.calibration.schedule import TableLog
+
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
-from gfnav.table import TableLog
 
 __all__ = ["CalibrationResult", "Compressed", "Estimate", "Factors", "LeastSquares", "calibrate", "estimate",
            "free_mask", "free_parameters", "identifiability", "model_inputs", "parse_estimate"]

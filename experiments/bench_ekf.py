@@ -1,6 +1,6 @@
 """Benchmark of the aided EKF: 1 h of 1 kHz ``paper10`` data with 1 Hz position fixes, on one core.
 
-``python -m experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60]
+``python -m gfnav.experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60]
 [--covariance-interval S] [--out DIR]``
 
 Prints samples/s of the whole filter (nominal propagation, covariance every
@@ -40,7 +40,7 @@ GRAVITY = np.array([0.0, 0.0, 9.80665])
 
 def make_data(minutes: float, rng: np.random.Generator):
     """Simulated 1 kHz paper10 log of the experiment's manoeuvre, in 60 s chunks (continuous truth)."""
-    from experiments.ekf_vs_openloop import MOTION
+    from gfnav.experiments.ekf_vs_openloop import MOTION
 
     arr = builtin_array("paper10", 0.1)
     n = arr.n

@@ -1,4 +1,4 @@
-"""Open-loop throughput benchmark: ``python -m experiments.bench_openloop [--samples N] [--repeats R]``.
+"""Open-loop throughput benchmark: ``python -m gfnav.experiments.bench_openloop [--samples N] [--repeats R]``.
 
 The paper's section-6 motion (f = [50, 10, 10] m/s², ω = [1, 2, 3] rad/s, no
 gravity) sampled by ``paper10`` at 1 kHz with white noise 10⁻⁴ (m/s²)/√Hz is

@@ -22,8 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from calibration.design import (
+from gfnav.calibration.design import (
     compare_schedules,
     crb_sigma,
     optimise_schedule,
@@ -31,8 +30,10 @@ from calibration.design import (
     schedule_kinematics,
     standard_schedules,
 )
-from calibration.model import CLASSES, PARAMS, sensor_constants
-from calibration.solver import Factors, LeastSquares, estimate, free_parameters
+from gfnav.calibration.model import CLASSES, PARAMS, sensor_constants
+from gfnav.calibration.schedule import default_plan, schedule_from_plan
+from gfnav.calibration.solver import Factors, LeastSquares, estimate, free_parameters
+
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.io import write_json
 from gfnav.motion import ConstantMotion
@@ -42,7 +43,6 @@ from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState
 from gfnav.strapdown import navigate_open_loop
-from gfnav.table import default_plan, schedule_from_plan
 
 NOISE_DENSITY = 1e-4  # (m/s²)/√Hz
 SAMPLE_RATE = 100.0  # Hz

@@ -1,4 +1,4 @@
-"""Command-line interface: ``gfnav simulate | navigate | calibrate | experiment | geometry``.
+"""Command-line interface: ``gfnav simulate | navigate | calibrate | schedule | experiment | geometry``.
 
 Bad input ends with one line ``gfnav: error: FILE: WHERE: what is wrong`` on
 standard error and exit code 2; nothing is written then.
@@ -11,15 +11,15 @@ import importlib
 import sys
 from pathlib import Path
 
-from calibration import command
 from gfnav import navigation
+from gfnav.calibration import command, schedule
 from gfnav.exceptions import InputError
 
-#: Experiments by CLI name: module in ``experiments`` with ``run(out_dir, fast=False) -> dict``.
+#: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
 EXPERIMENTS = {
-    "paper-section6": "experiments.paper_section6",
-    "ekf-vs-openloop": "experiments.ekf_vs_openloop",
-    "calibration-montecarlo": "experiments.calibration_montecarlo",
+    "paper-section6": "gfnav.experiments.paper_section6",
+    "ekf-vs-openloop": "gfnav.experiments.ekf_vs_openloop",
+    "calibration-montecarlo": "gfnav.experiments.calibration_montecarlo",
 }
 
 
@@ -28,6 +28,20 @@ class _Parser(argparse.ArgumentParser):
         self.print_usage(sys.stderr)
         print(f"{self.prog}: error: {message}", file=sys.stderr)
         raise SystemExit(2)
+
+
+def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, default: str | None = None) -> None:
+    """The array options of a command: ``--array`` (or the positional ``array``) and ``--d``.
+
+    ``--array`` is required unless it has a ``default``; read them with ``io.load_array(args.array, args.d)``.
+    """
+    what = "built-in array name or array TOML file"
+    if positional:
+        p.add_argument("array", help=what)
+    else:
+        p.add_argument("--array", required=default is None, default=default,
+                       help=what + (f" (default {default})" if default else ""))
+    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
@@ -58,9 +72,8 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     for kind, (rate, sigma) in scenario.aiding.items():
         io.write_csv(out / f"{kind}.csv", ("t", *AIDING_KINDS[kind], "sigma"),
                      simulated_fixes(sim.truth, kind, rate, sigma, rng))
-    with io.atomic_write(out / "sensor_errors.toml") as handle:
-        handle.write("# true sensor errors of this simulation (see README: sensor error model)\n")
-        handle.write(io.to_toml(errors_to_dict(sim.errors, sim.array)))
+    io.write_toml(out / "sensor_errors.toml", errors_to_dict(sim.errors, sim.array),
+                  "true sensor errors of this simulation (see README: sensor error model)")
     step(f"wrote {len(sim.truth.t)} samples to {out}")
 
 
@@ -71,7 +84,7 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
 
 def _cmd_geometry(args: argparse.Namespace) -> None:
     from gfnav import io
-    from gfnav.geometry import geometry_report
+    from gfnav.solvers import geometry_report
 
     print(geometry_report(io.load_array(args.array, args.d)).text())
 
@@ -94,14 +107,25 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Solve logged accelerometer-array outputs for f and ω and integrate "
                                    "attitude, velocity and position: DIR/openloop.csv (open loop), and with "
                                    "aiding the error-state EKF outputs.")
+    add_array_arguments(p)
     navigation.add_arguments(p)
     p.set_defaults(func=navigation.run)
 
     p = sub.add_parser("calibrate", help="calibrate the array from rotation-table logs",
                        description="Estimate each sensor's bias, scale factor and misalignment (with "
                                    "uncertainties) from rotation-table logs; writes cal.json and a report.")
+    add_array_arguments(p)
     command.add_arguments(p)
     p.set_defaults(func=command.run)
+
+    p = sub.add_parser("schedule", help="write a rotation-table calibration scenario",
+                       description="Write the standard rotation-table plan (six static poses; at the +z, +x "
+                                   "and +y up poses spins about the vertical axis at every --rates rate in both "
+                                   "directions) as a scenario TOML for gfnav simulate, whose logs gfnav "
+                                   "calibrate reads.")
+    add_array_arguments(p, default="paper10")
+    schedule.add_arguments(p)
+    p.set_defaults(func=schedule.run)
 
     p = sub.add_parser("experiment", help="run a named experiment",
                        description="Run a named experiment; results.json and figures go to --out.")
@@ -112,8 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("geometry", help="what an array can observe",
                        description="Report the design-matrix rank, the observable terms and the solver.")
-    p.add_argument("array", help="built-in array name or array TOML file")
-    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
+    add_array_arguments(p, positional=True)
     p.set_defaults(func=_cmd_geometry)
     return parser
 

@@ -18,17 +18,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gfnav.exceptions import InputError, check_vector
+from gfnav import validation as check
+from gfnav.exceptions import InputError
 
 __all__ = [
     "BUILTIN_ARRAYS",
     "KINEMATIC_TERMS",
-    "GeometryReport",
     "SensorArray",
     "array_from_dict",
     "builtin_array",
     "design_matrix",
-    "geometry_report",
+    "identifiable_terms",
     "kinematic_vector",
 ]
 
@@ -192,50 +192,20 @@ def array_from_dict(data: dict) -> SensorArray:
     ids, positions, axes = [], [], []
     for k, entry in enumerate(sensors):
         where = f"sensor[{k}]"
-        if not isinstance(entry, dict):
-            raise InputError("must be a table with id, position and axis", where=where)
-        for key in ("id", "position", "axis"):
-            if key not in entry:
-                raise InputError(f"missing key {key!r}", where=where)
-        if not isinstance(entry["id"], str):
-            raise InputError("id must be a string", where=f"{where}.id")
-        if entry["id"] in ids:
-            raise InputError(f"duplicate sensor id {entry['id']!r}", where=f"{where}.id")
-        ids.append(entry["id"])
-        positions.append(check_vector(entry["position"], 3, f"{where}.position"))
-        axes.append(check_vector(entry["axis"], 3, f"{where}.axis"))
+        check.table(entry, where, what="a table with id, position and axis")
+        sid = check.get(entry, "id", check.string, where)
+        if sid in ids:
+            raise InputError(f"duplicate sensor id {sid!r}", where=f"{where}.id")
+        ids.append(sid)
+        positions.append(check.get(entry, "position", check.vector, where))
+        axes.append(check.get(entry, "axis", check.vector, where))
         if np.linalg.norm(axes[-1]) < 1e-9:
             raise InputError("zero sensitive axis", where=f"{where}.axis")
-    name = data.get("name", "custom")
-    if not isinstance(name, str):
-        raise InputError("name must be a string", where="name")
+    name = check.get(data, "name", check.string, default="custom")
     return SensorArray(name, tuple(ids), positions, axes)
 
 
 # --------------------------------------------------------------------------- observability
-
-@dataclass(frozen=True)
-class GeometryReport:
-    """What an array observes from one sample of noise-free outputs."""
-
-    name: str
-    n_sensors: int
-    rank: int
-    condition: float
-    identifiable: tuple[str, ...]
-    solver: str | None
-    reason: str
-
-    def text(self) -> str:
-        """Human-readable report."""
-        lines = [
-            f"array {self.name}: {self.n_sensors} sensors, design matrix {self.n_sensors}x12 of rank {self.rank}",
-            f"condition number of the identifiable part: {self.condition:.3g}",
-            "identifiable terms: " + (", ".join(self.identifiable) or "none"),
-            f"solver: {self.solver or 'none'} ({self.reason})",
-        ]
-        return "\n".join(lines)
-
 
 def identifiable_terms(matrix: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """Boolean mask over the 12 kinematic terms: which ones lie in the row space of ``matrix``."""
@@ -245,16 +215,3 @@ def identifiable_terms(matrix: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     residual = 1.0 - np.sum(basis**2, axis=0)
     return residual < 1e-8
 
-
-def geometry_report(array: SensorArray) -> GeometryReport:
-    """Rank, identifiable terms and applicable solver for an array (see :mod:`gfnav.solvers`)."""
-    from gfnav.solvers import select_solver  # solvers depend on geometry, not the reverse
-
-    m = design_matrix(array.positions, array.axes)
-    sv = np.linalg.svd(m, compute_uv=False)
-    rank = int(np.sum(sv > 1e-9 * sv[0]))
-    mask = identifiable_terms(m)
-    cond = float(sv[0] / sv[rank - 1]) if rank else float("inf")
-    solver, reason = select_solver(array)
-    return GeometryReport(array.name, array.n, rank, cond,
-                          tuple(t for t, ok in zip(KINEMATIC_TERMS, mask) if ok), solver, reason)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
 import tempfile
 import tomllib
@@ -25,8 +24,10 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
-from gfnav.exceptions import InputError, check_vector
+from gfnav import validation as check
+from gfnav.exceptions import InputError
 from gfnav.geometry import BUILTIN_ARRAYS, SensorArray, array_from_dict, builtin_array
 from gfnav.state import InitialState, Trajectory
 
@@ -42,10 +43,11 @@ __all__ = [
     "read_trajectory_csv",
     "to_toml",
     "trajectory_table",
-    "unit_quaternions",
     "write_accel_csv",
     "write_csv",
     "write_init_toml",
+    "write_json",
+    "write_toml",
     "write_trajectory_csv",
 ]
 
@@ -78,37 +80,28 @@ def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray,
         np.savetxt(handle, data, fmt=fmt, delimiter=",")
 
 
-def _format_toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        if math.isnan(v):
-            return "nan"
-        return repr(v)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _plain(value: object) -> object:
+    """numpy arrays and scalars (also inside dicts, lists and tuples) as Python lists, floats, ints and bools."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_format_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
-def to_toml(data: dict, prefix: str = "") -> str:
-    """Minimal TOML writer for nested dicts of numbers, strings and lists."""
-    scalars = [(k, v) for k, v in data.items() if not isinstance(v, dict)]
-    tables = [(k, v) for k, v in data.items() if isinstance(v, dict)]
-    lines = [f"{k} = {_format_toml_value(v)}" for k, v in scalars]
-    out = "\n".join(lines) + ("\n" if lines else "")
-    for key, table in tables:
-        name = f"{prefix}.{key}" if prefix else key
-        if any(not isinstance(v, dict) for v in table.values()) or not table:
-            out += f"\n[{name}]\n"
-        out += to_toml(table, name)
-    return out
+def to_toml(data: dict) -> str:
+    """TOML text (tomli-w) of nested dicts of numbers, strings, booleans and lists (numpy values allowed)."""
+    return tomli_w.dumps(_plain(data))
+
+
+def write_toml(path: str | os.PathLike, data: dict, comment: str = "") -> None:
+    """Write :func:`to_toml` of ``data`` (atomic), after a ``# comment`` line when given."""
+    with atomic_write(path) as handle:
+        if comment:
+            handle.write(f"# {comment}\n")
+        handle.write(to_toml(data))
 
 
 # --------------------------------------------------------------------------- reading
@@ -279,54 +272,22 @@ def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     def cols(*names: str) -> np.ndarray:
         return data[:, [col[n] for n in names]]
 
-    q = cols("qw", "qx", "qy", "qz")
-    norms = np.linalg.norm(q, axis=1)
-    if np.any(norms < 1e-9):
-        row = int(np.argmax(norms < 1e-9))
-        raise InputError("zero quaternion", source=path, where=f"line {row + 2}")
-    return Trajectory(data[:, 0], cols("px", "py", "pz"), cols("vx", "vy", "vz"), q / norms[:, None],
-                      cols("wx", "wy", "wz"))
-
-
-def unit_quaternions(q: np.ndarray, source: str, tol: float = 1e-3) -> np.ndarray:
-    """Quaternion rows (T, 4) of a CSV normalised; InputError at the first row whose norm is off 1 by > ``tol``."""
-    norms = np.linalg.norm(q, axis=1)
-    bad = np.abs(norms - 1.0) > tol
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
-                         where=f"line {row + 2}")
-    return q / norms[:, None]
-
-
-def _vector(data: dict, key: str, size: int, source: str, default: object = None) -> np.ndarray:
-    if key not in data:
-        if default is None:
-            raise InputError("missing key", source=source, where=key)
-        return np.asarray(default, dtype=float)
-    return check_vector(data[key], size, key, source)
+    q = check.unit_quaternion_rows(cols("qw", "qx", "qy", "qz"), path, tol=None)
+    return Trajectory(data[:, 0], cols("px", "py", "pz"), cols("vx", "vy", "vz"), q, cols("wx", "wy", "wz"))
 
 
 def init_from_dict(data: dict, source: str = "init") -> InitialState:
     """Initial state from a parsed init TOML document (see module doc)."""
-    known = {"position", "velocity", "attitude", "angular_rate", "gravity", "t0"}
-    for key in data:
-        if key not in known:
-            raise InputError(f"unknown key (expected {', '.join(sorted(known))})", source=source, where=key)
-    for key in ("position", "velocity", "attitude", "angular_rate", "gravity"):
-        if key not in data:
-            raise InputError("missing key", source=source, where=key)
-    q = _vector(data, "attitude", 4, source)
-    norm = float(np.linalg.norm(q))
-    if norm < 1e-9:
-        raise InputError("zero quaternion", source=source, where="attitude")
-    if abs(norm - 1.0) > 1e-3:
-        raise InputError(f"quaternion is not unit length (norm {norm:.6g})", source=source, where="attitude")
-    t0 = data.get("t0", 0.0)
-    if not isinstance(t0, (int, float)) or isinstance(t0, bool) or not math.isfinite(t0):
-        raise InputError("must be a finite number", source=source, where="t0")
-    return InitialState(_vector(data, "position", 3, source), _vector(data, "velocity", 3, source), q / norm,
-                        _vector(data, "angular_rate", 3, source), _vector(data, "gravity", 3, source), float(t0))
+    check.known_keys(data, ("angular_rate", "attitude", "gravity", "position", "t0", "velocity"), source=source)
+
+    def vector(key: str) -> np.ndarray:
+        return check.get(data, key, check.vector, source=source)
+
+    position, velocity = vector("position"), vector("velocity")
+    attitude = check.get(data, "attitude", check.unit_quaternion, source=source)
+    rate, gravity = vector("angular_rate"), vector("gravity")
+    return InitialState(position, velocity, attitude, rate, gravity,
+                        check.get(data, "t0", check.number, source=source, default=0.0))
 
 
 def read_init_toml(path: str | os.PathLike) -> InitialState:
@@ -338,9 +299,7 @@ def write_init_toml(path: str | os.PathLike, init: InitialState) -> None:
     """Write an init TOML file (atomic)."""
     data = {"t0": init.t0, "position": list(init.position), "velocity": list(init.velocity),
             "attitude": list(init.attitude), "angular_rate": list(init.angular_rate), "gravity": list(init.gravity)}
-    with atomic_write(path) as handle:
-        handle.write("# gfnav initial state: SI units; attitude body->navigation, scalar first\n")
-        handle.write(to_toml(data))
+    write_toml(path, data, "gfnav initial state: SI units; attitude body->navigation, scalar first")
 
 
 def load_array(spec: str, d: float = 0.1) -> SensorArray:

@@ -24,9 +24,7 @@ INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Arguments of ``gfnav navigate``."""
-    p.add_argument("--array", required=True, help="built-in array name or array TOML file")
-    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
+    """Arguments of ``gfnav navigate`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
     p.add_argument("--init", required=True, help="init TOML: position, velocity, attitude, angular_rate, gravity")
     p.add_argument("--position", help="position fixes CSV: t,px,py,pz[,sigma] (navigation frame, m)")
@@ -104,7 +102,7 @@ def run(args: argparse.Namespace) -> None:
         raise InputError("--smooth needs at least one aiding file (--position, --velocity, --attitude, --zupt)")
     cal = None
     if args.calibration:
-        from gfnav.calfile import read_calibration
+        from gfnav.calibration.calfile import read_calibration
 
         cal = read_calibration(args.calibration, array)
     t, y = io.read_accel_csv(args.accel, array)
@@ -115,7 +113,7 @@ def run(args: argparse.Namespace) -> None:
     truth = _read_truth(args.truth, t) if args.truth else None
     nav_array, bias_sigma, mis_sigma = array, None, None
     if cal is not None:
-        from gfnav.calfile import apply_calibration
+        from gfnav.calibration.calfile import apply_calibration
 
         nav_array, correct = apply_calibration(array, cal)
         y = correct(y)

@@ -30,6 +30,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from gfnav import validation as check
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, design_matrix
 
@@ -147,47 +148,34 @@ def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | 
     optional ``seed``) adds zero-mean Gaussian draws on top.  Missing keys are zero
     (saturation: none).
     """
-    known = set(_SCALAR_FIELDS) | {"misalignment"}
-    for key in data:
-        if key not in ("default", "sensor", "random"):
-            raise InputError(f"unknown table {key!r} (expected default, sensor, random)", where=key)
+    known = tuple(sorted((*_SCALAR_FIELDS, "misalignment")))
+    check.known_keys(data, ("default", "sensor", "random"), what="table")
     values = {f.name: np.array(getattr(SensorErrors.none(array.n), f.name), dtype=float)
               for f in fields(SensorErrors)}
 
     def apply(table: object, where: str, rows: slice | int) -> None:
-        if not isinstance(table, dict):
-            raise InputError("must be a table", where=where)
-        for key, value in table.items():
-            if key not in known:
-                raise InputError(f"unknown key {key!r} (expected {', '.join(sorted(known))})", where=f"{where}.{key}")
-            values[key][rows] = _number_or_pair(value, key, f"{where}.{key}")
+        check.known_keys(check.table(table, where), known, where)
+        for key in table:
+            values[key][rows] = _value(table, key, where)
 
     apply(data.get("default", {}), "default", slice(None))
-    sensors = data.get("sensor", {})
-    if not isinstance(sensors, dict):
-        raise InputError("must be a table of [sensor.<id>] tables", where="sensor")
+    sensors = check.get(data, "sensor", check.table, default={}, what="a table of [sensor.<id>] tables")
     for sid, table in sensors.items():
         if sid not in array.ids:
             raise InputError(f"unknown sensor id {sid!r} for array {array.name}", where=f"sensor.{sid}")
         apply(table, f"sensor.{sid}", array.index(sid))
-    random = data.get("random")
+    random = check.get(data, "random", check.table, default=None)
     if random is not None:
-        if not isinstance(random, dict):
-            raise InputError("must be a table", where="random")
-        seed = random.get("seed")
-        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
-            raise InputError("seed must be an integer", where="random.seed")
+        check.known_keys(random, ("bias", "scale", "misalignment", "seed"), "random")
+        seed = check.get(random, "seed", check.number, "random", default=None, integer=True)
         gen = np.random.default_rng(seed) if seed is not None else rng
         if gen is None:
             raise InputError("random draws need a seed", where="random.seed")
-        for key, sigma in random.items():
+        for key in random:
             if key == "seed":
                 continue
-            if key not in ("bias", "scale", "misalignment"):
-                raise InputError(f"unknown key {key!r} (expected bias, scale, misalignment, seed)",
-                                 where=f"random.{key}")
-            s = _number_or_pair(sigma, key, f"random.{key}")
-            if np.any(np.asarray(s) < 0):
+            s = _value(random, key, "random")
+            if np.any(s < 0):
                 raise InputError("a standard deviation cannot be negative", where=f"random.{key}")
             values[key] = values[key] + gen.standard_normal(values[key].shape) * s
     for key in ("noise_density", "bias_random_walk", "quantization"):
@@ -198,24 +186,11 @@ def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | 
     return SensorErrors(**values)
 
 
-def _number_or_pair(value: object, key: str, where: str) -> float | np.ndarray:
-    def is_num(v: object) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-
+def _value(table: dict, key: str, where: str) -> np.ndarray:
+    """A scalar error (any number but NaN; saturation may be inf), or the misalignment pair (α, β) rad."""
     if key == "misalignment":
-        if isinstance(value, list) and len(value) == 2 and all(is_num(v) for v in value):
-            out = np.array(value, dtype=float)
-        elif is_num(value):
-            out = np.array([value, value], dtype=float)
-        else:
-            raise InputError("must be two angles [alpha, beta] in rad (or one number for both)", where=where)
-    elif is_num(value):
-        out = np.array(float(value))
-    else:
-        raise InputError("must be a number", where=where)
-    if np.isnan(out).any():
-        raise InputError("must not be NaN", where=where)
-    return out
+        return check.get(table, key, check.number_or_pair, where, what="two angles [alpha, beta] in rad")
+    return np.array(check.get(table, key, check.number, where, finite=False))
 
 
 def errors_to_dict(errors: SensorErrors, array: SensorArray) -> dict:

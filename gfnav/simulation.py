@@ -1,5 +1,11 @@
 """Truth simulation: array + sensor errors + motion → true trajectory and array outputs.
 
+Two steps, both public: :func:`simulate_truth` (motion + initial state →
+:class:`gfnav.state.Kinematics` on a uniform grid) and :func:`simulate_outputs`
+(truth + array + errors → outputs and saturation flags); :func:`simulate` runs
+both.  A Monte Carlo draws new errors for one truth by calling the second step
+alone.
+
 A *scenario* (TOML, see README) names the array, the sensor errors, the motion,
 the initial state, the gravity vector, the duration and the sample rate.
 """
@@ -11,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gfnav.exceptions import InputError, check_vector
+from gfnav import validation as check
+from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray, kinematic_vector
 from gfnav.io import load_array, read_toml
 from gfnav.motion import ConstantMotion, Harmonic, HarmonicMotion, Segment, TableSchedule
@@ -20,7 +27,7 @@ from gfnav.sensor_model import SensorErrors, errors_from_dict, sensor_outputs
 from gfnav.state import InitialState, Kinematics
 
 __all__ = ["AIDING_KINDS", "Scenario", "Simulation", "motion_from_dict", "read_scenario", "scenario_from_dict",
-           "simulate", "simulated_fixes"]
+           "segment_from_dict", "simulate", "simulate_outputs", "simulate_truth", "simulated_fixes"]
 
 
 @dataclass(frozen=True)
@@ -49,54 +56,38 @@ class Scenario:
     aiding: dict[str, tuple[float, float]] = field(default_factory=dict)  # kind → (rate Hz, σ)
 
 
-def simulate(array: SensorArray, errors: SensorErrors, motion, init: InitialState, duration: float,
-             sample_rate: float, rng: np.random.Generator | None = None) -> Simulation:
-    """Sample the motion on t0 + k/sample_rate, k = 0..duration·rate, and produce the outputs."""
+def simulate_truth(motion, init: InitialState, duration: float, sample_rate: float) -> Kinematics:
+    """The motion from ``init`` sampled on t0 + k/sample_rate (s), k = 0..round(duration·sample_rate)."""
     n = int(round(duration * sample_rate)) + 1
     t = init.t0 + np.arange(n) / sample_rate
-    truth = motion.kinematics(t, init.position, init.velocity, init.attitude, init.gravity)
+    return motion.kinematics(t, init.position, init.velocity, init.attitude, init.gravity)
+
+
+def simulate_outputs(array: SensorArray, errors: SensorErrors, truth: Kinematics, sample_rate: float,
+                     rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Outputs (T, N) m/s² in array order and saturation flags (T, N) of the array along ``truth``.
+
+    ``truth`` is sampled uniformly at ``sample_rate`` Hz; noise and bias random walk need ``rng``.
+    """
     x = kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
-    outputs, saturated = sensor_outputs(array, errors, x, 1.0 / sample_rate, rng)
-    start = InitialState(truth.position[0], truth.velocity[0], truth.attitude[0], truth.angular_rate[0],
-                         np.asarray(init.gravity, dtype=float), float(t[0]))
-    return Simulation(array, errors, truth, outputs, saturated, start)
+    return sensor_outputs(array, errors, x, 1.0 / sample_rate, rng)
+
+
+def simulate(array: SensorArray, errors: SensorErrors, motion, init: InitialState, duration: float,
+             sample_rate: float, rng: np.random.Generator | None = None) -> Simulation:
+    """Both steps: the truth (:func:`simulate_truth`) and the outputs along it (:func:`simulate_outputs`)."""
+    truth = simulate_truth(motion, init, duration, sample_rate)
+    outputs, saturated = simulate_outputs(array, errors, truth, sample_rate, rng)
+    return Simulation(array, errors, truth, outputs, saturated, truth.initial_state(init.gravity))
 
 
 # --------------------------------------------------------------------------- scenario files
 
-def _vec(table: dict, key: str, where: str, default=None, size: int = 3) -> np.ndarray:
-    value = table.get(key, default)
-    name = f"{where}.{key}" if where else key
-    if value is None:
-        raise InputError("missing key", where=name)
-    return check_vector(value, size, name)
-
-
-def _known(table: dict, keys: tuple[str, ...], where: str) -> None:
-    """Refuse keys outside ``keys`` (a misspelt key would otherwise be silently ignored)."""
-    for key in table:
-        if key not in keys:
-            raise InputError(f"unknown key (expected {', '.join(keys)})", where=f"{where}.{key}")
-
-
-def _num(table: dict, key: str, where: str, default=None, positive: bool = False) -> float:
-    value = table.get(key, default)
-    name = f"{where}.{key}" if where else key
-    if value is None:
-        raise InputError("missing key", where=name)
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value):
-        raise InputError("must be a finite number", where=name)
-    if positive and value <= 0:
-        raise InputError("must be positive", where=name)
-    return float(value)
-
-
 def _harmonic(table: object, where: str) -> Harmonic:
-    if not isinstance(table, dict):
-        raise InputError("must be a table with constant, amplitude, frequency, phase", where=where)
-    _known(table, ("constant", "amplitude", "frequency", "phase"), where)
-    zero = [0.0, 0.0, 0.0]
-    return Harmonic(*(_vec(table, k, where, zero) for k in ("constant", "amplitude", "frequency", "phase")))
+    check.table(table, where, what="a table with constant, amplitude, frequency, phase")
+    keys = ("constant", "amplitude", "frequency", "phase")
+    check.known_keys(table, keys, where)
+    return Harmonic(*(check.get(table, k, check.vector, where, default=[0.0, 0.0, 0.0]) for k in keys))
 
 
 def motion_from_dict(table: dict):
@@ -106,21 +97,19 @@ def motion_from_dict(table: dict):
                "harmonic": ("type", "rate", "specific_force", "nav_acceleration", "substeps"),
                "table": ("type", "segment")}
     if kind in allowed:
-        _known(table, allowed[kind], "motion")
+        check.known_keys(table, allowed[kind], "motion")
     if kind == "constant":
-        return ConstantMotion(_vec(table, "specific_force", "motion"), _vec(table, "angular_rate", "motion"))
+        return ConstantMotion(check.get(table, "specific_force", check.vector, "motion"),
+                              check.get(table, "angular_rate", check.vector, "motion"))
     if kind == "harmonic":
         has_f, has_a = "specific_force" in table, "nav_acceleration" in table
         if has_f == has_a:
             raise InputError("give exactly one of specific_force and nav_acceleration", where="motion")
-        substeps = table.get("substeps", 8)
-        if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
-            raise InputError("must be a positive integer", where="motion.substeps")
         return HarmonicMotion(
             _harmonic(table.get("rate", {}), "motion.rate"),
             specific_force=_harmonic(table["specific_force"], "motion.specific_force") if has_f else None,
             nav_acceleration=_harmonic(table["nav_acceleration"], "motion.nav_acceleration") if has_a else None,
-            substeps=substeps,
+            substeps=check.get(table, "substeps", check.number, "motion", default=8, integer=True, positive=True),
         )
     if kind == "table":
         segments = table.get("segment")
@@ -132,46 +121,37 @@ def motion_from_dict(table: dict):
 
 def segment_from_dict(entry: object, where: str) -> Segment:
     """One rotation-table segment from its TOML table."""
-    if not isinstance(entry, dict):
-        raise InputError("must be a table", where=where)
-    _known(entry, ("kind", "duration", "axis", "angle", "rate", "ramp", "label"), where)
+    check.table(entry, where)
+    check.known_keys(entry, ("kind", "duration", "axis", "angle", "rate", "ramp", "label"), where)
     kind = entry.get("kind")
     if kind not in ("static", "move", "spin"):
         raise InputError(f"unknown kind {kind!r} (expected static, move, spin)", where=f"{where}.kind")
-    duration = _num(entry, "duration", where, positive=True)
-    axis = _vec(entry, "axis", where, [0.0, 0.0, 1.0])
+    duration = check.get(entry, "duration", check.number, where, positive=True)
+    axis = check.get(entry, "axis", check.vector, where, default=[0.0, 0.0, 1.0])
     if np.linalg.norm(axis) < 1e-12:
         raise InputError("zero axis", where=f"{where}.axis")
-    ramp = _num(entry, "ramp", where, 1.0, positive=True)
+    ramp = check.get(entry, "ramp", check.number, where, default=1.0, positive=True)
     if kind == "spin" and 2 * ramp > duration:
         raise InputError("a spin needs duration >= 2 * ramp", where=f"{where}.ramp")
-    label = entry.get("label", "")
-    if not isinstance(label, str):
-        raise InputError("must be a string", where=f"{where}.label")
-    return Segment(kind, duration, tuple(axis), _num(entry, "angle", where, 0.0), _num(entry, "rate", where, 0.0),
-                   ramp, label)
+    return Segment(kind, duration, tuple(axis), check.get(entry, "angle", check.number, where, default=0.0),
+                   check.get(entry, "rate", check.number, where, default=0.0), ramp,
+                   check.get(entry, "label", check.string, where, default=""))
 
 
 def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     """Parse a scenario document; relative paths are taken from ``base_dir``."""
-    known = {"duration", "sample_rate", "seed", "gravity", "array", "initial", "motion", "errors", "aiding"}
-    for key in data:
-        if key not in known:
-            raise InputError(f"unknown key (expected {', '.join(sorted(known))})", where=key)
+    check.known_keys(data, sorted(("duration", "sample_rate", "seed", "gravity", "array", "initial", "motion",
+                                   "errors", "aiding")))
     arr = data.get("array", {"name": "paper10"})
     if isinstance(arr, str):
         arr = {"name": arr}
     if not isinstance(arr, dict) or "name" not in arr:
         raise InputError("must be a built-in name, a path, or a table with name and d", where="array")
-    spec = arr["name"]
-    if not isinstance(spec, str):
-        raise InputError("must be a string", where="array.name")
+    spec = check.get(arr, "name", check.string, "array")
     if spec.endswith(".toml") and not os.path.isabs(spec):
         spec = os.path.join(base_dir, spec)
-    array = load_array(spec, _num(arr, "d", "array", 0.1, positive=True))
-    seed = data.get("seed")
-    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
-        raise InputError("must be an integer", where="seed")
+    array = load_array(spec, check.get(arr, "d", check.number, "array", default=0.1, positive=True))
+    seed = check.get(data, "seed", check.number, default=None, integer=True)
     errors_table = data.get("errors", {})
     if isinstance(errors_table, str):
         path = errors_table if os.path.isabs(errors_table) else os.path.join(base_dir, errors_table)
@@ -190,29 +170,26 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     if not isinstance(motion_table, dict):
         raise InputError("missing [motion] table", where="motion")
     motion = motion_from_dict(motion_table)
-    initial = data.get("initial", {})
-    if not isinstance(initial, dict):
-        raise InputError("must be a table", where="initial")
-    _known(initial, ("position", "velocity", "attitude", "t0"), "initial")
-    q = _vec(initial, "attitude", "initial", [1.0, 0.0, 0.0, 0.0], size=4)
-    if np.linalg.norm(q) < 1e-9:
-        raise InputError("must be a non-zero quaternion [w, x, y, z]", where="initial.attitude")
-    init = InitialState(_vec(initial, "position", "initial", [0.0, 0.0, 0.0]),
-                        _vec(initial, "velocity", "initial", [0.0, 0.0, 0.0]), q / np.linalg.norm(q),
-                        np.zeros(3), _vec(data, "gravity", ""), _num(initial, "t0", "initial", 0.0))
-    aiding = data.get("aiding", {})
-    if not isinstance(aiding, dict):
-        raise InputError("must be a table of [aiding.<kind>] tables", where="aiding")
-    _known(aiding, AIDING_KINDS, "aiding")
+    initial = check.get(data, "initial", check.table, default={})
+    check.known_keys(initial, ("position", "velocity", "attitude", "t0"), "initial")
+    zero = [0.0, 0.0, 0.0]
+    init = InitialState(check.get(initial, "position", check.vector, "initial", default=zero),
+                        check.get(initial, "velocity", check.vector, "initial", default=zero),
+                        check.get(initial, "attitude", check.unit_quaternion, "initial",
+                                  default=[1.0, 0.0, 0.0, 0.0], tol=None),
+                        np.zeros(3), check.get(data, "gravity", check.vector),
+                        check.get(initial, "t0", check.number, "initial", default=0.0))
+    aiding = check.get(data, "aiding", check.table, default={}, what="a table of [aiding.<kind>] tables")
+    check.known_keys(aiding, AIDING_KINDS, "aiding")
     fixes = {}
     for kind, table in aiding.items():
-        if not isinstance(table, dict):
-            raise InputError("must be a table with rate and sigma", where=f"aiding.{kind}")
-        _known(table, ("rate", "sigma"), f"aiding.{kind}")
-        fixes[kind] = (_num(table, "rate", f"aiding.{kind}", positive=True),
-                       _num(table, "sigma", f"aiding.{kind}", positive=True))
-    return Scenario(array, errors, motion, init, _num(data, "duration", "", positive=True),
-                    _num(data, "sample_rate", "", positive=True), seed, fixes)
+        where = f"aiding.{kind}"
+        check.table(table, where, what="a table with rate and sigma")
+        check.known_keys(table, ("rate", "sigma"), where)
+        fixes[kind] = (check.get(table, "rate", check.number, where, positive=True),
+                       check.get(table, "sigma", check.number, where, positive=True))
+    return Scenario(array, errors, motion, init, check.get(data, "duration", check.number, positive=True),
+                    check.get(data, "sample_rate", check.number, positive=True), seed, fixes)
 
 
 #: Aiding kinds a scenario can simulate, with their CSV value columns.

@@ -46,8 +46,8 @@ from gfnav.geometry import (
 )
 from gfnav.rotation import CHUNK
 
-__all__ = ["ArraySolver", "KinematicSolution", "integrate_trapezoid", "paper10_terms", "restricted_unmixing",
-           "select_solver"]
+__all__ = ["ArraySolver", "GeometryReport", "KinematicSolution", "geometry_report", "integrate_trapezoid",
+           "paper10_terms", "restricted_unmixing", "select_solver"]
 
 #: Output noise σ (m/s² per sample) assumed when none is given.
 DEFAULT_NOISE_STD = 1e-3
@@ -124,6 +124,41 @@ def select_solver(array: SensorArray) -> tuple[str | None, str]:
     if not missing:
         return "least-squares", "all 12 terms observable"
     return "least-squares", "linear least squares on the observable terms; unobservable: " + ", ".join(missing)
+
+
+@dataclass(frozen=True)
+class GeometryReport:
+    """What an array observes from one sample of noise-free outputs, and which solver serves it."""
+
+    name: str
+    n_sensors: int
+    rank: int
+    condition: float
+    identifiable: tuple[str, ...]
+    solver: str | None
+    reason: str
+
+    def text(self) -> str:
+        """Human-readable report."""
+        lines = [
+            f"array {self.name}: {self.n_sensors} sensors, design matrix {self.n_sensors}x12 of rank {self.rank}",
+            f"condition number of the identifiable part: {self.condition:.3g}",
+            "identifiable terms: " + (", ".join(self.identifiable) or "none"),
+            f"solver: {self.solver or 'none'} ({self.reason})",
+        ]
+        return "\n".join(lines)
+
+
+def geometry_report(array: SensorArray) -> GeometryReport:
+    """Rank, identifiable terms and applicable solver for an array (``gfnav geometry``)."""
+    m = design_matrix(array.positions, array.axes)
+    sv = np.linalg.svd(m, compute_uv=False)
+    rank = int(np.sum(sv > 1e-9 * sv[0]))
+    mask = identifiable_terms(m)
+    cond = float(sv[0] / sv[rank - 1]) if rank else float("inf")
+    solver, reason = select_solver(array)
+    return GeometryReport(array.name, array.n, rank, cond,
+                          tuple(t for t, ok in zip(KINEMATIC_TERMS, mask) if ok), solver, reason)
 
 
 def integrate_trapezoid(t: np.ndarray, values: np.ndarray) -> np.ndarray:

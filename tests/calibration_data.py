@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from gfnav.calibration.design import schedule_kinematics
+from gfnav.calibration.schedule import default_plan, schedule_from_plan
 
-from calibration.design import schedule_kinematics
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.sensor_model import SensorErrors, sensor_outputs
-from gfnav.table import default_plan, schedule_from_plan
 
 GRAVITY = np.array([0.0, 0.0, -9.80665])
 RATE = 50.0  # Hz

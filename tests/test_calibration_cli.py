@@ -8,9 +8,9 @@ import tomllib
 import numpy as np
 import pytest
 from calibration_data import short_schedule
+from gfnav.calibration.schedule import scenario_toml
 
 from gfnav.cli import main
-from gfnav.table import scenario_toml
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from experiments.calibration_montecarlo import run
+from gfnav.experiments.calibration_montecarlo import run
 
 
 def test_fast_variant(tmp_path):

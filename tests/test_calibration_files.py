@@ -7,8 +7,16 @@ import json
 import numpy as np
 import pytest
 from calibration_data import GRAVITY, short_schedule
+from gfnav.calibration.calfile import Calibration, apply_calibration, read_calibration, write_calibration
+from gfnav.calibration.schedule import (
+    align_logs,
+    default_plan,
+    plan_directions,
+    read_table_csv,
+    scenario_toml,
+    segment_log,
+)
 
-from gfnav.calfile import Calibration, apply_calibration, read_calibration, write_calibration
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.io import write_csv
@@ -18,8 +26,6 @@ from gfnav.sensor_model import SensorErrors, misaligned_axes
 from gfnav.simulation import read_scenario, scenario_from_dict, simulate
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState
-from gfnav.table import align_logs, default_plan, plan_directions, read_table_csv, scenario_toml, segment_log
-from gfnav.table import main as table_main
 
 ARRAY = builtin_array("paper10", 0.1)
 
@@ -68,7 +74,7 @@ def _edit(tmp_path, change) -> str:
     (lambda d: d["sensors"].pop("m3"), "missing sensor"),
     (lambda d: d["sensors"].update(x9=d["sensors"]["m1"]), "unknown sensor id"),
     (lambda d: d["sensors"]["m2"].update(axis=[1.0, 0.1, 0.0]), "not a unit vector"),
-    (lambda d: d["sensors"]["m2"].update(bias="0.1"), "bias must be a finite number"),
+    (lambda d: d["sensors"]["m2"].update(bias="0.1"), "bias: must be a finite number"),
     (lambda d: d["sensors"]["m2"].update(scale_sigma=-1.0), "cannot be negative"),
     (lambda d: d["sensors"]["m2"].pop("position"), "every sensor or none"),
     (lambda d: d.pop("sensors"), "'sensors' object"),
@@ -193,7 +199,8 @@ def test_gfnav_does_not_import_casadi():
     import subprocess
     import sys
 
-    code = "import sys, gfnav, gfnav.cli, gfnav.calfile, gfnav.table; assert 'casadi' not in sys.modules"
+    code = ("import sys, gfnav, gfnav.cli, gfnav.calibration.calfile, gfnav.calibration.schedule; "
+            "assert 'casadi' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -207,9 +214,40 @@ def test_table_reader_origin_acceleration(tmp_path):
 
 
 def test_schedule_command_writes_a_scenario(tmp_path, capsys):
-    table_main([str(tmp_path / "s.toml"), "--random-errors", "--rates", "2,4", "--static-time", "5",
-                "--spin-time", "8"])
+    from gfnav.cli import main
+
+    assert main(["schedule", str(tmp_path / "s.toml"), "--random-errors", "--rates", "2,4", "--static-time", "5",
+                 "--spin-time", "8"]) == 0
     assert "segments" in capsys.readouterr().out
     scenario = read_scenario(str(tmp_path / "s.toml"))
     assert {abs(s.rate) for s in scenario.motion.segments if s.kind == "spin"} == {2.0, 4.0}
     assert scenario.duration == scenario.motion.duration and scenario.errors.scale.std() > 0
+
+
+@pytest.mark.parametrize(("option", "expected"), [
+    (["--array", "paper11"], "unknown array 'paper11'"),
+    (["--rates", "1.5,x"], "--rates: must be comma-separated positive numbers in rad/s, got '1.5,x'"),
+    (["--rates", "0,2"], "--rates: must be comma-separated positive numbers"),
+    (["--spin-time", "3"], "--spin-time: must be at least 4 s"),
+    (["--sample-rate", "0"], "--sample-rate: must be positive"),
+    (["--d", "-0.1"], "positive number of metres"),
+])
+def test_schedule_command_refuses_bad_options(tmp_path, capsys, option, expected):
+    from gfnav.cli import main
+
+    assert main(["schedule", str(tmp_path / "s.toml"), *option]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("gfnav: error: ") and expected in err[0]
+    assert not list(tmp_path.iterdir())
+
+
+def test_schedule_command_names_an_array_file_relative_to_the_scenario(tmp_path, capsys):
+    from gfnav.cli import main
+
+    (tmp_path / "arrays").mkdir()
+    (tmp_path / "arrays" / "a.toml").write_text(
+        "".join(f'[[sensor]]\nid = "m{k}"\nposition = {list(p)}\naxis = {list(a)}\n'
+                for k, (p, a) in enumerate(zip(ARRAY.positions.tolist(), ARRAY.axes.tolist()), start=1)))
+    assert main(["schedule", str(tmp_path / "out" / "s.toml"), "--array", str(tmp_path / "arrays" / "a.toml")]) == 0
+    scenario = read_scenario(str(tmp_path / "out" / "s.toml"))
+    assert scenario.array.ids == ARRAY.ids and np.array_equal(scenario.array.positions, ARRAY.positions)

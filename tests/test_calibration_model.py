@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 from calibration_data import paper10_case
-
-from calibration.model import (
+from gfnav.calibration.model import (
     coefficient_functions,
     features,
     map_samples,
     one_sample_function,
     sensor_constants,
 )
-from calibration.solver import Factors
+from gfnav.calibration.solver import Factors
+
 from gfnav.geometry import builtin_array
 
 

@@ -109,7 +109,7 @@ def bad_inputs(base: Path) -> dict[str, tuple[list[str], str]]:
     """name → (arguments after `gfnav navigate`, text the error line must contain)."""
     sim = base / "sim"
     accel = (sim / "accel.csv").read_text().splitlines()
-    init = (sim / "init.toml").read_text()
+    init = io.read_toml(sim / "init.toml")
 
     def write(name: str, text: str) -> str:
         (base / name).write_text(text)
@@ -121,7 +121,6 @@ def bad_inputs(base: Path) -> dict[str, tuple[list[str], str]]:
     cut = accel[:5] + [accel[5][: len(accel[5]) // 2]] + accel[6:]
     nan = accel[:7] + [accel[7].replace(accel[7].split(",")[3], "nan")] + accel[8:]
     back = accel[:3] + [accel[4], accel[3]] + accel[5:]
-    gravity_line = next(line for line in init.splitlines() if line.startswith("gravity"))
     ok = str(sim / "accel.csv")
     return {
         "truncated row": (nav(write("cut.csv", "\n".join(cut) + "\n")), "cut.csv: line 6: expected 11 fields"),
@@ -134,11 +133,11 @@ def bad_inputs(base: Path) -> dict[str, tuple[list[str], str]]:
                        "miss.csv: line 1: missing sensor column(s) m10"),
         "unknown id": (nav(write("unk.csv", "\n".join(accel).replace("m10", "m11", 1) + "\n")),
                        "unk.csv: line 1: unknown sensor id(s) m11"),
-        "zero quaternion": (nav(ok, write("zq.toml", init.replace("attitude = [1.0, 0.0, 0.0, 0.0]",
-                                                                  "attitude = [0.0, 0.0, 0.0, 0.0]"))),
+        "zero quaternion": (nav(ok, write("zq.toml", io.to_toml({**init, "attitude": [0.0, 0.0, 0.0, 0.0]}))),
                             "zq.toml: attitude: zero quaternion"),
-        "missing gravity": (nav(ok, write("ng.toml", init.replace(gravity_line, ""))), "ng.toml: gravity: missing key"),
-        "malformed init": (nav(ok, write("bad.toml", init + "\nvelocity = = 3\n")), "bad.toml: line"),
+        "missing gravity": (nav(ok, write("ng.toml", io.to_toml({k: v for k, v in init.items() if k != "gravity"}))),
+                            "ng.toml: gravity: missing key"),
+        "malformed init": (nav(ok, write("bad.toml", io.to_toml(init) + "\nvelocity = = 3\n")), "bad.toml: line"),
         "unknown array": (nav(ok, array="paper11"), "unknown array 'paper11'"),
         "missing file": (nav(str(base / "none.csv")), "none.csv: file not found"),
     }

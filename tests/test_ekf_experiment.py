@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, run
 
-from experiments.ekf_vs_openloop import LEVER_ARMS, run
 from gfnav.ekf import nis_band
 
 

@@ -12,13 +12,12 @@ from gfnav.geometry import (
     array_from_dict,
     builtin_array,
     design_matrix,
-    geometry_report,
     identifiable_terms,
     kinematic_vector,
 )
 from gfnav.io import load_array
 from gfnav.sensor_model import specific_force_at_sensors
-from gfnav.solvers import select_solver
+from gfnav.solvers import geometry_report, select_solver
 
 
 def rigid_body_outputs(r, s, f, dw, w):
@@ -158,9 +157,9 @@ def test_array_from_toml_file(tmp_path):
 @pytest.mark.parametrize(("edit", "where", "msg"), [
     (('axis = [0.0, 2.0, 0.0]', 'axis = [0.0, 0.0, 0.0]'), "sensor[1].axis", "zero sensitive axis"),
     (('id = "a2"', 'id = "a1"'), "sensor[1].id", "duplicate sensor id 'a1'"),
-    (('id = "a2"\n', ''), "sensor[1]", "missing key 'id'"),
-    (('position = [0.1, 0.0, 0.0]\n', ''), "sensor[0]", "missing key 'position'"),
-    (('axis = [1.0, 0.0, 0.0]\n', ''), "sensor[0]", "missing key 'axis'"),
+    (('id = "a2"\n', ''), "sensor[1].id", "missing key"),
+    (('position = [0.1, 0.0, 0.0]\n', ''), "sensor[0].position", "missing key"),
+    (('axis = [1.0, 0.0, 0.0]\n', ''), "sensor[0].axis", "missing key"),
     (('position = [0.0, 0.1, 0]', 'position = [0.0, 0.1]'), "sensor[1].position", "list of 3 numbers"),
     (('position = [0.0, 0.1, 0]', 'position = [0.0, "x", 0]'), "sensor[1].position", "list of 3 numbers"),
     (('id = "a1"', 'id = 3'), "sensor[0].id", "must be a string"),

@@ -1,4 +1,5 @@
-"""Rotation-table calibration schedules, the table log format and its segmentation (numpy only).
+"""Rotation-table calibration schedules, the table log format and its segmentation (numpy only);
+the ``gfnav schedule`` command.
 
 **Schedules.**  A *plan* is a list of steps: ``("static", d)`` — a pose with the
 specific force along the body unit direction d (gravity along −d), reached from
@@ -18,29 +19,36 @@ must be sampled at the table log's times (within 1 µs) on their overlap.
 
 **Segments** of a log are found from the table kinematics alone: static (no
 rate), spin (constant non-zero rate) and transition (moves and ramps).
+
+``gfnav schedule OUT.toml`` writes the standard plan as a ``gfnav simulate``
+scenario (:func:`scenario_toml`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from gfnav import validation as check
 from gfnav.exceptions import InputError
-from gfnav.io import atomic_write, read_numeric_csv, unit_quaternions
+from gfnav.io import atomic_write, read_numeric_csv, to_toml
 from gfnav.motion import Segment, TableSchedule
 from gfnav.rotation import quat_from_rotvec, quat_rotate
 
 __all__ = [
     "AXES",
     "TableLog",
+    "add_arguments",
     "align_logs",
     "default_plan",
     "plan_directions",
     "read_table_csv",
+    "run",
     "scenario_toml",
     "schedule_from_plan",
     "segment_log",
@@ -52,6 +60,7 @@ TABLE_OPTIONAL = ("dwx", "dwy", "dwz", "ax", "ay", "az")
 AXES = {"+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
         "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
 _TIME_TOL = 1e-6  # s, accel and table sample times must agree to this
+_RAMP = 2.0  # s, default ramp of a spin
 
 
 # --------------------------------------------------------------------------- schedules
@@ -91,7 +100,7 @@ def _turn(d_from: np.ndarray, d_to: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def schedule_from_plan(plan: Sequence[tuple], up: Sequence[float] = (0.0, 0.0, 1.0), static_time: float = 40.0,
-                       move_time: float = 6.0, spin_time: float = 52.5, ramp: float = 2.0) -> TableSchedule:
+                       move_time: float = 6.0, spin_time: float = 52.5, ramp: float = _RAMP) -> TableSchedule:
     """A table schedule from a plan (see module doc); times in s.
 
     ``up`` is the body direction of the specific force at the start (−g in body
@@ -136,17 +145,16 @@ def scenario_toml(schedule: TableSchedule, array: str = "paper10", d: float = 0.
     ``random_errors``: standard deviations ``{"bias": .., "scale": .., "misalignment": ..}``
     of the simulated true errors (none when None); noise density in (m/s²)/√Hz.
     """
-    lines = [f"duration = {schedule.duration!r}", f"sample_rate = {float(sample_rate)!r}", f"seed = {int(seed)}",
-             f"gravity = {[float(g) for g in gravity]}", "", "[array]", f'name = "{array}"', f"d = {float(d)!r}",
-             "", "[errors.default]", f"noise_density = {float(noise_density)!r}"]
+    doc: dict = {"duration": schedule.duration, "sample_rate": float(sample_rate), "seed": int(seed),
+                 "gravity": [float(g) for g in gravity], "array": {"name": array, "d": float(d)},
+                 "errors": {"default": {"noise_density": float(noise_density)}}}
     if random_errors:
-        lines += ["", "[errors.random]"] + [f"{k} = {float(v)!r}" for k, v in random_errors.items()]
-    lines += ["", "[motion]", 'type = "table"']
-    for seg in schedule.segments:
-        lines += ["", "[[motion.segment]]", f'kind = "{seg.kind}"', f"duration = {float(seg.duration)!r}",
-                  f"axis = {[float(a) for a in seg.axis]}", f"angle = {float(seg.angle)!r}",
-                  f"rate = {float(seg.rate)!r}", f"ramp = {float(seg.ramp)!r}", f'label = "{seg.label}"']
-    return "\n".join(lines) + "\n"
+        doc["errors"]["random"] = {k: float(v) for k, v in random_errors.items()}
+    doc["motion"] = {"type": "table", "segment": [
+        {"kind": seg.kind, "duration": float(seg.duration), "axis": [float(a) for a in seg.axis],
+         "angle": float(seg.angle), "rate": float(seg.rate), "ramp": float(seg.ramp), "label": seg.label}
+        for seg in schedule.segments]}
+    return to_toml(doc)
 
 
 # --------------------------------------------------------------------------- table log
@@ -189,7 +197,7 @@ def read_table_csv(path: str | Path) -> TableLog:
     def cols(*names: str) -> np.ndarray:
         return data[:, [col[n] for n in names]]
 
-    q = unit_quaternions(cols("qw", "qx", "qy", "qz"), path)
+    q = check.unit_quaternion_rows(cols("qw", "qx", "qy", "qz"), path)
     t = data[:, 0]
     rate = cols("wx", "wy", "wz")
     if "dwx" in col:
@@ -268,30 +276,37 @@ def segment_log(table: TableLog, specific_force: np.ndarray, rate_tol: float = 1
 
 # --------------------------------------------------------------------------- command line
 
-def main(argv: list[str] | None = None) -> None:
-    """``python -m gfnav.table SCENARIO.toml``: write a calibration scenario for ``gfnav simulate``."""
-    p = argparse.ArgumentParser(prog="python -m gfnav.table", description=main.__doc__)
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``gfnav schedule`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("out", help="scenario TOML to write")
-    p.add_argument("--array", default="paper10")
-    p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m")
-    p.add_argument("--sample-rate", type=float, default=100.0, help="Hz")
-    p.add_argument("--noise-density", type=float, default=1e-4, help="(m/s²)/√Hz")
-    p.add_argument("--rates", default="1.5,3", help="spin rates, rad/s")
-    p.add_argument("--static-time", type=float, default=40.0, help="s per pose")
-    p.add_argument("--spin-time", type=float, default=52.5, help="s per spin, ramps included")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--sample-rate", type=float, default=100.0, help="Hz (default 100)")
+    p.add_argument("--noise-density", type=float, default=1e-4, help="white noise, (m/s²)/√Hz (default 1e-4)")
+    p.add_argument("--rates", default="1.5,3", help="spin rates R1,R2,... in rad/s (default 1.5,3)")
+    p.add_argument("--static-time", type=float, default=40.0, help="s per pose (default 40)")
+    p.add_argument("--spin-time", type=float, default=52.5, help="s per spin, two 2 s ramps included (default 52.5)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulation (default 1)")
     p.add_argument("--random-errors", action="store_true",
                    help="draw true errors: bias σ 0.05 m/s², scale σ 1e-3, misalignment σ 0.2°")
-    args = p.parse_args(argv)
-    rates = tuple(float(r) for r in args.rates.split(","))
+
+
+def run(args: argparse.Namespace) -> None:
+    """Run ``gfnav schedule``: write the standard plan as a scenario for ``gfnav simulate``."""
+    from gfnav.io import load_array
+
+    load_array(args.array, args.d)  # refuse an unknown array now, not when simulating
+    rates = check.numbers(args.rates, "--rates", positive=True, what="in rad/s")
+    check.number(args.sample_rate, "--sample-rate", positive=True)
+    check.number(args.noise_density, "--noise-density", nonnegative=True)
+    check.number(args.static_time, "--static-time", positive=True)
+    if check.number(args.spin_time, "--spin-time") < 2 * _RAMP:
+        raise InputError(f"must be at least {2 * _RAMP:g} s (two ramps)", where="--spin-time")
+    array = args.array
+    if os.path.exists(array):  # an array TOML file: the scenario names it relative to itself
+        array = os.path.relpath(os.path.abspath(array), os.path.dirname(os.path.abspath(args.out)))
     schedule = schedule_from_plan(default_plan(rates), static_time=args.static_time, spin_time=args.spin_time)
     errors = {"bias": 0.05, "scale": 1e-3, "misalignment": float(np.radians(0.2))} if args.random_errors else None
-    text = scenario_toml(schedule, args.array, args.d, args.sample_rate, noise_density=args.noise_density,
+    text = scenario_toml(schedule, array, args.d, args.sample_rate, noise_density=args.noise_density,
                          random_errors=errors, seed=args.seed)
     with atomic_write(args.out) as handle:
         handle.write(text)
     print(f"wrote {args.out}: {len(schedule.segments)} segments, {schedule.duration / 60:.1f} min")
-
-
-if __name__ == "__main__":
-    main()

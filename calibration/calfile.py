@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gfnav import validation as check
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 from gfnav.io import atomic_write
@@ -84,26 +85,6 @@ def write_calibration(path: str | Path, cal: Calibration) -> None:
         handle.write("\n")
 
 
-def _number(entry: dict, key: str, where: str, sigma: bool = False) -> float:
-    if key not in entry:
-        raise InputError(f"missing key {key!r}", where=where)
-    value = entry[key]
-    if sigma and value is None:
-        return math.nan
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise InputError(f"{key} must be a finite number" + (" or null" if sigma else ""), where=f"{where}.{key}")
-    if sigma and value < 0:
-        raise InputError(f"{key} cannot be negative", where=f"{where}.{key}")
-    return float(value)
-
-
-def _vector(entry: dict, key: str, where: str, sigma: bool = False) -> np.ndarray:
-    value = entry.get(key)
-    if not isinstance(value, list) or len(value) != 3:
-        raise InputError(f"{key} must be a list of three numbers", where=f"{where}.{key}")
-    return np.array([_number({key: v}, key, where, sigma) for v in value])
-
-
 def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
     """Read ``cal.json`` for ``array``; InputError naming the file and key on any problem."""
     path = str(path)
@@ -130,31 +111,40 @@ def _from_doc(doc: object, array: SensorArray) -> Calibration:
     missing = [sid for sid in array.ids if sid not in sensors]
     if missing:
         raise InputError(f"missing sensor(s) {', '.join(missing)}", where="sensors")
-    rows = []
     with_position = ["position" in sensors[sid] for sid in array.ids if isinstance(sensors[sid], dict)]
     if any(with_position) and not all(with_position):
         raise InputError("either every sensor or none has a position", where="sensors")
-    for sid in array.ids:
-        entry, where = sensors[sid], f"sensors.{sid}"
-        if not isinstance(entry, dict):
-            raise InputError("must be an object", where=where)
-        axis = _vector(entry, "axis", where)
-        norm = float(np.linalg.norm(axis))
-        if abs(norm - 1.0) > _UNIT_TOL:
-            raise InputError(f"axis is not a unit vector (norm {norm:.9g})", where=f"{where}.axis")
-        scale = _number(entry, "scale", where)
-        if scale <= -1.0:
-            raise InputError("scale must be greater than -1", where=f"{where}.scale")
-        row = [_number(entry, "bias", where), _number(entry, "bias_sigma", where, True), scale,
-               _number(entry, "scale_sigma", where, True), axis, _number(entry, "axis_sigma", where, True)]
-        if any(with_position):
-            row += [_vector(entry, "position", where), _vector(entry, "position_sigma", where, True)]
-        rows.append(row)
+    rows = [_sensor_row(sensors[sid], f"sensors.{sid}", any(with_position)) for sid in array.ids]
     cols = list(zip(*rows))
     pos = (np.array(cols[6]), np.array(cols[7])) if any(with_position) else (None, None)
     extra = {k: v for k, v in doc.items() if k != "sensors"}
     return Calibration(tuple(array.ids), np.array(cols[0]), np.array(cols[1]), np.array(cols[2]),
                        np.array(cols[3]), np.array(cols[4]), np.array(cols[5]), *pos, extra=extra)
+
+
+def _sensor_row(entry: object, where: str, with_position: bool) -> list:
+    """bias, bias σ, scale, scale σ, axis, axis σ[, position, position σ] of one sensor entry (σ null → NaN)."""
+    check.table(entry, where, what="an object")
+
+    def number(key: str, sigma: bool = False) -> float:
+        value = check.get(entry, key, check.number, where, nullable=sigma, nonnegative=sigma)
+        return math.nan if value is None else value
+
+    def vector(key: str, sigma: bool = False) -> np.ndarray:
+        return check.get(entry, key, check.vector, where, nullable=sigma, nonnegative=sigma)
+
+    axis = vector("axis")
+    norm = float(np.linalg.norm(axis))
+    if abs(norm - 1.0) > _UNIT_TOL:
+        raise InputError(f"axis is not a unit vector (norm {norm:.9g})", where=f"{where}.axis")
+    scale = number("scale")
+    if scale <= -1.0:
+        raise InputError("must be greater than -1", where=f"{where}.scale")
+    row = [number("bias"), number("bias_sigma", True), scale, number("scale_sigma", True), axis,
+           number("axis_sigma", True)]
+    if with_position:
+        row += [vector("position"), vector("position_sigma", True)]
+    return row
 
 
 def apply_calibration(array: SensorArray, cal: Calibration

@@ -1,0 +1,206 @@
+"""The input checks: parsed TOML/JSON values and command-line options → checked Python values.
+
+Every check raises :class:`gfnav.exceptions.InputError` with ``source`` (the
+file, when known; a reader fills it in later with ``InputError.located``) and
+``where`` (the dotted key ``motion.segment[2].axis``, a line ``line 7`` or an
+option ``--rates``), so the CLI prints ``FILE: WHERE: what is wrong``.
+
+API:
+
+* value checks ``check(value, where, source=None, **constraints)`` — one per kind:
+  :func:`number` (``positive``, ``nonnegative``, ``integer``, ``finite``,
+  ``nullable``), :func:`boolean`, :func:`string`, :func:`table`, :func:`vector`
+  (``size``, ``nullable``, ``nonnegative``), :func:`number_or_pair`,
+  :func:`unit_quaternion` and, for command-line text, :func:`numbers`;
+* :func:`get` ``(table, key, check, where, source=None, default=REQUIRED, **constraints)``
+  looks a key up (``missing key`` at ``where.key`` unless a default is given;
+  a default of None returns None) and runs the check at ``where.key``;
+* :func:`known_keys` refuses keys outside a list (a misspelt key would
+  otherwise be silently ignored);
+* :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a CSV file.
+
+Messages are short predicates ("must be positive", "missing key", "cannot be
+negative"); the place is in ``where``, never repeated in the message.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+
+import numpy as np
+
+from gfnav.exceptions import InputError
+
+__all__ = [
+    "REQUIRED",
+    "boolean",
+    "get",
+    "known_keys",
+    "number",
+    "number_or_pair",
+    "numbers",
+    "string",
+    "table",
+    "unit_quaternion",
+    "unit_quaternion_rows",
+    "vector",
+]
+
+#: Default of :func:`get` for a key that must be present.
+REQUIRED = object()
+_ZERO_NORM = 1e-9  # a quaternion shorter than this is "zero"
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def get(data: dict, key: str, check: Callable, where: str = "", source: str | None = None,
+        default: object = REQUIRED, **constraints):
+    """``data[key]`` through ``check`` at the place ``where.key`` (``key`` at the top level).
+
+    A missing key is an error when ``default`` is REQUIRED; otherwise the default
+    is checked instead (None is returned as is).
+    """
+    place = f"{where}.{key}" if where else key
+    if key in data:
+        value = data[key]
+    elif default is REQUIRED:
+        raise InputError("missing key", source=source, where=place)
+    elif default is None:
+        return None
+    else:
+        value = default
+    return check(value, place, source, **constraints)
+
+
+def known_keys(data: dict, keys: Iterable[str], where: str = "", source: str | None = None,
+               what: str = "key") -> None:
+    """Refuse keys of ``data`` outside ``keys``: ``unknown <what> (expected a, b, ...)`` at ``where.key``."""
+    keys = tuple(keys)
+    for key in data:
+        if key not in keys:
+            raise InputError(f"unknown {what} (expected {', '.join(keys)})", source=source,
+                             where=f"{where}.{key}" if where else key)
+
+
+def number(value: object, where: str, source: str | None = None, *, positive: bool = False,
+           nonnegative: bool = False, integer: bool = False, finite: bool = True,
+           nullable: bool = False) -> float | int | None:
+    """A number: float, or int with ``integer``; None stays None with ``nullable`` (for a σ "not estimated").
+
+    ``finite=False`` admits ±inf (never NaN).
+    """
+    if nullable and value is None:
+        return None
+    if integer:
+        if not isinstance(value, int) or isinstance(value, bool) or (positive and value <= 0):
+            raise InputError("must be a positive integer" if positive else "must be an integer",
+                             source=source, where=where)
+        return value
+    if not _is_number(value) or (finite and not math.isfinite(value)):
+        what = "a finite number" if finite else "a number"
+        raise InputError(f"must be {what}" + (" or null" if nullable else ""), source=source, where=where)
+    if math.isnan(value):
+        raise InputError("must not be NaN", source=source, where=where)
+    if positive and value <= 0:
+        raise InputError("must be positive", source=source, where=where)
+    if nonnegative and value < 0:
+        raise InputError("cannot be negative", source=source, where=where)
+    return float(value)
+
+
+def boolean(value: object, where: str, source: str | None = None) -> bool:
+    """``true`` or ``false``."""
+    if not isinstance(value, bool):
+        raise InputError("must be true or false", source=source, where=where)
+    return value
+
+
+def string(value: object, where: str, source: str | None = None) -> str:
+    """A string."""
+    if not isinstance(value, str):
+        raise InputError("must be a string", source=source, where=where)
+    return value
+
+
+def table(value: object, where: str, source: str | None = None, what: str = "a table") -> dict:
+    """A TOML table (JSON object); the message says ``must be <what>``."""
+    if not isinstance(value, dict):
+        raise InputError(f"must be {what}", source=source, where=where)
+    return value
+
+
+def vector(value: object, where: str, source: str | None = None, *, size: int = 3, nullable: bool = False,
+           nonnegative: bool = False) -> np.ndarray:
+    """A list of ``size`` finite numbers as a float array (null elements NaN with ``nullable``)."""
+    if (not isinstance(value, list) or len(value) != size
+            or not all(_is_number(v) or (nullable and v is None) for v in value)):
+        raise InputError(f"must be a list of {size} numbers" + (" or nulls" if nullable else ""),
+                         source=source, where=where)
+    out = np.array([math.nan if v is None else v for v in value], dtype=float)
+    given = ~np.isnan(out) if nullable else np.ones(size, dtype=bool)
+    if not np.isfinite(out[given]).all():
+        raise InputError("must be finite numbers", source=source, where=where)
+    if nonnegative and np.any(out[given] < 0):
+        raise InputError("cannot be negative", source=source, where=where)
+    return out
+
+
+def number_or_pair(value: object, where: str, source: str | None = None, what: str = "two numbers") -> np.ndarray:
+    """A pair (2,) from ``[a, b]`` or from one number for both; ±inf allowed, NaN not."""
+    if isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value):
+        out = np.array(value, dtype=float)
+    elif _is_number(value):
+        out = np.array([value, value], dtype=float)
+    else:
+        raise InputError(f"must be {what} (or one number for both)", source=source, where=where)
+    if np.isnan(out).any():
+        raise InputError("must not be NaN", source=source, where=where)
+    return out
+
+
+def unit_quaternion(value: object, where: str, source: str | None = None, tol: float | None = 1e-3) -> np.ndarray:
+    """A quaternion [w, x, y, z] normalised to unit length; its norm must be 1 within ``tol`` (None: any non-zero)."""
+    q = vector(value, where, source, size=4)
+    norm = float(np.linalg.norm(q))
+    if norm < _ZERO_NORM:
+        raise InputError("zero quaternion", source=source, where=where)
+    if tol is not None and abs(norm - 1.0) > tol:
+        raise InputError(f"quaternion is not unit length (norm {norm:.6g})", source=source, where=where)
+    return q / norm
+
+
+def unit_quaternion_rows(q: np.ndarray, source: str, tol: float | None = 1e-3, first_line: int = 2) -> np.ndarray:
+    """Quaternion rows (T, 4) of a CSV file normalised; errors name the line (row k is line ``first_line`` + k)."""
+    norms = np.linalg.norm(q, axis=1)
+    bad = norms < _ZERO_NORM
+    if bad.any():
+        raise InputError("zero quaternion", source=source, where=f"line {int(np.argmax(bad)) + first_line}")
+    if tol is not None:
+        bad = np.abs(norms - 1.0) > tol
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
+                             where=f"line {row + first_line}")
+    return q / norms[:, None]
+
+
+def numbers(text: str, where: str, source: str | None = None, *, size: int | None = None,
+            positive: bool = False, what: str = "") -> list[float]:
+    """Comma-separated finite numbers ``A,B,...`` (a command-line option): ``size`` of them, or any number ≥ 1.
+
+    ``what`` (e.g. ``"GX,GY,GZ in m/s²"``) is added to the message.
+    """
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if (not values or (size is not None and len(values) != size) or not all(math.isfinite(v) for v in values)
+            or (positive and min(values) <= 0)):
+        count = f"{size} " if size is not None else ""
+        kind = "positive numbers" if positive else "numbers"
+        raise InputError(f"must be {count}comma-separated {kind}" + (f" {what}" if what else "") + f", got {text!r}",
+                         source=source, where=where)
+    return values
