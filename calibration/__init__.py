@@ -1,1 +1,5 @@
-"""Rotation-table calibration of accelerometer arrays (CasADi, imported only where it is used)."""
+"""Rotation-table calibration of accelerometer arrays, installed as ``gfnav.calibration``.
+
+Importing it (or ``calfile`` and ``schedule``, which ``gfnav navigate`` uses) loads numpy only; CasADi is
+imported inside the functions that build and solve the problem.
+"""

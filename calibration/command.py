@@ -27,12 +27,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     """Run ``gfnav calibrate``: writes cal.json and <stem>_report.png, prints a short report."""
     import numpy as np
+
+    from gfnav import io
     from gfnav.calibration.calfile import write_calibration
     from gfnav.calibration.report import plot_report, schedule_summary, text_report, to_calibration
     from gfnav.calibration.schedule import align_logs, read_table_csv, segment_log
     from gfnav.calibration.solver import calibrate, model_inputs, parse_estimate
-
-    from gfnav import io
     from gfnav.progress import step
 
     start = time.perf_counter()

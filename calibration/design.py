@@ -1,7 +1,7 @@
 """Cramér–Rao bounds of a table schedule and experiment design (schedule comparison).
 
 For white output noise of σ (m/s² per sample) the Fisher information of sensor
-k is J_kᵀJ_k/σ² with J_k = R_k ∂g/∂θ (see :mod:`calibration.model`) at the true
+k is J_kᵀJ_k/σ² with J_k = R_k ∂g/∂θ (see :mod:`gfnav.calibration.model`) at the true
 parameters (the prior, zero: the errors are small), so the CRB is
 σ²(J_kᵀJ_k)⁻¹ — the covariance the solver reports when σ̂ = σ.  A parameter in a
 null direction has an infinite bound.  Schedules are compared per minute of
@@ -16,12 +16,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
 from gfnav.calibration.model import CLASSES, PARAMS, coefficient_functions, features, sensor_constants
 from gfnav.calibration.schedule import AXES, default_plan, schedule_from_plan
 from gfnav.calibration.solver import free_mask, identifiability
-
 from gfnav.geometry import SensorArray
 from gfnav.motion import TableSchedule
+from gfnav.simulation import simulate_truth
+from gfnav.state import InitialState
 
 __all__ = ["compare_schedules", "crb_sigma", "optimise_schedule", "plot_comparison", "schedule_kinematics",
            "standard_schedules"]
@@ -31,9 +33,8 @@ GRAVITY = np.array([0.0, 0.0, -9.80665])  # z up, level start: the plans' defaul
 
 def schedule_kinematics(schedule: TableSchedule, sample_rate: float, gravity: np.ndarray = GRAVITY) -> np.ndarray:
     """Model inputs (T, 9) of a schedule sampled at ``sample_rate`` Hz from a level start."""
-    n = int(round(schedule.duration * sample_rate)) + 1
-    t = np.arange(n) / sample_rate
-    k = schedule.kinematics(t, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), gravity)
+    level = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), gravity)
+    k = simulate_truth(schedule, level, schedule.duration, sample_rate)
     return np.hstack([k.specific_force, k.angular_accel, k.angular_rate])
 
 

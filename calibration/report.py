@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
 from gfnav.calibration.calfile import Calibration
 from gfnav.calibration.model import CLASSES, PARAMS
 from gfnav.calibration.solver import CalibrationResult
-
 from gfnav.sensor_model import misaligned_axes
 
 __all__ = ["GAUGES", "plot_report", "schedule_summary", "text_report", "to_calibration"]

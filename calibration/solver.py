@@ -4,7 +4,7 @@ Pipeline (all vectorised over samples):
 
 1. model inputs per sample from the table log (f = Cᵀ(a − g), ω̇, ω);
 2. per sensor, the exact compression of the T residuals to n_f (see
-   :mod:`calibration.model`): a thin QR of the feature matrix;
+   :mod:`gfnav.calibration.model`): a thin QR of the feature matrix;
 3. identifiability: the singular values of each sensor's Jacobian (in the
    parameters' typical units) at the prior; a parameter with a component in a
    null direction cannot be determined from the data.  Requested parameters
@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from gfnav.calibration.model import (
     CLASSES,
     PARAM_SCALE,
@@ -41,7 +42,6 @@ from gfnav.calibration.model import (
     sensor_constants,
 )
 from gfnav.calibration.schedule import TableLog
-
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 
@@ -74,7 +74,7 @@ def free_mask(n_sensors: int, estimate: tuple[str, ...]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Compressed:
-    """One data set in compressed form (see :mod:`calibration.model`): r (N, n_f, n_f) upper
+    """One data set in compressed form (see :mod:`gfnav.calibration.model`): r (N, n_f, n_f) upper
     triangular, z (N, n_f) = Qᵀy, rest (N,) = |y − Q z|² per sensor."""
 
     r: np.ndarray
@@ -194,7 +194,7 @@ class CalibrationResult:
     """Estimates and their uncertainty for every sensor of an array (array order)."""
 
     array: SensorArray
-    theta: np.ndarray  # (N, 7) see calibration.model.PARAMS
+    theta: np.ndarray  # (N, 7) see gfnav.calibration.model.PARAMS
     estimated: np.ndarray  # (N, 7) bool: free parameters
     covariance: np.ndarray  # (N, 7, 7), zero rows/columns for fixed parameters
     noise_sigma: np.ndarray  # (N,) residual-based σ̂ per sample, m/s²

@@ -28,29 +28,25 @@ import numpy as np  # noqa: E402
 
 from gfnav.aiding import AidingSeries  # noqa: E402
 from gfnav.ekf import continuous_error_model, load_filter_config, run_filter, sensitivity_blocks  # noqa: E402
+from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START  # noqa: E402
 from gfnav.geometry import builtin_array, design_matrix, identifiable_terms  # noqa: E402
 from gfnav.rotation import quat_to_matrix  # noqa: E402
 from gfnav.sensor_model import SensorErrors, tangent_basis  # noqa: E402
 from gfnav.simulation import simulate  # noqa: E402
-from gfnav.state import InitialState  # noqa: E402
 
 RATE = 1000.0
-GRAVITY = np.array([0.0, 0.0, 9.80665])
 
 
 def make_data(minutes: float, rng: np.random.Generator):
     """Simulated 1 kHz paper10 log of the experiment's manoeuvre, in 60 s chunks (continuous truth)."""
-    from gfnav.experiments.ekf_vs_openloop import MOTION
-
     arr = builtin_array("paper10", 0.1)
     n = arr.n
     errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
                                             noise_density=np.full(n, 5e-4))
-    init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), GRAVITY)
     t_parts, y_parts, p_parts = [], [], []
-    start, first = init, None
+    start, first = START, None
     for c in range(int(np.ceil(minutes))):
-        sim = simulate(arr, errs, MOTION, start, min(60.0, minutes * 60 - 60 * c), RATE, rng)
+        sim = simulate(arr, errs, MANOEUVRE, start, min(60.0, minutes * 60 - 60 * c), RATE, rng)
         skip = 0 if c == 0 else 1
         t_parts.append(sim.truth.t[skip:])
         y_parts.append(sim.outputs[skip:])

@@ -7,7 +7,7 @@
   per angle, position offset σ 0.5 mm per axis), simulates, and estimates all four
   parameter classes.  Per class: RMSE against √CRB and the z-scores (θ̂ − θ)/σ̂.
 * Schedule comparison: static only, spins only, combined and a grid-optimised variant,
-  by √CRB per minute of table time (:mod:`calibration.design`).
+  by √CRB per minute of table time (:mod:`gfnav.calibration.design`).
 * Navigation: the paper scenario (f = [50, 10, 10] m/s², ω = [1, 2, 3] rad/s, 10 s, zero
   gravity, 1000 Hz, same noise density) with the true errors of the first runs:
   position error after 10 s uncalibrated, calibrated with the estimates, with the
@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from gfnav.calibration.design import (
     compare_schedules,
     crb_sigma,
@@ -33,7 +34,6 @@ from gfnav.calibration.design import (
 from gfnav.calibration.model import CLASSES, PARAMS, sensor_constants
 from gfnav.calibration.schedule import default_plan, schedule_from_plan
 from gfnav.calibration.solver import Factors, LeastSquares, estimate, free_parameters
-
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.io import write_json
 from gfnav.motion import ConstantMotion

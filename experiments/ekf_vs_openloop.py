@@ -1,9 +1,10 @@
 """Experiment ``ekf-vs-openloop``: Monte Carlo of the aided error-state EKF against open-loop navigation.
 
 Scenario (issue 3): 60 s, gravity [0, 0, 9.80665] m/s² (NED), ``paper10`` at
-1 kHz, a manoeuvre with rates of a few rad/s (every component changes
-direction, ω_x and ω_z cross zero), per-run sensor errors drawn with bias σ
-0.03 m/s², misalignment σ 1.5 mrad (0.086°), noise density 5·10⁻⁴ (m/s²)/√Hz;
+1 kHz, the manoeuvre of :mod:`gfnav.experiments.manoeuvres` (rates of a few
+rad/s; every component changes direction, ω_x and ω_z cross zero), per-run
+sensor errors drawn with bias σ 0.03 m/s², misalignment σ 1.5 mrad (0.086°),
+noise density 5·10⁻⁴ (m/s²)/√Hz;
 position fixes at 1 Hz with σ = 1 m.  The filter uses the shipped defaults
 (whose priors are these σ).  The campaign runs for each lever arm of
 LEVER_ARMS (accelerometers d = 0.2 m, then d = 0.1 m from the centre): the
@@ -32,26 +33,21 @@ import numpy as np
 
 from gfnav.aiding import AidingSeries
 from gfnav.ekf import load_filter_config, nis_band, run_filter
-from gfnav.geometry import builtin_array, kinematic_vector
+from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
+from gfnav.geometry import builtin_array
 from gfnav.io import write_json
-from gfnav.motion import Harmonic, HarmonicMotion
 from gfnav.plots_filter import navigation_errors
 from gfnav.progress import progress, step
-from gfnav.sensor_model import SensorErrors, sensor_outputs
+from gfnav.sensor_model import SensorErrors
+from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.smoother import smooth_result
 from gfnav.solvers import ArraySolver
-from gfnav.state import InitialState
 from gfnav.strapdown import navigate_open_loop
 
-GRAVITY = np.array([0.0, 0.0, 9.80665])
 RATE = 1000.0
 BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, FIX_SIGMA = 0.03, 1.5e-3, 5e-4, 1.0
 #: paper10 lever arms d (m) run by the experiment: the acceptance array first, then a smaller one.
 LEVER_ARMS = (0.2, 0.1)
-MOTION = HarmonicMotion(
-    rate=Harmonic(np.array([0.3, 1.0, -0.5]), np.array([2.0, 1.5, 1.5]), np.array([0.05, 0.07, 0.11]),
-                  np.array([0.0, 1.0, 2.0])),
-    nav_acceleration=Harmonic(np.zeros(3), np.array([1.0, 1.0, 0.5]), np.array([0.03, 0.05, 0.08]), np.zeros(3)))
 
 
 @dataclass(frozen=True)
@@ -79,12 +75,12 @@ def _nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
     return out
 
 
-def _one_run(arr, truth, kin, init, cfg, rng, setup: Setup) -> dict:
+def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     n = arr.n
     errs = SensorErrors.none(n).with_values(bias=rng.normal(0, BIAS_SIGMA, n),
                                             misalignment=rng.normal(0, MIS_SIGMA, (n, 2)),
                                             noise_density=np.full(n, NOISE_DENSITY))
-    y, _ = sensor_outputs(arr, errs, kin, 1.0 / RATE, rng)
+    y, _ = simulate_outputs(arr, errs, truth, RATE, rng)
     t = truth.t
     fixes = _fixes(truth, rng, setup.duration)
     solver = ArraySolver(arr)
@@ -120,11 +116,8 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     """Run the Monte Carlo for every lever arm of LEVER_ARMS; writes results.json and figures; returns the results."""
     setup = Setup(6, 30.0, 20.0) if fast else Setup(50, 60.0, 50.0)
     start = time.monotonic()
-    init0 = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), GRAVITY)
-    t = np.arange(int(round(setup.duration * RATE)) + 1) / RATE
     step(f"ekf-vs-openloop: truth for {setup.duration:g} s at {RATE:g} Hz")
-    truth = MOTION.kinematics(t, init0.position, init0.velocity, init0.attitude, GRAVITY)
-    kin = kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
+    truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "release_s": setup.release,
                            "array": "paper10", "lever_arms_m": list(LEVER_ARMS), "sample_rate_hz": RATE,
                            "bias_sigma": BIAS_SIGMA, "misalignment_sigma_rad": MIS_SIGMA,
@@ -133,19 +126,19 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     out_dir = Path(out_dir)
     for d in LEVER_ARMS:
         step(f"ekf-vs-openloop: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, kin, setup, out_dir, f"_d{d:g}")
+        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, setup, out_dir, f"_d{d:g}")
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
     step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
 
 
-def _campaign(arr, truth, kin, setup: Setup, out_dir: Path, suffix: str) -> dict:
+def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
     """One Monte Carlo campaign for one array: its results and figures (names ending in ``suffix``)."""
     init = truth.initial_state(GRAVITY)
     cfg = load_filter_config()
     rng = np.random.default_rng(20260613)
-    runs = [_one_run(arr, truth, kin, init, cfg, rng, setup)
+    runs = [_one_run(arr, truth, init, cfg, rng, setup)
             for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+
 from gfnav.calibration.design import schedule_kinematics
 from gfnav.calibration.schedule import default_plan, schedule_from_plan
-
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.sensor_model import SensorErrors, sensor_outputs
 

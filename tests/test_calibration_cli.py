@@ -8,8 +8,8 @@ import tomllib
 import numpy as np
 import pytest
 from calibration_data import short_schedule
-from gfnav.calibration.schedule import scenario_toml
 
+from gfnav.calibration.schedule import scenario_toml
 from gfnav.cli import main
 
 

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from calibration_data import GRAVITY, short_schedule
+
 from gfnav.calibration.calfile import Calibration, apply_calibration, read_calibration, write_calibration
 from gfnav.calibration.schedule import (
     align_logs,
@@ -16,7 +17,6 @@ from gfnav.calibration.schedule import (
     scenario_toml,
     segment_log,
 )
-
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 from gfnav.io import write_csv

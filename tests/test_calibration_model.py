@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from calibration_data import paper10_case
+
 from gfnav.calibration.model import (
     coefficient_functions,
     features,
@@ -12,7 +13,6 @@ from gfnav.calibration.model import (
     sensor_constants,
 )
 from gfnav.calibration.solver import Factors
-
 from gfnav.geometry import builtin_array
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from calibration_data import GRAVITY, RATE, paper10_case, short_schedule, simulate_outputs, true_parameters
+
 from gfnav.calibration.design import crb_sigma, schedule_kinematics
 from gfnav.calibration.model import CLASSES, sensor_constants
 from gfnav.calibration.schedule import AXES, schedule_from_plan
 from gfnav.calibration.solver import Factors, LeastSquares, calibrate, estimate, free_parameters, parse_estimate
-
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 

@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from ekf_data import GRAVITY, INIT, fixes, simulated
+from ekf_data import fixes, simulated
 from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
@@ -20,6 +20,7 @@ from gfnav.ekf import (
 )
 from gfnav.ekf_kernel import cholesky_update, interval_blocks
 from gfnav.exceptions import InputError
+from gfnav.experiments.manoeuvres import GRAVITY, START
 from gfnav.geometry import builtin_array
 from gfnav.plots_filter import navigation_errors
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
@@ -165,7 +166,7 @@ def test_zero_velocity_updates_hold_a_static_body(rng):
     arr = builtin_array("paper10", 0.1)
     n = arr.n
     errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), noise_density=np.full(n, 5e-4))
-    sim = simulate(arr, errs, ConstantMotion(-GRAVITY, np.zeros(3)), INIT, 10.0, 1000.0, rng)
+    sim = simulate(arr, errs, ConstantMotion(-GRAVITY, np.zeros(3)), START, 10.0, 1000.0, rng)
     res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), zupts=np.array([[0.0, 10.0]]))
     assert np.abs(res.trajectory.velocity).max() < 0.02
     assert np.abs(res.trajectory.angular_rate).max() < 0.1

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, run
 
 from gfnav.ekf import nis_band
+from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, run
 
 
 def test_fast_variant(tmp_path):

@@ -4,8 +4,8 @@ import json
 
 import numpy as np
 import pytest
-from gfnav.experiments import paper_section6
 
+from gfnav.experiments import paper_section6
 from gfnav.motion import rotation_integrals
 
 
