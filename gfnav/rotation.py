@@ -9,6 +9,21 @@ Every function accepts stacked inputs (leading axes are samples) and is
 vectorised over them.  The ``*_components`` variants take component-first
 arrays (4, n) or (3, n), the layout of the vectorised solver and mechanization:
 each component is then one contiguous array.
+
+**Why not scipy's Rotation.**  ``scipy.spatial.transform.Rotation`` was timed
+against each function here (``python -m gfnav.experiments.bench_rotation``:
+medians, µs per call, one quaternion / a (60001, 4) batch; Rotation's time
+over ours): ``quat_multiply`` 5.4× / 8–11×, ``quat_conjugate`` 90× / 5–9×,
+``quat_from_rotvec`` 2.1× / 1.4–1.6×, ``quat_to_rotvec`` 1.4× / 2.9–3.0×,
+``quat_rotate`` 1.7× / 1.1–1.3×, ``quat_to_euler`` 0.9–1.2× / 1.6×: slower,
+so these stay.  Only ``quat_to_matrix`` on a batch is faster in Rotation
+(0.4–0.7×, about 2.5 ms against 3.6 ms for 60001 quaternions; 2.2× slower for
+one), but gfnav converts a batch at most a few times per run (Euler angles
+for a figure, the EKF benchmark's baseline) and importing
+``scipy.spatial.transform`` costs 0.4–0.6 s, more than it would save; it
+stays too.  The results agree within 3e-14 (Rotation normalises its input
+and differs in the last bits; ``tests/test_rotation.py`` checks the
+agreement).  The compiled kernels keep their own quaternion code.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""gfnav.rotation against direction-cosine algebra, the exponential series and a plain sequential product."""
+"""gfnav.rotation against direction-cosine algebra, the exponential series, a plain sequential product and scipy."""
 
 from __future__ import annotations
 
@@ -134,3 +134,24 @@ def test_cumulative_product_matches_sequential_loop(rng, n, block):
 def test_cumulative_product_of_nothing_is_the_start():
     q0 = np.array([0.5, 0.5, 0.5, 0.5])
     np.testing.assert_array_equal(cumulative_quat_product(q0, np.empty((0, 4))), [q0])
+
+
+def test_agrees_with_scipy_rotation(rng):
+    from scipy.spatial.transform import Rotation
+
+    def rot(q: np.ndarray) -> Rotation:
+        return Rotation.from_quat(q[..., [1, 2, 3, 0]])  # scipy's default order is scalar last
+
+    def quat(r: Rotation) -> np.ndarray:
+        return r.as_quat()[..., [3, 0, 1, 2]]
+
+    p, q = random_quats(rng, 50), random_quats(rng, 50)
+    phi, v = rng.standard_normal((50, 3)), rng.standard_normal((50, 3))
+    np.testing.assert_allclose(rotation_distance(quat_multiply(p, q), quat(rot(p) * rot(q))), 0.0, atol=1e-14)
+    np.testing.assert_allclose(rotation_distance(quat_conjugate(q), quat(rot(q).inv())), 0.0, atol=1e-14)
+    np.testing.assert_allclose(rotation_distance(quat_from_rotvec(phi), quat(Rotation.from_rotvec(phi))), 0.0,
+                               atol=1e-14)
+    np.testing.assert_allclose(quat_to_rotvec(q), rot(quat_normalize(q)).as_rotvec(), atol=1e-13)
+    np.testing.assert_allclose(quat_to_matrix(q), rot(q).as_matrix(), atol=1e-14)
+    np.testing.assert_allclose(quat_rotate(q, v), rot(q).apply(v), atol=1e-14)
+    np.testing.assert_allclose(quat_to_euler(q), rot(q).as_euler("ZYX")[:, ::-1], atol=1e-12)
