@@ -279,12 +279,12 @@ def segment_log(table: TableLog, specific_force: np.ndarray, rate_tol: float = 1
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav schedule`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("out", help="scenario TOML to write")
-    p.add_argument("--sample-rate", type=float, default=100.0, help="Hz (default 100)")
+    p.add_argument("--sample-rate", type=float, default=100.0, help="sample rate of the logs, Hz (default 100)")
     p.add_argument("--noise-density", type=float, default=1e-4, help="white noise, (m/s²)/√Hz (default 1e-4)")
     p.add_argument("--rates", default="1.5,3", help="spin rates R1,R2,... in rad/s (default 1.5,3)")
     p.add_argument("--static-time", type=float, default=40.0, help="s per pose (default 40)")
     p.add_argument("--spin-time", type=float, default=52.5, help="s per spin, two 2 s ramps included (default 52.5)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the simulation (default 1)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulated errors and noise (default 1)")
     p.add_argument("--random-errors", action="store_true",
                    help="draw true errors: bias σ 0.05 m/s², scale σ 1e-3, misalignment σ 0.2°")
 
