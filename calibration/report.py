@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.model import CLASS_LABELS, CLASSES, PARAMS
-from calibration.solver import CalibrationResult
-from gfnav.calfile import Calibration
+from gfnav.calibration.calfile import Calibration
+from gfnav.calibration.model import CLASS_LABELS, CLASSES, PARAMS
+from gfnav.calibration.solver import CalibrationResult
 from gfnav.sensor_model import misaligned_axes
 
 __all__ = ["GAUGES", "plot_report", "schedule_summary", "text_report", "to_calibration"]

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import paper_section6
+from gfnav.experiments import paper_section6
 from gfnav.motion import rotation_integrals
 
 

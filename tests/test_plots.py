@@ -90,7 +90,7 @@ def test_sensor_error_figure(tmp_path, rng, n, blocks, with_truth):
 
 
 def test_schedule_comparison_marks_unidentifiable_parameters(tmp_path):
-    from calibration.design import plot_comparison
+    from gfnav.calibration.design import plot_comparison
     from gfnav.geometry import builtin_array
 
     array = builtin_array("paper10", 0.1)
@@ -109,7 +109,7 @@ def test_the_plotting_layer_imports_matplotlib_only_for_a_figure():
 
 
 def test_the_units_table_covers_every_error_state_block_and_calibration_parameter():
-    from calibration.model import PARAMS
+    from gfnav.calibration.model import PARAMS
     from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS
     from gfnav.plots import UNITS
 
