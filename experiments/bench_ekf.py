@@ -26,12 +26,23 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from gfnav.aiding import AidingSeries  # noqa: E402
-from gfnav.ekf import continuous_error_model, load_filter_config, run_filter, sensitivity_blocks  # noqa: E402
+from gfnav.filter.config import load_filter_config  # noqa: E402
+from gfnav.filter.error_state import NAV_BLOCKS  # noqa: E402
+from gfnav.filter.measurements import AidingSeries  # noqa: E402
+from gfnav.filter.model import (  # noqa: E402
+    QUADRATIC_PAIRS,
+    centripetal_jacobian,
+    continuous_error_model,
+    sensitivity_blocks,
+    sensitivity_map,
+    sensor_sensitivity,
+)
+from gfnav.filter.runner import run_filter  # noqa: E402
 from gfnav.geometry import builtin_array, design_matrix, identifiable_terms  # noqa: E402
 from gfnav.rotation import quat_to_matrix  # noqa: E402
-from gfnav.sensor_model import SensorErrors, tangent_basis  # noqa: E402
+from gfnav.sensor_model import SensorErrors  # noqa: E402
 from gfnav.simulation import simulate  # noqa: E402
+from gfnav.solvers import ArraySolver  # noqa: E402
 from gfnav.state import InitialState  # noqa: E402
 
 RATE = 1000.0
@@ -73,7 +84,8 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     from filterpy.kalman import KalmanFilter
 
     n = arr.n
-    dim = 12 + 3 * n
+    state = cfg.error_state(n)
+    dim = state.dim
     h = float(np.median(np.diff(t)))
     sigma = np.full(n, cfg.sensors_noise_density / np.sqrt(h))
     obs = identifiable_terms(design_matrix(arr.positions, arr.axes))
@@ -85,39 +97,35 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     qc = cov[0:6, 0:6] * h
     qc[0, 0] += cfg.motion_unobserved_angular_accel_psd * (not obs[0])
     obs_w = np.flatnonzero(obs[6:12]) + 6
-    u1, u2 = tangent_basis(arr.axes)
-    m12 = np.concatenate([design_matrix(arr.positions, u1), design_matrix(arr.positions, u2)])
+    pairs = np.array([QUADRATIC_PAIRS[i - 6] for i in obs_w])
+    smap = sensitivity_map(arr)
     kf = KalmanFilter(dim_x=dim, dim_z=3)
     kf.x = np.zeros((dim, 1))
-    kf.P = np.diag(np.concatenate([np.full(3, cfg.initial_position_sigma), np.full(3, cfg.initial_velocity_sigma),
-                                   np.full(3, cfg.initial_attitude_sigma), np.full(3, cfg.initial_rate_sigma),
-                                   np.full(n, cfg.sensors_bias_sigma), np.full(2 * n, cfg.sensors_misalignment_sigma)
-                                   ]) ** 2)
+    kf.P = np.diag(np.concatenate([np.full(3, getattr(cfg, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
+                                  + [state.pack_sensors({b: np.full(n, cfg.sensor_sigma(b)) for b in state.blocks})])
+                   ** 2)
     step = int(round(cfg.numerics_covariance_interval / h))
     fix_at = set(np.round((fixes.t - t[0]) / h).astype(int).tolist())
     h_pos = np.zeros((3, dim))
-    h_pos[:, 0:3] = -np.eye(3)
+    h_pos[:, state.position] = -np.eye(3)
     eye = np.eye(dim)
-    bias_idx = np.arange(12, 12 + n)
+    sensor_idx = np.arange(dim)[state.sensors]
+    walk = state.pack_sensors({b: np.full(n, cfg.sensor_random_walk(b) ** 2) for b in state.blocks})
     rates = result.trajectory.angular_rate
     mats = quat_to_matrix(result.trajectory.attitude)
     for k in range(1, len(t)):
         w = rates[k]
         x12 = np.concatenate([terms[k, 0:6], [w[0] ** 2, w[1] ** 2, w[2] ** 2, w[0] * w[1], w[0] * w[2],
                                               w[1] * w[2]]])
-        sens = m12 @ x12
-        bmat = sensitivity_blocks(umix, sens[:n], sens[n:])
-        f, ell = continuous_error_model(mats[k], terms[k, 3:6], bmat[0:6])
+        sens = sensor_sensitivity(smap, x12)
+        f, ell = continuous_error_model(mats[k], terms[k, 3:6], sensitivity_blocks(umix[0:6], sens, state))
         fh = f * h
         kf.F = eye + fh + fh @ fh / 2
         kf.Q = ell @ qc @ ell.T * h
-        kf.Q[bias_idx, bias_idx] += cfg.sensors_bias_random_walk**2 * h
+        kf.Q[sensor_idx, sensor_idx] += walk * h
         kf.predict()
         if k % step == 0:
-            jac = -np.array([[2 * w[0], 0, 0], [0, 2 * w[1], 0], [0, 0, 2 * w[2]], [w[1], w[0], 0], [w[2], 0, w[0]],
-                             [0, w[2], w[1]]])[obs_w - 6]
-            hh = np.zeros((len(obs_w), dim))
-            hh[:, 9:12], hh[:, 12:] = jac, -bmat[obs_w]
+            hh = centripetal_jacobian(w, pairs, umix[obs_w], sens, state)
             kf.dim_z = len(obs_w)
             kf.update(np.zeros((len(obs_w), 1)), R=cov[np.ix_(obs_w, obs_w)] / step, H=hh)
         if k in fix_at:
@@ -144,10 +152,11 @@ def main(argv: list[str] | None = None) -> dict:
     arr, t, y, fixes, init = make_data(args.minutes, rng)
     print(f"data: {len(t)} samples ({t[-1] - t[0]:.0f} s at {RATE:g} Hz), {len(fixes.t)} position fixes, "
           f"simulated in {time.perf_counter() - t0:.1f} s")
+    solver = ArraySolver(arr)
     times = []
     for _ in range(args.repeats):
         t1 = time.perf_counter()
-        res = run_filter(arr, t, y, init, cfg, [fixes])
+        res = run_filter(solver, t, y, init, cfg, [fixes])
         times.append(time.perf_counter() - t1)
     el = float(np.median(times))
     eig = np.linalg.eigvalsh(res.final_cov)
@@ -160,7 +169,7 @@ def main(argv: list[str] | None = None) -> dict:
     sl_fix = fixes.t <= t[ns - 1]
     sl_fixes = AidingSeries("position", fixes.t[sl_fix], fixes.values[sl_fix], fixes.sigma[sl_fix])
     t1 = time.perf_counter()
-    res_sl = run_filter(arr, t[:ns], y[:ns], init, cfg, [sl_fixes])
+    res_sl = run_filter(solver, t[:ns], y[:ns], init, cfg, [sl_fixes])
     el_sl = time.perf_counter() - t1
     t1 = time.perf_counter()
     p_base = baseline(arr, t[:ns], y[:ns], sl_fixes, cfg, res_sl)
@@ -168,8 +177,11 @@ def main(argv: list[str] | None = None) -> dict:
     rate_base = ns / el_base
     sig_main = np.sqrt(np.diag(res_sl.final_cov))
     sig_base = np.sqrt(np.diag(p_base))
-    groups = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9), "rate": slice(9, 12),
-              "bias": slice(12, 12 + arr.n), "misalignment": slice(12 + arr.n, 12 + 3 * arr.n)}
+    state = res_sl.state
+    groups = {name: np.arange(offset, offset + 3) for name, offset, *_ in NAV_BLOCKS}
+    for b in state.blocks:  # per-sensor blocks by setting (α and β together: "misalignment")
+        groups[state.setting(b)] = np.concatenate([groups.get(state.setting(b), []),
+                                                   np.arange(state.dim)[state.block(b)]]).astype(int)
     diff = {g: float(np.max(np.abs(sig_main[s] / sig_base[s] - 1.0))) for g, s in groups.items()}
     print(f"baseline (filterpy predict every sample, {args.baseline_seconds:g} s slice): {rate_base:.3g} samples/s; "
           f"main filter on the same slice {ns / el_sl:.3g} samples/s; speed ratio main(1 h)/baseline "

@@ -30,15 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-from gfnav.aiding import AidingSeries
-from gfnav.ekf import load_filter_config, nis_band, run_filter
+from gfnav.filter.config import load_filter_config
+from gfnav.filter.kalman import nis_band
+from gfnav.filter.measurements import AidingSeries
+from gfnav.filter.model import true_sensor_errors
+from gfnav.filter.report import navigation_errors
+from gfnav.filter.runner import run_filter
+from gfnav.filter.smoother import smooth_result
 from gfnav.geometry import builtin_array, kinematic_vector
 from gfnav.io import write_json
 from gfnav.motion import Harmonic, HarmonicMotion
-from gfnav.plots_filter import navigation_errors
 from gfnav.progress import progress, step
 from gfnav.sensor_model import SensorErrors, sensor_outputs
-from gfnav.smoother import smooth_result
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState
 from gfnav.strapdown import navigate_open_loop
@@ -89,16 +92,16 @@ def _one_run(arr, truth, kin, init, cfg, rng, setup: Setup) -> dict:
     fixes = _fixes(truth, rng, setup.duration)
     solver = ArraySolver(arr)
     open_loop = navigate_open_loop(solver, t, y, init)
-    res = run_filter(arr, t, y, init, cfg, [fixes], smooth=True)
+    res = run_filter(solver, t, y, init, cfg, [fixes], smooth=True)
     smoothed, smoothed_sigma = smooth_result(res)
     keep = fixes.t <= setup.release + 1e-9
-    released = run_filter(arr, t, y, init, cfg, [AidingSeries("position", fixes.t[keep], fixes.values[keep],
-                                                              fixes.sigma[keep])])
+    released = run_filter(solver, t, y, init, cfg, [AidingSeries("position", fixes.t[keep], fixes.values[keep],
+                                                                 fixes.sigma[keep])])
     k50 = int(round((setup.release - t[0]) * RATE))
     ol50 = navigate_open_loop(solver, t[k50:], y[k50:], truth.initial_state(GRAVITY, k50))
     ek = res.epoch_index
     err_ekf = navigation_errors(res.trajectory, truth)
-    true_s = np.concatenate([errs.bias, errs.misalignment[:, 0], errs.misalignment[:, 1]])
+    true_s = true_sensor_errors(errs, res.state)
     rel_e = navigation_errors(released.trajectory, truth)
     return {
         "err_open": navigation_errors(open_loop, truth), "err_ekf": err_ekf,
@@ -170,15 +173,12 @@ def _campaign(arr, truth, kin, setup: Setup, out_dir: Path, suffix: str) -> dict
                            "fraction_of_epochs_inside": float(np.mean((anees_t[:, b] >= band[0])
                                                                       & (anees_t[:, b] <= band[1])))}
                     for b, name in enumerate(("position", "velocity", "attitude"))}
-    sn = stack["sensor_norm"]
-    n = arr.n
-    res["sensor_errors"] = {name: {"rms_error_over_sigma": float(np.sqrt(np.mean(sn[:, s] ** 2))),
-                                   "rms_error": float(np.sqrt(np.mean(stack["sensor_err"][:, s] ** 2))),
-                                   "mean_sigma": float(np.mean(stack["sensor_sigma"][:, s])),
-                                   "prior_sigma": prior}
-                            for name, s, prior in (("bias", slice(0, n), BIAS_SIGMA),
-                                                   ("alpha", slice(n, 2 * n), MIS_SIGMA),
-                                                   ("beta", slice(2 * n, 3 * n), MIS_SIGMA))}
+    state = cfg.error_state(arr.n)
+    sn, err, sig = (state.unpack_sensors(stack[k]) for k in ("sensor_norm", "sensor_err", "sensor_sigma"))
+    res["sensor_errors"] = {name: {"rms_error_over_sigma": float(np.sqrt(np.mean(sn[name] ** 2))),
+                                   "rms_error": float(np.sqrt(np.mean(err[name] ** 2))),
+                                   "mean_sigma": float(np.mean(sig[name])), "prior_sigma": cfg.sensor_sigma(name)}
+                            for name in state.blocks}
     rel_ekf = _rms_norm(stack["release_ekf"][:, -1, 0:3])
     rel_open = _rms_norm(stack["release_open"][:, -1, 0:3])
     res["release"] = {"window_s": setup.duration - setup.release,

@@ -6,6 +6,9 @@
 * trajectory CSV: ``t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz``.
 * init TOML: ``position``, ``velocity``, ``attitude`` (wxyz), ``angular_rate``,
   ``gravity`` (required), optional ``t0``.
+* aiding CSVs: position ``t,px,py,pz[,sigma]`` (navigation frame, m), velocity
+  ``t,vx,vy,vz[,sigma]`` (m/s), attitude ``t,qw,qx,qy,qz[,sigma]`` (rad); zero-velocity
+  intervals ``t_start,t_end`` (s).
 
 Every reader raises :class:`gfnav.exceptions.InputError` naming the file, the
 line or key and what is wrong.  Writers write to a temporary file beside the
@@ -27,19 +30,23 @@ from pathlib import Path
 import numpy as np
 
 from gfnav.exceptions import InputError, check_vector
+from gfnav.filter.measurements import AidingSeries
 from gfnav.geometry import BUILTIN_ARRAYS, SensorArray, array_from_dict, builtin_array
 from gfnav.state import InitialState, Trajectory
 
 __all__ = [
+    "AIDING_COLUMNS",
     "TRAJECTORY_COLUMNS",
     "atomic_write",
     "init_from_dict",
     "load_array",
     "read_accel_csv",
+    "read_aiding_csv",
     "read_init_toml",
     "read_numeric_csv",
     "read_toml",
     "read_trajectory_csv",
+    "read_zupt_csv",
     "to_toml",
     "trajectory_table",
     "unit_quaternions",
@@ -50,6 +57,11 @@ __all__ = [
 ]
 
 TRAJECTORY_COLUMNS = ("t", "px", "py", "pz", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz")
+AIDING_COLUMNS = {
+    "position": ("t", "px", "py", "pz"),
+    "velocity": ("t", "vx", "vy", "vz"),
+    "attitude": ("t", "qw", "qx", "qy", "qz"),
+}
 
 
 # --------------------------------------------------------------------------- writing
@@ -297,6 +309,45 @@ def unit_quaternions(q: np.ndarray, source: str, tol: float = 1e-3) -> np.ndarra
         raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
                          where=f"line {row + 2}")
     return q / norms[:, None]
+
+
+def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) -> AidingSeries:
+    """Read a position, velocity or attitude file (see module doc); σ column optional.
+
+    Rejects (InputError, naming the line) NaN, time not increasing, missing or
+    unknown columns, text in numbers, σ ≤ 0 and zero or non-unit quaternions.
+    """
+    columns = AIDING_COLUMNS[kind]
+    header, data = read_numeric_csv(path, required=columns, optional=("sigma",))
+    path = str(path)
+    values = data[:, [header.index(c) for c in columns[1:]]]
+    if "sigma" in header:
+        sigma = data[:, header.index("sigma")]
+        bad = sigma <= 0
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise InputError(f"sigma must be positive, found {sigma[row]!r}", source=path, where=f"line {row + 2}")
+    else:
+        sigma = np.full(len(data), float(default_sigma))
+    if kind == "attitude":
+        values = unit_quaternions(values, path)
+    return AidingSeries(kind, data[:, 0], values, sigma)
+
+
+def read_zupt_csv(path: str | os.PathLike) -> np.ndarray:
+    """Zero-velocity intervals (K, 2) ``t_start,t_end`` in s: each t_end > t_start, no overlaps."""
+    header, data = read_numeric_csv(path, required=("t_start", "t_end"))
+    path = str(path)
+    iv = data[:, [header.index("t_start"), header.index("t_end")]]
+    bad = iv[:, 1] <= iv[:, 0]
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise InputError("t_end must be after t_start", source=path, where=f"line {row + 2}")
+    overlap = iv[1:, 0] < iv[:-1, 1]
+    if overlap.any():
+        row = int(np.argmax(overlap)) + 1
+        raise InputError("interval overlaps the previous one", source=path, where=f"line {row + 2}")
+    return iv
 
 
 def _vector(data: dict, key: str, size: int, source: str, default: object = None) -> np.ndarray:

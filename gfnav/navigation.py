@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from gfnav.exceptions import InputError
+from gfnav.filter.error_state import ErrorState
 
 __all__ = ["SIGMA_COLUMNS", "add_arguments", "run", "sensor_error_columns"]
 
@@ -40,22 +41,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory")
 
 
-def sensor_error_columns(ids: tuple[str, ...]) -> list[str]:
-    """Columns of sensor_errors.csv: t, then per id bias, α, β each with its σ."""
+def sensor_error_columns(state: ErrorState, ids: tuple[str, ...]) -> list[str]:
+    """Columns of sensor_errors.csv: t, then per id each per-sensor block of ``state`` (bias, α, β) with its σ."""
     cols = ["t"]
     for sid in ids:
-        for name in ("bias", "alpha", "beta"):
+        for name in state.blocks:
             cols += [f"{sid}_{name}", f"{sid}_{name}_sigma"]
     return cols
 
 
-def _sensor_error_table(result, ids) -> np.ndarray:
-    n = len(ids)
-    est, sig = result.sensor_estimates, result.sensor_sigma
+def _sensor_error_table(result) -> np.ndarray:
+    """The rows of sensor_errors.csv (:func:`sensor_error_columns`): one per reset."""
+    state = result.state
+    est, sig = state.unpack_sensors(result.sensor_estimates), state.unpack_sensors(result.sensor_sigma)
     cols = [result.reset_t]
-    for k in range(n):
-        for block in range(3):
-            cols += [est[:, block * n + k], sig[:, block * n + k]]
+    for k in range(state.n):
+        for name in state.blocks:
+            cols += [est[name][:, k], sig[name][:, k]]
     return np.column_stack(cols)
 
 
@@ -69,7 +71,7 @@ def _read_truth(path: str, t: np.ndarray):
 
 
 def _truth_stats(truth, runs: dict) -> dict:
-    from gfnav.plots_filter import navigation_errors
+    from gfnav.filter.report import navigation_errors
 
     out = {}
     for name, (traj, sigma) in runs.items():
@@ -86,8 +88,7 @@ def _truth_stats(truth, runs: dict) -> dict:
 def run(args: argparse.Namespace) -> None:
     """Run ``gfnav navigate`` (see module doc)."""
     from gfnav import io
-    from gfnav.aiding import read_aiding_csv, read_zupt_csv
-    from gfnav.ekf import load_filter_config
+    from gfnav.filter.config import load_filter_config
     from gfnav.progress import Progress, step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
@@ -96,9 +97,9 @@ def run(args: argparse.Namespace) -> None:
     array = io.load_array(args.array, args.d)
     init = io.read_init_toml(args.init)
     cfg = load_filter_config(args.filter)
-    aiding = [read_aiding_csv(getattr(args, kind), kind, getattr(cfg, f"aiding_{kind}_sigma"))
+    aiding = [io.read_aiding_csv(getattr(args, kind), kind, getattr(cfg, f"aiding_{kind}_sigma"))
               for kind in ("position", "velocity", "attitude") if getattr(args, kind)]
-    zupts = read_zupt_csv(args.zupt) if args.zupt else None
+    zupts = io.read_zupt_csv(args.zupt) if args.zupt else None
     aided = bool(aiding) or zupts is not None
     if args.smooth and not aided:
         raise InputError("--smooth needs at least one aiding file (--position, --velocity, --attitude, --zupt)")
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> None:
         raise InputError(f"the first accel sample is at t = {t[0]!r} but the initial state is at t0 = {init.t0!r}",
                          source=args.init, where="t0")
     truth = _read_truth(args.truth, t) if args.truth else None
-    nav_array, bias_sigma, mis_sigma = array, None, None
+    bias_sigma, mis_sigma = None, None
     if cal is not None:
         from gfnav.calfile import apply_calibration
 
@@ -133,14 +134,15 @@ def run(args: argparse.Namespace) -> None:
         io.write_trajectory_csv(out / "openloop.csv", openloop)
         step(f"wrote {out / 'openloop.csv'}")
         return
-    from gfnav.ekf import filter_summary, run_filter
+    from gfnav.filter.report import filter_summary
+    from gfnav.filter.runner import run_filter
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
-    result = run_filter(nav_array, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
-                        progress=Progress("EKF stretch", every=5.0), nominal=array)
+    result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
+                        progress=Progress("EKF stretch", every=5.0))
     smoothed = None
     if args.smooth:
-        from gfnav.smoother import smooth_result
+        from gfnav.filter.smoother import smooth_result
 
         step("RTS smoother")
         smoothed, smoothed_sigma = smooth_result(result)
@@ -159,14 +161,14 @@ def run(args: argparse.Namespace) -> None:
     io.write_trajectory_csv(out / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
     if smoothed is not None:
         io.write_trajectory_csv(out / "smoothed.csv", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)))
-    io.write_csv(out / "sensor_errors.csv", sensor_error_columns(array.ids), _sensor_error_table(result, array.ids))
+    io.write_csv(out / "sensor_errors.csv", sensor_error_columns(result.state, array.ids), _sensor_error_table(result))
     rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
             for t_m, code, dim, nis, ok, nu, std in result.innovations]
     io.write_csv(out / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
     io.write_json(out / "summary.json", summary)
     plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
     plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                       array.ids)
+                       result.state, array.ids)
     if truth is not None:
         plot_errors(out / "errors_3sigma.png", truth, result.trajectory, result.sigma, smoothed,
                     smoothed_sigma if smoothed is not None else None)

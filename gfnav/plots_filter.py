@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from gfnav.filter.error_state import ErrorState
+from gfnav.filter.report import navigation_errors
 from gfnav.plots import save_figure
-from gfnav.rotation import quat_conjugate, quat_multiply, quat_to_rotvec
 from gfnav.state import Trajectory
 
-__all__ = ["navigation_errors", "plot_errors", "plot_sensor_errors", "plot_tracks"]
+__all__ = ["plot_errors", "plot_sensor_errors", "plot_tracks"]
 
 
 def _pyplot():
@@ -25,12 +26,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def navigation_errors(est: Trajectory, truth: Trajectory) -> np.ndarray:
-    """Errors (T, 9), estimate minus truth: position (m), velocity (m/s), attitude φ (rad, navigation frame)."""
-    phi = quat_to_rotvec(quat_multiply(est.attitude, quat_conjugate(truth.attitude)))
-    return np.column_stack([est.position - truth.position, est.velocity - truth.velocity, phi])
 
 
 def plot_tracks(path: Path, openloop: Trajectory, ekf: Trajectory, truth: Trajectory | None = None,
@@ -80,13 +75,14 @@ def plot_errors(path: Path, truth: Trajectory, ekf: Trajectory, sigma: np.ndarra
     save_figure(fig, path)
 
 
-def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...],
-                       true_values: np.ndarray | None = None) -> None:
-    """Bias, α and β estimates (columns of ``estimates``, (R, 3N)) with ±3σ bands, one panel each."""
+def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: np.ndarray, state: ErrorState,
+                       ids: tuple[str, ...], true_values: np.ndarray | None = None) -> None:
+    """Per-sensor error estimates (R, dim − 12) in ``state`` order with ±3σ bands, one panel per block."""
     plt = _pyplot()
     n = len(ids)
-    fig, axes = plt.subplots(3, 1, figsize=(11, 10), sharex=True)
-    names = ("bias (m/s²)", "misalignment α (rad)", "misalignment β (rad)")
+    fig, axes = plt.subplots(len(state.blocks), 1, figsize=(11, 10), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    names = [f"{state.label(b)} ({state.unit(b)})" for b in state.blocks]
     colors = plt.cm.tab10(np.linspace(0, 1, max(n, 2)))
     for block, ax in enumerate(axes):
         for k in range(n):

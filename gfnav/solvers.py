@@ -25,7 +25,7 @@ rate carries noise σ_sq = √6 σ/(4d): the RMS error of a component is
 speed (checked in ``tests/test_solvers.py``).  A component whose ω̇ is not
 observed (ṗ for ``paper10``) takes its sign from the products, which vanish
 like |ω|²: through a reversal of the whole vector it can lag by a few samples
-while |ω| is below about σ_product^½.  The aided filter (``gfnav.ekf``) carries ω as a state and does not
+while |ω| is below about σ_product^½.  The aided filter (``gfnav.filter``) carries ω as a state and does not
 take square roots.
 """
 
@@ -198,7 +198,7 @@ class ArraySolver:
             unmix[~self.observable] = 0.0
             self.leak = np.zeros((array.n, 0))
         else:
-            unmix = restricted_unmixing(m, sigma, self.observable)
+            unmix = self.unmixing(array.axes, sigma)
             self.leak = m[:, ~self.observable]  # (N, n_unobservable): outputs per unobservable term
         self.leak_passes = int(leak_passes) if np.any(self.leak) else 0
         self.unmix = unmix  # (12, N): terms = unmix @ y on the observable rows
@@ -210,6 +210,14 @@ class ArraySolver:
         self._ref_weight = np.where(self.observable[0:3], 1.0, 0.1) / self.reference_sigma**2
         self._pair_weight = np.divide(1.0, self.product_sigma**2, out=np.zeros(3), where=self.pairs_observed)
         self.block = int(block)
+
+    def unmixing(self, axes: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """Weighted least-squares unmixing (12, N) of the observable terms for sensitive ``axes`` (N, 3).
+
+        The array's positions with the given axes (e.g. tilted by estimated misalignments) and
+        output noise σ (N,) in m/s² per sample; zero rows for the terms the layout does not observe.
+        """
+        return restricted_unmixing(design_matrix(self.array.positions, axes), sigma, self.observable)
 
     # ------------------------------------------------------------------ step 1
     def terms(self, y: np.ndarray) -> np.ndarray:

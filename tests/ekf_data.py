@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gfnav.aiding import AidingSeries
+from gfnav.filter.measurements import AidingSeries
 from gfnav.geometry import builtin_array
 from gfnav.motion import Harmonic, HarmonicMotion
 from gfnav.sensor_model import SensorErrors

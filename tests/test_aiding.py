@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from gfnav.aiding import Gate, NavPoint, joseph_update, measurement_model, read_aiding_csv, read_zupt_csv
 from gfnav.exceptions import InputError
+from gfnav.filter.kalman import Gate, joseph_update
+from gfnav.filter.measurements import NavPoint, measurement_model
+from gfnav.io import read_aiding_csv, read_zupt_csv
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
 
 GRAVITY = np.array([0.0, 0.0, 9.80665])

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+import tomllib
+from dataclasses import asdict, fields, replace
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -10,21 +12,18 @@ from ekf_data import GRAVITY, INIT, fixes, simulated
 from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
-from gfnav.aiding import joseph_update
-from gfnav.ekf import (
-    FilterConfig,
-    continuous_error_model,
-    load_filter_config,
-    reset_jacobian,
-    run_filter,
-)
-from gfnav.ekf_kernel import cholesky_update, interval_blocks
 from gfnav.exceptions import InputError
+from gfnav.filter.config import FilterConfig, load_filter_config
+from gfnav.filter.kalman import cholesky_update, joseph_update
+from gfnav.filter.kernel import interval_blocks
+from gfnav.filter.model import continuous_error_model, reset_jacobian, true_sensor_errors
+from gfnav.filter.report import navigation_errors
+from gfnav.filter.runner import run_filter
 from gfnav.geometry import builtin_array
-from gfnav.plots_filter import navigation_errors
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate
+from gfnav.solvers import ArraySolver
 
 
 def test_discretisation_matches_van_loan(rng):
@@ -121,7 +120,7 @@ def test_nominal_propagation_matches_truth_with_perfect_sensors(rng):
                                     "sensors_bias_random_walk",
                                     "initial_position_sigma", "initial_velocity_sigma", "initial_attitude_sigma",
                                     "initial_rate_sigma")}
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, replace(load_filter_config(), **tiny))
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, replace(load_filter_config(), **tiny))
     err = navigation_errors(res.trajectory, sim.truth)
     assert np.abs(err[:, 0:3]).max() < 5e-4
     assert np.abs(err[:, 3:6]).max() < 1e-4
@@ -133,10 +132,11 @@ def test_nominal_propagation_matches_truth_with_perfect_sensors(rng):
 def test_consistency_short_run(name, rng):
     """RMS(error/σ) of p, v, attitude and of the final sensor errors near 1; NIS near its dimension."""
     arr, errs, sim = simulated(name, 12.0, rng)
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
+                     [fixes(sim.truth, rng)])
     ratio = np.sqrt(np.mean((navigation_errors(res.trajectory, sim.truth) / res.sigma) ** 2, axis=0))
     assert np.all(ratio < 2.0) and np.all(ratio > 0.2), ratio
-    true_s = np.concatenate([errs.bias, errs.misalignment[:, 0], errs.misalignment[:, 1]])
+    true_s = true_sensor_errors(errs, res.state)
     sens = np.sqrt(np.mean(((res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1]) ** 2))
     assert 0.4 < sens < 1.8
     assert np.all(res.sensor_sigma[-1] <= np.sqrt(np.diag(res.prior_sensor_cov)) * (1 + 1e-9))
@@ -151,11 +151,12 @@ def test_frozen_misalignment_stays_at_prior(rng):
     """With estimate_misalignment false the angles are consider states: estimate 0, σ = prior exactly."""
     arr, _errs, sim = simulated("paper10", 5.0, rng)
     cfg = replace(load_filter_config(), sensors_estimate_misalignment=False)
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, cfg, [fixes(sim.truth, rng)])
-    n = arr.n
-    np.testing.assert_array_equal(res.sensor_estimates[:, n:], 0.0)
-    np.testing.assert_allclose(res.sensor_sigma[-1, n:], cfg.sensors_misalignment_sigma, rtol=1e-9)
-    assert res.sensor_sigma[-1, :n].max() < 0.8 * cfg.sensors_bias_sigma  # biases still estimated
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, [fixes(sim.truth, rng)])
+    est, sig = res.state.unpack_sensors(res.sensor_estimates), res.state.unpack_sensors(res.sensor_sigma[-1])
+    for block in ("alpha", "beta"):
+        np.testing.assert_array_equal(est[block], 0.0)
+        np.testing.assert_allclose(sig[block], cfg.sensors_misalignment_sigma, rtol=1e-9)
+    assert sig["bias"].max() < 0.8 * cfg.sensors_bias_sigma  # biases still estimated
 
 
 def test_zero_velocity_updates_hold_a_static_body(rng):
@@ -166,7 +167,8 @@ def test_zero_velocity_updates_hold_a_static_body(rng):
     n = arr.n
     errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), noise_density=np.full(n, 5e-4))
     sim = simulate(arr, errs, ConstantMotion(-GRAVITY, np.zeros(3)), INIT, 10.0, 1000.0, rng)
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), zupts=np.array([[0.0, 10.0]]))
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
+                     zupts=np.array([[0.0, 10.0]]))
     assert np.abs(res.trajectory.velocity).max() < 0.02
     assert np.abs(res.trajectory.angular_rate).max() < 0.1
     counts = res.gate_counts
@@ -176,7 +178,11 @@ def test_zero_velocity_updates_hold_a_static_body(rng):
 
 def test_filter_config_defaults_and_errors(tmp_path):
     cfg = load_filter_config()
-    assert cfg == FilterConfig()  # the shipped file documents exactly the dataclass defaults
+    shipped = tomllib.loads(resources.files("gfnav").joinpath("data/filter_default.toml").read_text("utf-8"))
+    # The shipped file is the one source of defaults: it sets every setting, and the defaults are its values.
+    assert asdict(cfg) == {f"{section}_{key}": value for section, table in shipped.items()
+                           for key, value in table.items()}
+    assert {f.name for f in fields(FilterConfig)} == set(asdict(cfg))
     path = tmp_path / "f.toml"
     path.write_text("[numerics]\ncovariance_interval = 0.02\n")
     assert load_filter_config(str(path)).numerics_covariance_interval == 0.02
@@ -201,12 +207,13 @@ def test_centripetal_gate_rejects_and_counts_an_output_spike(rng):
     arr, _errs, sim = simulated("paper10", 3.0, rng)
     y = sim.outputs.copy()
     y[1505, 0] += 2.0
-    res = run_filter(arr, sim.truth.t, y, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    res = run_filter(ArraySolver(arr), sim.truth.t, y, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
     counts = res.gate_counts["centripetal"]
     assert counts["accepted"] + counts["rejected"] == len(res.centripetal_nis) == 300  # one per 10 ms interval
     assert 1 <= counts["rejected"] <= 3
     assert res.centripetal_nis[150] > gate_threshold_for(res.centripetal_dim)
-    clean = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), [fixes(sim.truth, rng)])
+    clean = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
+                       [fixes(sim.truth, rng)])
     assert clean.gate_counts["centripetal"]["rejected"] == 0
 
 
@@ -221,8 +228,9 @@ def test_sensor_random_walks_grow_the_variance_exactly_without_measurements(rng)
     arr, _errs, sim = simulated("triad12", 2.0, rng, errors=False)
     cfg = replace(load_filter_config(), numerics_centripetal=False, sensors_bias_random_walk=1e-3,
                   sensors_misalignment_random_walk=2e-4)
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, cfg)
-    n, t_end = arr.n, sim.truth.t[-1]
-    np.testing.assert_allclose(res.sensor_sigma[-1, :n] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
-    np.testing.assert_allclose(res.sensor_sigma[-1, n:] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end,
-                               rtol=1e-9)
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg)
+    t_end = sim.truth.t[-1]
+    sig = res.state.unpack_sensors(res.sensor_sigma[-1])
+    np.testing.assert_allclose(sig["bias"] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
+    for block in ("alpha", "beta"):
+        np.testing.assert_allclose(sig[block] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end, rtol=1e-9)

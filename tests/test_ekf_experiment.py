@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from experiments.ekf_vs_openloop import LEVER_ARMS, run
-from gfnav.ekf import nis_band
+from gfnav.filter.kalman import nis_band
 
 
 def test_fast_variant(tmp_path):

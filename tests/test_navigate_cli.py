@@ -10,6 +10,7 @@ from ekf_data import fixes, simulated
 
 from gfnav import io
 from gfnav.cli import main
+from gfnav.filter.error_state import ErrorState
 from gfnav.navigation import SIGMA_COLUMNS, sensor_error_columns
 
 
@@ -43,7 +44,7 @@ def test_aided_run_writes_every_output(logged, tmp_path, capsys):
     assert header == list(io.TRAJECTORY_COLUMNS) + list(SIGMA_COLUMNS)
     assert len(ekf) == len(sim.truth.t)  # one row per accel sample
     header, _sens = io.read_numeric_csv(out / "sensor_errors.csv")
-    assert header == sensor_error_columns(arr.ids) and header[1:7] == [
+    assert header == sensor_error_columns(ErrorState(arr.n), arr.ids) and header[1:7] == [
         "m1_bias", "m1_bias_sigma", "m1_alpha", "m1_alpha_sigma", "m1_beta", "m1_beta_sigma"]
     header, inn = io.read_numeric_csv(out / "innovations.csv")
     assert len(inn) == 6 and np.all(inn[:, 1] == 1)  # six position fixes, kind code 1

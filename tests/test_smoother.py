@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 from ekf_data import fixes, simulated
 
-from gfnav.ekf import load_filter_config, run_filter
-from gfnav.plots_filter import navigation_errors
-from gfnav.smoother import rts_smooth, smooth_result
+from gfnav.filter.config import load_filter_config
+from gfnav.filter.report import navigation_errors
+from gfnav.filter.runner import run_filter
+from gfnav.filter.smoother import rts_smooth, smooth_result
+from gfnav.solvers import ArraySolver
 
 
 def linear_problem(rng, steps: int = 8, n: int = 3, k: int = 1):
@@ -91,8 +93,8 @@ def test_rts_with_resets_equals_batch_solution(rng):
 def test_smoother_on_ekf_run(rng):
     """On a short aided run the smoother beats the filter and stays consistent."""
     arr, _errs, sim = simulated("paper10", 10.0, rng)
-    res = run_filter(arr, sim.truth.t, sim.outputs, sim.init, load_filter_config(), [fixes(sim.truth, rng)],
-                     smooth=True)
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
+                     [fixes(sim.truth, rng)], smooth=True)
     smoothed, sigma = smooth_result(res)
     e_f = navigation_errors(res.trajectory, sim.truth)
     e_s = navigation_errors(smoothed, sim.truth)

@@ -31,21 +31,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "RATE", "SENSOR_BLOCKS", "VEL", "ErrorState", "SensorBlock"]
+__all__ = ["ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "PVA_DIM", "RATE", "SENSOR_BLOCKS", "VEL", "ErrorState",
+           "SensorBlock"]
 
 #: Offsets of the navigation blocks (3 components each).
 POS, VEL, ATT, RATE = 0, 3, 6, 9
 #: Size of the navigation part of the error state.
 NAV_DIM = 12
+#: Size of its [δp, δv, φ] part, whose σ and covariance the filter reports per sample and per epoch.
+PVA_DIM = 9
 
 
 @dataclass(frozen=True)
 class SensorBlock:
-    """One per-sensor error kind: its state name, unit and a readable label."""
+    """One per-sensor error kind: its state name, unit, a readable label and its configuration stem.
+
+    ``setting`` names the filter settings ``sensors.<setting>_sigma`` (prior σ) and
+    ``sensors.<setting>_random_walk``; α and β share ``misalignment``.
+    """
 
     name: str
     unit: str
     label: str
+    setting: str
 
 
 #: Navigation blocks: (name, offset, unit, label, component labels).
@@ -59,9 +67,9 @@ _NAV_PREFIX = {"position": "dp", "velocity": "dv", "attitude": "phi", "rate": "d
 
 #: Every per-sensor block the filter knows, in state order.
 SENSOR_BLOCKS = (
-    SensorBlock("bias", "m/s²", "bias"),
-    SensorBlock("alpha", "rad", "misalignment α"),
-    SensorBlock("beta", "rad", "misalignment β"),
+    SensorBlock("bias", "m/s²", "bias", "bias"),
+    SensorBlock("alpha", "rad", "misalignment α", "misalignment"),
+    SensorBlock("beta", "rad", "misalignment β", "misalignment"),
 )
 _BY_NAME = {b.name: b for b in SENSOR_BLOCKS}
 
@@ -146,6 +154,11 @@ class ErrorState:
             if nav_name == name:
                 return label
         return _BY_NAME[name].label
+
+    @staticmethod
+    def setting(name: str) -> str:
+        """Configuration stem of the per-sensor block ``name`` (see :class:`SensorBlock`)."""
+        return _BY_NAME[name].setting
 
     # ---- pack and unpack the sensor part
     def unpack_sensors(self, values: np.ndarray) -> dict[str, np.ndarray]:

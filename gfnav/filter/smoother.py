@@ -19,10 +19,16 @@ and the smoothed total state is N_k with ê^s_k removed.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from gfnav.filter.error_state import PVA_DIM, ErrorState
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 from gfnav.state import Trajectory
+
+if TYPE_CHECKING:
+    from gfnav.filter.runner import FilterResult
 
 __all__ = ["rts_smooth", "smooth_result"]
 
@@ -44,7 +50,7 @@ def rts_smooth(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarra
     return xs, ps
 
 
-def smooth_result(result) -> tuple[Trajectory, np.ndarray]:
+def smooth_result(result: FilterResult) -> tuple[Trajectory, np.ndarray]:
     """Smoothed per-sample trajectory and σ (T, 9) of a filter run made with ``smooth=True``.
 
     At the covariance epochs the smoothed state is exact (nominal minus the
@@ -73,20 +79,24 @@ def smooth_result(result) -> tuple[Trajectory, np.ndarray]:
     nxt = np.minimum(seg, len(k) - 2)
     frac = np.where(seg < len(k) - 1, (samples - k[seg]) / np.maximum(k[nxt + 1] - k[nxt], 1), 0.0)[:, None]
     full = (1 - frac) * c_after[seg] + frac * c_before[nxt]
-    smoothed = Trajectory(traj.t, traj.position + full[:, 0:3], traj.velocity + full[:, 3:6],
-                          quat_multiply(quat_from_rotvec(full[:, 6:9]), traj.attitude),
-                          traj.angular_rate + full[:, 9:12])
-    sig = np.sqrt(np.stack([np.diagonal(p)[:9] for p in ps]))
+    es = ErrorState
+    smoothed = Trajectory(traj.t, traj.position + full[:, es.position], traj.velocity + full[:, es.velocity],
+                          quat_multiply(quat_from_rotvec(full[:, es.attitude]), traj.attitude),
+                          traj.angular_rate + full[:, es.rate])
+    sig = np.sqrt(np.stack([np.diagonal(p)[:PVA_DIM] for p in ps]))
     return smoothed, sig[seg]
 
 
 def _remove_error(nominal: list, err: np.ndarray) -> list:
     """States [p, v, q, ω] (each (K, ·)) with the errors err (K, ≥12) removed: q ← exp(−φ) ⊗ q."""
     p, v, q, w = nominal
-    return [p - err[:, 0:3], v - err[:, 3:6], quat_multiply(quat_from_rotvec(-err[:, 6:9]), q), w - err[:, 9:12]]
+    es = ErrorState
+    return [p - err[:, es.position], v - err[:, es.velocity], quat_multiply(quat_from_rotvec(-err[:, es.attitude]), q),
+            w - err[:, es.rate]]
 
 
 def _difference(a: list, b: list) -> np.ndarray:
-    """Corrections (K, 12) taking states b to states a: Δp, Δv, rotation vector δ (a_q = exp(δ) ⊗ b_q), Δω."""
+    """Corrections (K, 12) taking states b to states a, in error-state order: Δp, Δv, rotation vector δ
+    (a_q = exp(δ) ⊗ b_q), Δω."""
     d_att = quat_to_rotvec(quat_multiply(a[2], quat_conjugate(b[2])))
     return np.column_stack([a[0] - b[0], a[1] - b[1], d_att, a[3] - b[3]])

@@ -1,0 +1,104 @@
+"""Filter configuration: :class:`FilterConfig` from gfnav/data/filter_default.toml and a user TOML.
+
+The shipped file is the one source of the defaults (and documents every key); a user
+file (``--filter FILE``) needs only the keys it changes.  Unknown keys and bad values
+are InputErrors naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+
+from gfnav.exceptions import InputError
+from gfnav.filter.error_state import SENSOR_BLOCKS, ErrorState
+
+__all__ = ["FilterConfig", "load_filter_config"]
+
+#: Settings that must be strictly positive (the others are non-negative or booleans).
+_POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_zupt_interval",
+             "sensors_noise_density", "aiding_position_sigma", "aiding_velocity_sigma", "aiding_attitude_sigma",
+             "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma", "aiding_gate_probability")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Filter settings, ``<section>_<key>`` of the filter TOML (meaning and units: filter_default.toml)."""
+
+    sensors_noise_density: float
+    sensors_bias_sigma: float
+    sensors_misalignment_sigma: float
+    sensors_bias_random_walk: float
+    sensors_misalignment_random_walk: float
+    sensors_estimate_misalignment: bool
+    motion_unobserved_angular_accel_psd: float
+    initial_position_sigma: float
+    initial_velocity_sigma: float
+    initial_attitude_sigma: float
+    initial_rate_sigma: float
+    aiding_position_sigma: float
+    aiding_velocity_sigma: float
+    aiding_attitude_sigma: float
+    aiding_zupt_velocity_sigma: float
+    aiding_zupt_rate_sigma: float
+    aiding_zero_rate: bool
+    aiding_zupt_interval: float
+    aiding_gate_probability: float
+    numerics_covariance_interval: float
+    numerics_reset_interval: float
+    numerics_centripetal: bool
+
+    def error_state(self, n: int) -> ErrorState:
+        """The error state of a run with ``n`` sensors (every per-sensor block)."""
+        return ErrorState(n)
+
+    def sensor_sigma(self, block: str) -> float:
+        """Prior σ of the per-sensor block ``block`` (``sensors.<setting>_sigma``)."""
+        return getattr(self, f"sensors_{ErrorState.setting(block)}_sigma")
+
+    def sensor_random_walk(self, block: str) -> float:
+        """Random-walk density of the per-sensor block ``block``, unit/√s (``sensors.<setting>_random_walk``)."""
+        return getattr(self, f"sensors_{ErrorState.setting(block)}_random_walk")
+
+    def frozen_blocks(self) -> tuple[str, ...]:
+        """Per-sensor blocks kept at their prior (consider states): the misalignments unless estimated."""
+        return tuple(b.name for b in SENSOR_BLOCKS
+                     if b.setting == "misalignment" and not self.sensors_estimate_misalignment)
+
+
+def _settings(data: dict, source: str) -> dict:
+    """The ``<section>_<key>`` values of a parsed filter TOML, each checked (InputError naming the key)."""
+    kinds = {f.name: f.type for f in fields(FilterConfig)}
+    values = {}
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise InputError("expected a [section] table", source=source, where=section)
+        for key, value in table.items():
+            name, where = f"{section}_{key}", f"{section}.{key}"
+            if name not in kinds:
+                raise InputError("unknown key", source=source, where=where)
+            if kinds[name] == "bool":
+                if not isinstance(value, bool):
+                    raise InputError("must be true or false", source=source, where=where)
+            elif (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                  or value < 0):
+                raise InputError("must be a non-negative finite number", source=source, where=where)
+            values[name] = value if kinds[name] == "bool" else float(value)
+    for name in _POSITIVE:
+        if name in values and values[name] <= 0:
+            section, _, key = name.partition("_")
+            raise InputError("must be positive", source=source, where=f"{section}.{key}")
+    return values
+
+
+def load_filter_config(path: str | None = None) -> FilterConfig:
+    """The shipped defaults, overridden by the filter TOML at ``path`` when given."""
+    from gfnav.io import read_toml
+
+    text = resources.files("gfnav").joinpath("data/filter_default.toml").read_text("utf-8")
+    values = _settings(tomllib.loads(text), "filter_default.toml")
+    if path is not None:
+        values.update(_settings(read_toml(path), str(path)))
+    return FilterConfig(**values)

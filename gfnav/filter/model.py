@@ -1,0 +1,157 @@
+"""The error model of the gyro-free EKF, in readable form: the specification the compiled kernel is tested against.
+
+Error state e (see :mod:`gfnav.filter.error_state`): δp, δv (navigation frame), φ (left,
+navigation frame), δω (body frame), then the per-sensor blocks, every component
+*estimate minus truth*.
+
+**Sensor errors.**  Each per-sensor block enters the outputs through its sensitivity
+g_k,s = ∂y_s/∂e_k,s, affine in the kinematic vector x = [ω̇, f, ωωᵀ terms]
+(:data:`gfnav.geometry.KINEMATIC_TERMS`): bias 1, misalignment α and β the output of
+the tangent axes u1, u2 (u·a, a the specific force at the sensor, see
+:mod:`gfnav.sensor_model`).  The estimates compensate the outputs: the bias is
+subtracted, the axes tilted by (α̂, β̂) in the unmixing (:func:`compensation`).
+
+**Process model.**  The unmixed outputs u = [ω̇, f] of the compensated outputs drive
+the nominal: ω integrates ω̇ (components the array cannot sense follow a random walk),
+q, v, p integrate ω and f.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ, φ̇ = Ĉ δω,
+δω̇ = δ(ω̇), with δ[ω̇, f] = −U G δs + U n: U the unmixing matrix, G the sensitivities
+(:func:`sensitivity_blocks`), n the output noise.  Sensor errors follow random walks.
+
+**Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
+(those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G]
+(:func:`centripetal_jacobian`).
+
+**Reset.**  Feeding the estimate back (p, v, ω and the sensor estimates subtracted,
+q ← exp(−φ̂) ⊗ q) maps the covariance with G = ∂e⁺/∂e (:func:`reset_jacobian`).
+
+Adding a per-sensor block: its sensitivity (:func:`sensitivity_map`), its compensation
+(:func:`compensation`) and its true value in :class:`gfnav.sensor_model.SensorErrors`
+(:func:`true_sensor_errors`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gfnav.filter.error_state import NAV_DIM, RATE, SENSOR_BLOCKS, ErrorState
+from gfnav.geometry import SensorArray, design_matrix
+from gfnav.rotation import skew
+from gfnav.sensor_model import SensorErrors, misaligned_axes, tangent_basis
+from gfnav.solvers import ArraySolver
+
+__all__ = [
+    "QUADRATIC_PAIRS",
+    "centripetal_jacobian",
+    "compensation",
+    "continuous_error_model",
+    "reset_jacobian",
+    "sensitivity_blocks",
+    "sensitivity_map",
+    "sensor_sensitivity",
+    "term_noise",
+    "true_sensor_errors",
+]
+
+#: Rate components (a, b) of the quadratic kinematic terms 6…11, [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃].
+QUADRATIC_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+def sensitivity_map(array: SensorArray) -> np.ndarray:
+    """Affine maps (K, N, 13) of the sensitivities of every block of :data:`SENSOR_BLOCKS`.
+
+    g_k,s = map[k, s, :12] · x + map[k, s, 12] for the kinematic vector x (12,).
+    """
+    u1, u2 = tangent_basis(array.axes)
+    maps = {"bias": np.zeros((array.n, 12)), "alpha": design_matrix(array.positions, u1),
+            "beta": design_matrix(array.positions, u2)}
+    constant = {"bias": 1.0}
+    return np.stack([np.column_stack([maps[b.name], np.full(array.n, constant.get(b.name, 0.0))])
+                     for b in SENSOR_BLOCKS])
+
+
+def sensor_sensitivity(smap: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Sensitivities g (K, N) of every per-sensor block at the kinematic vector x (12,)."""
+    return smap[..., :12] @ x + smap[..., 12]
+
+
+def sensitivity_blocks(rows: np.ndarray, sens: np.ndarray, state: ErrorState) -> np.ndarray:
+    """∂(rows · y)/∂(sensor errors) (k, B·N) = [rows·diag(g_b) for each block b of ``state``].
+
+    ``rows`` (k, N) unmixing rows, ``sens`` (K, N) the sensitivities of every block of :data:`SENSOR_BLOCKS`.
+    """
+    by_name = dict(zip((b.name for b in SENSOR_BLOCKS), sens))
+    return np.concatenate([rows * by_name[b] for b in state.blocks], axis=1)
+
+
+def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
+                 sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Output offset (N,) and unmixing (12, N) of the compensated outputs: terms = (y − offset) Uᵀ.
+
+    ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ.
+    """
+    est = state.unpack_sensors(estimates)
+    zero = np.zeros(state.n)
+    axes = misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
+    return est.get("bias", zero), solver.unmixing(axes, sigma)
+
+
+def true_sensor_errors(errors: SensorErrors, state: ErrorState) -> np.ndarray:
+    """The true values (B·N,) of the per-sensor blocks in state order."""
+    return state.pack_sensors({"bias": errors.bias, "alpha": errors.misalignment[:, 0],
+                               "beta": errors.misalignment[:, 1]})
+
+
+def term_noise(umix: np.ndarray, sigma: np.ndarray, h: float, unobserved_accel: np.ndarray,
+               accel_psd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample covariance (12, 12) of the unmixed terms and the PSD (6, 6) of the [ω̇, f] process noise.
+
+    ``sigma`` (N,) output noise σ per sample, ``h`` the sample step (s); the ω̇ components the array
+    cannot sense (``unobserved_accel`` (3,) bool) get the random-walk PSD ``accel_psd`` (rad²/s³).
+    """
+    cov = (umix * sigma**2) @ umix.T
+    qc = cov[0:6, 0:6] * h
+    qc[np.flatnonzero(unobserved_accel), np.flatnonzero(unobserved_accel)] += accel_psd
+    return cov, qc
+
+
+def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time F (12+M square) and noise input L (12+M, 6) of the error state.
+
+    ``c`` body→navigation matrix, ``f_body`` specific force (m/s²), ``bmat`` (6, M) = ∂[ω̇, f]/∂(−δs)
+    (:func:`sensitivity_blocks` of the [ω̇, f] unmixing rows).  The filter uses the closed-form
+    discretisation of this model; tests and the per-sample baseline of ``experiments/bench_ekf`` use it directly.
+    """
+    m = bmat.shape[1]
+    p, v, att, rate = ErrorState.position, ErrorState.velocity, ErrorState.attitude, ErrorState.rate
+    f = np.zeros((NAV_DIM + m, NAV_DIM + m))
+    f[p, v] = np.eye(3)
+    f[v, att] = -skew(c @ f_body)
+    f[att, rate] = c
+    f[v, NAV_DIM:] = -c @ bmat[3:6]
+    f[rate, NAV_DIM:] = -bmat[0:3]
+    ell = np.zeros((NAV_DIM + m, 6))
+    ell[v, 3:6] = c
+    ell[rate, 0:3] = np.eye(3)
+    return f, ell
+
+
+def centripetal_jacobian(w: np.ndarray, pairs: np.ndarray, rows: np.ndarray, sens: np.ndarray,
+                         state: ErrorState) -> np.ndarray:
+    """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b.
+
+    ``w`` (3,) the nominal rate, ``pairs`` (m, 2) the components (a, b) of each product, ``rows``
+    (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of :data:`SENSOR_BLOCKS`.
+    """
+    h = np.zeros((len(pairs), state.dim))
+    for i, (a, b) in enumerate(pairs):
+        h[i, RATE + a] -= w[b]
+        h[i, RATE + b] -= w[a]
+    h[:, state.sensors] = -sensitivity_blocks(rows, sens, state)
+    return h
+
+
+def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
+    """G = ∂e⁺/∂e of the reset that feeds back the estimate: I except the attitude block I − ½[φ̂]×."""
+    g = np.eye(dim)
+    g[ErrorState.attitude, ErrorState.attitude] -= 0.5 * skew(phi)
+    return g

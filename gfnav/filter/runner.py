@@ -1,0 +1,308 @@
+"""Running the closed-loop error-state EKF over a log: :func:`run_filter` and its :class:`FilterResult`.
+
+**Where the work is done.**  The log is cut into stretches between resets (every aiding
+epoch ends one, and at most ``numerics.reset_interval`` passes).  Per stretch the
+:class:`_Stepper` compensates and unmixes the outputs (:func:`gfnav.filter.model.compensation`,
+one matrix product) and the compiled :func:`gfnav.filter.kernel.propagate_stretch` does the
+rest sample by sample: nominal mechanization, per covariance interval the discretisation,
+P in blocks and the centripetal update.  At the stretch's end the stepper applies the aiding
+updates (:func:`gfnav.filter.kalman.joseph_update`) and the **reset**: the whole error state
+is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates updated) and
+P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
+
+Sensor errors may follow random walks (``sensors.bias_random_walk``,
+``sensors.misalignment_random_walk``); the bias one's default, 3·10⁻⁴ (m/s²)/√s, is also
+stabilising noise that keeps the EKF from over-trusting weakly observable
+bias/misalignment/attitude combinations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gfnav.exceptions import InputError
+from gfnav.filter.config import FilterConfig
+from gfnav.filter.error_state import NAV_BLOCKS, NAV_DIM, PVA_DIM, ErrorState
+from gfnav.filter.kalman import OK, Gate, joseph_update
+from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measurement_model
+from gfnav.filter.model import QUADRATIC_PAIRS, compensation, reset_jacobian, sensitivity_map, term_noise
+from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
+from gfnav.solvers import ArraySolver
+from gfnav.state import InitialState, Trajectory
+
+__all__ = ["SMOOTHER_MEMORY_LIMIT", "FilterResult", "run_filter"]
+
+#: Largest memory (bytes) the smoother's stored covariances may take.
+SMOOTHER_MEMORY_LIMIT = 4 * 2**30
+
+
+@dataclass
+class FilterResult:
+    """Filter output: per-sample best estimate and σ, sensor-error history, innovations, statistics."""
+
+    trajectory: Trajectory
+    sigma: np.ndarray  # (T, 9): σ of δp, δv, φ (m, m/s, rad)
+    state: ErrorState
+    reset_t: np.ndarray  # (R,) times of the full resets
+    sensor_estimates: np.ndarray  # (R, dim − 12): sensor-error estimates after each reset, in state order
+    sensor_sigma: np.ndarray  # (R, dim − 12)
+    innovations: list  # (t, code, dim, nis, accepted, ν (3), standardised ν (3))
+    centripetal_nis: np.ndarray  # NIS of every centripetal update
+    centripetal_dim: int
+    gate_counts: dict
+    prior_sensor_cov: np.ndarray
+    final_cov: np.ndarray
+    epoch_index: np.ndarray  # (K,) sample index of each covariance epoch
+    epoch_cov: np.ndarray  # (K, 9, 9) covariance of [δp, δv, φ] at the epochs, matching the output there
+    smoother: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):
+    """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample."""
+    n = len(t)
+    h = float(np.median(np.diff(t))) if n > 1 else 1.0
+    updates: dict[int, list] = {}
+    unused = 0
+    for series in aiding:
+        idx = np.searchsorted(t, series.t)
+        idx = np.clip(idx, 1, n - 1)
+        near = np.where(np.abs(series.t - t[idx - 1]) <= np.abs(series.t - t[idx]), idx - 1, idx)
+        inside = (series.t >= t[0] - h / 2) & (series.t <= t[-1] + h / 2)
+        unused += int(np.sum(~inside))
+        for k in np.flatnonzero(inside):
+            updates.setdefault(int(near[k]), []).append((series.kind, series.values[k], float(series.sigma[k]),
+                                                         float(series.t[k] - t[near[k]])))
+    for t0, t1 in zupts:
+        times = np.arange(t0, t1 + 1e-12, cfg.aiding_zupt_interval)
+        idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(n))).astype(int), 0, n - 1))
+        idx = idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+        for k in idx:
+            lst = updates.setdefault(int(k), [])
+            lst.append(("zero_velocity", np.zeros(3), cfg.aiding_zupt_velocity_sigma, 0.0))
+            if cfg.aiding_zero_rate:
+                lst.append(("zero_rate", np.zeros(3), cfg.aiding_zupt_rate_sigma, 0.0))
+    step = max(1, int(round(cfg.numerics_covariance_interval / h)))
+    reset = max(step, int(round(cfg.numerics_reset_interval / h)))
+    ends = np.union1d(np.arange(reset, n - 1, reset), [k for k in updates if k > 0])
+    ends = np.union1d(ends, [n - 1]).astype(int)
+    epochs = np.union1d(np.arange(0, n, step), ends).astype(int)
+    return epochs, ends, updates, unused
+
+
+class _Stepper:
+    """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs."""
+
+    def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
+                 prior_sigma: dict[str, np.ndarray], updates: dict, smooth: bool):
+        from gfnav.filter import kernel  # numba: compiled (and cached) on first use, not at import
+
+        self.kernel = kernel
+        self.solver, self.t, self.y, self.cfg, self.updates = solver, t, y, cfg, updates
+        n = y.shape[1]
+        self.state = state = cfg.error_state(n)
+        dim = state.dim
+        self.h = float(np.median(np.diff(t)))
+        self.sigma_y = np.full(n, cfg.sensors_noise_density / math.sqrt(self.h))
+        observable = solver.observable
+        self.unobserved_accel = ~observable[0:3]
+        obs = np.flatnonzero(observable[6:12]) + 6
+        self.obs = obs if cfg.numerics_centripetal else obs[:0]  # the observed quadratic terms used
+        self.frozen = np.zeros(dim, dtype=bool)
+        for block in cfg.frozen_blocks():
+            if state.has(block):
+                self.frozen[state.block(block)] = True
+        # Prior covariance (diagonal), in state order.
+        diag = np.concatenate([np.full(3, getattr(cfg, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
+                              + [state.pack_sensors(prior_sigma)]) ** 2
+        self.p = np.zeros((dim, dim))
+        self.p[np.arange(dim), np.arange(dim)] = diag
+        self.prior_sensor = self.p[state.sensors, state.sensors].copy()
+        self.x = np.zeros(dim)
+        self.nominal = kernel.Nominal(np.array(init.attitude, float), np.array(init.angular_rate, float),
+                                      np.array(init.velocity, float), np.array(init.position, float))
+        self.gravity = np.asarray(init.gravity, float)
+        self.sensor_hat = np.zeros(dim - NAV_DIM)
+        self.gate = Gate(cfg.aiding_gate_probability)
+        rw_var = state.pack_sensors({b: np.full(n, cfg.sensor_random_walk(b) ** 2) for b in state.blocks})
+        rw_var[self.frozen[NAV_DIM:]] = 0.0  # states kept at their prior stay there
+        self.rw_var = rw_var
+        self.sens_map = sensitivity_map(solver.array)
+        m = len(self.obs)
+        self.threshold = self.gate.threshold(m) if m else np.inf
+        self.pair_a = np.array([QUADRATIC_PAIRS[i - 6][0] for i in self.obs], dtype=np.int64)
+        self.pair_b = np.array([QUADRATIC_PAIRS[i - 6][1] for i in self.obs], dtype=np.int64)
+        # Logs.
+        n_s = len(t)
+        self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
+                                  np.empty((n_s, PVA_DIM)))
+        self.innovations: list = []
+        self.cnis: list = []
+        self.reset_t: list = []
+        self.sens_hist: list = []
+        self.sens_sig: list = []
+        self.epoch_cov: list = []
+        self.store = ({"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []}
+                      if smooth else None)
+        self.g_prev = np.eye(dim)
+
+    # ---- at a sample: aiding updates, the reset, the outputs
+    def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
+        """The aiding updates at sample k, with the body specific force ``f_body`` there."""
+        nom = self.nominal
+        f_nav = quat_rotate(nom.q, f_body)
+        for kind, value, sig, dt in self.updates.get(k, ()):
+            r, hn, rr = measurement_model(kind, value, sig, NavPoint(nom.p, nom.v, nom.q, nom.w, f_nav, self.gravity,
+                                                                     dt))
+            hh = np.zeros((len(r), self.state.dim))
+            hh[:, :NAV_DIM] = hn
+            nu = r - hh @ self.x
+            self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen,
+                                                         gate=(self.gate, kind))
+            self.innovations.append((self.t[k] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
+
+    def record_epoch(self) -> None:
+        """Keep x, P and the nominal after the updates and before the reset (for the smoother)."""
+        if self.store is not None:
+            nom = self.nominal
+            self.store["x_post"].append(self.x.copy())
+            self.store["p_post"].append(self.p.copy())
+            self.store["nominal"].append((nom.p.copy(), nom.v.copy(), nom.q.copy(), nom.w.copy()))
+
+    def reset(self, k: int) -> None:
+        """Feed the error state back into the nominal and the sensor estimates at sample k; σ of row k."""
+        state, x, nom = self.state, self.x, self.nominal
+        g_reset = reset_jacobian(x[state.attitude], state.dim)
+        nom.p[:] = nom.p - x[state.position]
+        nom.v[:] = nom.v - x[state.velocity]
+        nom.w[:] = nom.w - x[state.rate]
+        nom.q[:] = quat_multiply(quat_from_rotvec(-x[state.attitude]), nom.q)
+        self.sensor_hat = self.sensor_hat - x[state.sensors]
+        self.p = g_reset @ self.p @ g_reset.T
+        self.x = np.zeros(state.dim)
+        self.reset_t.append(self.t[k])
+        self.sens_hist.append(self.sensor_hat.copy())
+        self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
+        self.g_prev = g_reset
+        self.out.sigma[k] = np.sqrt(np.diag(self.p)[:PVA_DIM])
+        self.epoch_cov.append(self.p[None, :PVA_DIM, :PVA_DIM].copy())
+
+    def first_epoch(self) -> None:
+        """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
+        outputs), then a reset."""
+        out, nom = self.out, self.nominal
+        out.p[0], out.v[0], out.q[0], out.w[0] = nom.p, nom.v, nom.q, nom.w
+        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
+        self.aiding_updates(0, umix[3:6] @ (self.y[0] - offset))
+        self.record_epoch()
+        self.reset(0)
+
+    # ---- a stretch between resets
+    def _stretch_model(self, umix: np.ndarray) -> object:
+        """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N)."""
+        obs = self.obs
+        cov_terms, qc = term_noise(umix, self.sigma_y, self.h, self.unobserved_accel,
+                                   self.cfg.motion_unobserved_angular_accel_psd)
+        return self.kernel.StretchModel(
+            qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.state.offsets(),
+            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pair_a, self.pair_b, obs - 6,
+            self.rw_var, ~self.frozen, self.threshold)
+
+    def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
+        """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
+        kernel, dim = self.kernel, self.state.dim
+        if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
+            raise InputError(f"the filter diverged before t = {self.t[s0]:.6g} s; check the initial state (rate, "
+                             "attitude) and the filter configuration")
+        ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
+        n_int = len(ep) - 1
+        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
+        terms = (self.y[s0:s1 + 1] - offset) @ umix.T
+        log = kernel.IntervalLog(np.empty((n_int, PVA_DIM, PVA_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
+                                 np.empty((n_int, 13)))
+        rows = n_int if self.store is not None else 0
+        kept = kernel.SmootherLog(np.empty((rows, NAV_DIM, dim)), np.empty((rows, dim)), np.empty((rows, dim, dim)),
+                                  np.empty((rows, dim)), np.empty((rows, dim, dim)))
+        ks = slice(s0, s1 + 1)
+        out = kernel.Outputs(*(a[ks] for a in self.out))
+        status = kernel.propagate_stretch(self.nominal, self.x, self.p,
+                                          kernel.Stretch(self.t[ks], terms, ep, self.gravity),
+                                          self._stretch_model(umix), out, log, kept)
+        if status != OK:
+            raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
+                             "state and the filter configuration")
+        if len(self.obs):
+            self.cnis.extend(log.nis.tolist())
+            c_counts = self.gate.counts.setdefault("centripetal", {"accepted": 0, "rejected": 0})
+            c_counts["accepted"] += int(log.accepted.sum())
+            c_counts["rejected"] += int(n_int - log.accepted.sum())
+        if self.store is not None:
+            self._keep_for_smoother(kept, log.nominal_end)
+        self.epoch_cov.append(log.cov_end[:-1])
+        self.aiding_updates(s1, terms[-1, 3:6])
+        self.record_epoch()
+        self.reset(s1)
+        nom = self.nominal
+        self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
+
+    def _keep_for_smoother(self, kept, nominal_end: np.ndarray) -> None:
+        """The smoother's transitions A = Φ G (G the reset before the first interval), predictions, posteriors."""
+        store, dim = self.store, self.state.dim
+        phi, eye = np.eye(dim), np.eye(dim)
+        n_int = len(nominal_end)
+        for j in range(n_int):
+            phi[:NAV_DIM] = kept.phi[j]
+            store["a"].append(phi @ self.g_prev)
+            self.g_prev = eye
+            store["x_pred"].append(kept.x_pred[j])
+            store["p_pred"].append(kept.p_pred[j])
+            if j < n_int - 1:
+                store["x_post"].append(kept.x_post[j])
+                store["p_post"].append(kept.p_post[j])
+                nm = nominal_end[j]
+                store["nominal"].append([nm[0:3], nm[3:6], nm[6:10], nm[10:13]])
+
+
+def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
+               aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
+               bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
+               smooth: bool = False, progress=None) -> FilterResult:
+    """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
+
+    ``solver`` is the open loop's :class:`~gfnav.solvers.ArraySolver`: its array (possibly
+    calibrated; the misalignment states tilt its axes) and the observable terms of its nominal
+    layout.  ``aiding`` is any list of position/velocity/attitude series; ``zupts`` (K, 2)
+    zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma`` (N,) override the
+    configuration's priors (e.g. from a calibration file).  With ``smooth`` the quantities the
+    RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called per stretch.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = y.shape[1]
+    zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
+    state = cfg.error_state(n)
+    overrides = {"bias": bias_sigma, "misalignment": misalignment_sigma}
+    prior_sigma = {}
+    for block in state.blocks:
+        given = overrides.get(state.setting(block))
+        prior_sigma[block] = np.full(n, cfg.sensor_sigma(block)) if given is None else np.asarray(given, float)
+    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
+    if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
+        need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
+        raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
+                         "shorter log or raise numerics.covariance_interval")
+    run = _Stepper(solver, t, y, init, cfg, prior_sigma, updates, smooth)
+    run.first_epoch()
+    starts = np.concatenate([[0], ends[:-1]])
+    for i, (s0, s1) in enumerate(zip(starts, ends)):
+        if progress is not None:
+            progress(i, len(ends))
+        run.stretch(s0, s1, epochs)
+    out = run.out
+    return FilterResult(Trajectory(t, out.p, out.v, out.q, out.w), out.sigma, state, np.array(run.reset_t),
+                        np.array(run.sens_hist), np.array(run.sens_sig), run.innovations, np.array(run.cnis),
+                        len(run.obs), run.gate.counts, run.prior_sensor, run.p, epochs,
+                        np.concatenate(run.epoch_cov), run.store, {"unused_aiding": unused})
