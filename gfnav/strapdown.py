@@ -22,9 +22,10 @@ from gfnav.state import InitialState, Trajectory
 __all__ = ["hamilton", "mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
 
 _jit = numba.njit(cache=True, nogil=True)
+_inline = numba.njit(cache=True, nogil=True, inline="always")
 
 
-@_jit
+@_inline
 def rotate(q: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     """out ← C(q) v for a unit quaternion q (scalar first, body→navigation)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -44,7 +45,7 @@ def hamilton(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, b
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
-@_jit
+@_inline
 def rotation_step(q: np.ndarray, th0: float, th1: float, th2: float) -> None:
     """q ← q ⊗ exp(θ), renormalised, in place (θ a rotation vector, rad)."""
     angle = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
@@ -55,7 +56,7 @@ def rotation_step(q: np.ndarray, th0: float, th1: float, th2: float) -> None:
     q[0], q[1], q[2], q[3] = w * norm, x * norm, y * norm, z * norm
 
 
-@_jit
+@_inline
 def mechanize_step(h: float, w0: np.ndarray, w1: np.ndarray, f1: np.ndarray, gravity: np.ndarray,
                    q: np.ndarray, v: np.ndarray, p: np.ndarray, acc: np.ndarray) -> None:
     """Advance q, v, p in place from one sample to the next.

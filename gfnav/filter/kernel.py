@@ -36,10 +36,12 @@ from gfnav.filter.error_state import ATT, NAV_DIM, POS, PVA_DIM, RATE, VEL
 from gfnav.filter.kalman import OK, cholesky_update
 from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
-__all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "centripetal_update",
-           "interval_blocks", "mechanize_interval", "propagate_covariance", "propagate_stretch", "sensitivities"]
+__all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "centripetal_measurement",
+           "correct_outputs", "interval_blocks", "mechanize_interval", "propagate_covariance", "propagate_stretch",
+           "sensitivities", "transition_rows"]
 
 _jit = numba.njit(cache=True, nogil=True)
+_inline = numba.njit(cache=True, nogil=True, inline="always")
 
 #: 4-point Gauss–Legendre nodes and weights on [−1, 1] (numpy.polynomial.legendre.leggauss(4)).
 _GL4_NODES = np.array([-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526])
@@ -76,12 +78,13 @@ class StretchModel(NamedTuple):
 
     ``qc`` (6, 6) PSD of the [ω̇, f] noise; ``cross_uw`` (6, m) its per-sample covariance with the
     quadratic-term noise; ``umix_f`` (6, N) the [ω̇, f] rows of the unmixing; ``sens_map`` (K, N, 13)
-    and ``sens_offsets`` (K,) the affine sensitivity maps and state offsets (−1: not estimated) of the
-    K blocks of :data:`gfnav.filter.error_state.SENSOR_BLOCKS`; ``h_sensor`` (m, N) = −unmixing rows of
-    the observed terms; ``r_w`` (m, m) their per-sample noise; ``pair_a``, ``pair_b`` (m,) the rate
-    components of each product and ``pair_term`` (m,) its index in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃];
-    ``rw_var`` (dim − 12,) random-walk variance rates of the sensor states (per s); ``active`` (dim,)
-    False for consider states; ``threshold`` the NIS gate of the centripetal update.
+    and ``sens_offsets`` (K,) the affine sensitivity maps (g = map · [x, 1], see
+    :func:`gfnav.filter.model.sensitivity_map`) and state offsets (−1: not estimated) of the K blocks
+    of :data:`gfnav.filter.error_state.SENSOR_BLOCKS`; ``h_sensor`` (m, N) = −unmixing rows of the
+    observed terms; ``r_w`` (m, m) their per-sample noise; ``pairs`` (m, 3) int: the rate components
+    (a, b) of each product ωₐω_b and its index in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]; ``rw_var``
+    (dim − 12,) random-walk variance rates of the sensor states (per s); ``active`` (dim,) False for
+    consider states; ``threshold`` the NIS gate of the centripetal update.
     """
 
     qc: np.ndarray
@@ -91,9 +94,7 @@ class StretchModel(NamedTuple):
     sens_offsets: np.ndarray
     h_sensor: np.ndarray
     r_w: np.ndarray
-    pair_a: np.ndarray
-    pair_b: np.ndarray
-    pair_term: np.ndarray
+    pairs: np.ndarray
     rw_var: np.ndarray
     active: np.ndarray
     threshold: float
@@ -128,38 +129,6 @@ class SmootherLog(NamedTuple):
     p_pred: np.ndarray
     x_post: np.ndarray
     p_post: np.ndarray
-
-
-class _Workspace(NamedTuple):
-    """Scratch arrays of the interval steps, allocated once per stretch."""
-
-    means: np.ndarray  # (21,) interval means: terms (12), ΔJ_a ΔJ_b (6), ΔJ (3)
-    dj: np.ndarray  # (3,) ΔJ, the integral of ω̇ since the interval start
-    w0: np.ndarray
-    w1: np.ndarray  # (3,) nominal rate at the previous and the current sample
-    wmean: np.ndarray  # (3,) interval-mean nominal rate
-    acc: np.ndarray  # (3,) navigation-frame acceleration at the current sample
-    q_mid: np.ndarray  # (4,) mid-interval attitude
-    q_err: np.ndarray  # (4,) exp(−φ̂)
-    c_half: np.ndarray  # (3, 3) mid-interval body→navigation matrix
-    sens_in: np.ndarray  # (13,) [kinematic vector, 1] the sensitivities are evaluated at
-    sens: np.ndarray  # (K, N) sensitivities
-    phi_top: np.ndarray  # (12, dim)
-    phib: np.ndarray
-    emat: np.ndarray
-    qdb: np.ndarray  # body-frame blocks of interval_blocks
-    mcross: np.ndarray  # (12, m) body-frame noise cross-covariance
-    phi_nn: np.ndarray
-    qd: np.ndarray
-    b_rows: np.ndarray  # rotated Φ_nn, Q_d, D E umix_f
-    x_top: np.ndarray
-    hh: np.ndarray  # (m, dim) centripetal H
-    nu: np.ndarray
-    r_eff: np.ndarray
-    xi_cross: np.ndarray
-    mc_eff: np.ndarray
-    cross: np.ndarray
-    sig_prev: np.ndarray  # (9,) σ of δp, δv, φ after the last update
 
 
 @_jit
@@ -247,12 +216,12 @@ def _quat_matrix(q: np.ndarray, c: np.ndarray) -> None:
     c[2, 0], c[2, 1], c[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
 
 
-@_jit
-def _error_quaternion(phi: np.ndarray, out: np.ndarray) -> None:
-    """out ← exp(−φ): removes the left attitude error φ (rad) from a nominal attitude."""
-    out[0], out[1], out[2], out[3] = 1.0, 0.0, 0.0, 0.0
-    rotation_step(out, -phi[0], -phi[1], -phi[2])
-
+@_inline
+def _error_quaternion(x: np.ndarray) -> tuple[float, float, float, float]:
+    """exp(−φ) for the attitude error φ (rad) of the error state x: removes it from a nominal attitude."""
+    q_err = np.array([1.0, 0.0, 0.0, 0.0])
+    rotation_step(q_err, -x[ATT], -x[ATT + 1], -x[ATT + 2])
+    return q_err[0], q_err[1], q_err[2], q_err[3]
 
 @_jit
 def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -> None:
@@ -281,35 +250,25 @@ def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -
                                         + tmp[row, c0 + 2] * c[j, 2])
 
 
-@_jit
-def _output(nominal: Nominal, x: np.ndarray, w: np.ndarray, k: int, out: Outputs, ws: _Workspace) -> None:
-    """Output row k: the nominal (rate ``w``) corrected by the error-state mean x (``ws.q_err`` = exp(−φ̂))."""
-    q, q_err = nominal.q, ws.q_err
-    out.q[k] = hamilton(q_err[0], q_err[1], q_err[2], q_err[3], q[0], q[1], q[2], q[3])
-    for i in range(3):
-        out.p[k, i] = nominal.p[i] - x[POS + i]
-        out.v[k, i] = nominal.v[i] - x[VEL + i]
-        out.w[k, i] = w[i] - x[RATE + i]
-    out.sigma[k] = ws.sig_prev
+@_inline
+def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0: int, k1: int, q: np.ndarray,
+                       w: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray, w1: np.ndarray,
+                       dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
+                       out_v: np.ndarray, out_w: np.ndarray) -> None:
+    """The nominal over the samples k0+1 … k1 of one interval (see :class:`Stretch` for ``t``, ``terms``).
 
-
-@_jit
-def mechanize_interval(nominal: Nominal, x: np.ndarray, stretch: Stretch, j: int, out: Outputs,
-                       ws: _Workspace) -> None:
-    """Interval j: the nominal q, v, p over its samples (ω stays at its start, ``ws.w1`` its end), the
-    interior outputs, the interval means ``ws.means``, ΔJ ``ws.dj`` and the mid-interval attitude ``ws.q_mid``.
-
-    Within the interval the nominal rate is ω_j + ΔJ(τ), ΔJ the trapezoid integral of the measured ω̇.
+    Advances q, v, p (in place; ``acc`` carries C f + g from sample to sample); the rate is
+    ω + ΔJ(τ), ``w`` (3,) its value at the interval start (unchanged), ΔJ the trapezoid integral of
+    the measured ω̇, and ``w1`` its value at the interval end.  Writes the nominal of each sample to
+    ``out_*`` (corrected by :func:`correct_outputs`), the interval means (21,) of the terms (12), of
+    ΔJ_a ΔJ_b (6, in [ω₁², …, ω₂ω₃] order) and of ΔJ (3) to ``means``, ΔJ at the end to ``dj`` and
+    the mid-interval attitude to ``q_mid``.
     """
-    t, terms = stretch.t, stretch.terms
-    k0, k1 = stretch.epochs[j], stretch.epochs[j + 1]
     count = k1 - k0
-    q, w = nominal.q, nominal.w
-    means, dj, w0, w1, q_mid = ws.means, ws.dj, ws.w0, ws.w1, ws.q_mid
     means[:] = 0.0
     dj[:] = 0.0
     q_mid[:] = q
-    _error_quaternion(x[ATT:ATT + 3], ws.q_err)
+    w0, f1 = np.empty(3), np.empty(3)
     for i in range(3):
         w1[i] = w[i]
     for k in range(k0 + 1, k1 + 1):
@@ -318,7 +277,8 @@ def mechanize_interval(nominal: Nominal, x: np.ndarray, stretch: Stretch, j: int
             dj[i] += h * (terms[k - 1, i] + terms[k, i]) / 2
             w0[i] = w1[i]
             w1[i] = w[i] + dj[i]
-        mechanize_step(h, w0, w1, terms[k, 3:6], stretch.gravity, q, nominal.v, nominal.p, ws.acc)
+            f1[i] = terms[k, 3 + i]  # a copy, cheaper than a view (a reference count) per sample
+        mechanize_step(h, w0, w1, f1, gravity, q, v, pos, acc)
         for i in range(12):
             means[i] += terms[k, i]
         means[12] += dj[0] * dj[0]
@@ -336,55 +296,84 @@ def mechanize_interval(nominal: Nominal, x: np.ndarray, stretch: Stretch, j: int
             q_mid /= math.sqrt(q_mid[0] ** 2 + q_mid[1] ** 2 + q_mid[2] ** 2 + q_mid[3] ** 2)
         elif 2 * (k - k0) == count - 1:
             q_mid[:] = q
-        if k < k1:  # interior samples: corrected by the error-state mean at the interval start
-            _output(nominal, x, w1, k, out, ws)
+        for i in range(4):
+            out_q[k, i] = q[i]
+        for i in range(3):
+            out_p[k, i] = pos[i]
+            out_v[k, i] = v[i]
+            out_w[k, i] = w1[i]
     means /= count
 
 
-@_jit
-def sensitivities(sens_map: np.ndarray, w: np.ndarray, ws: _Workspace) -> None:
-    """``ws.sens`` (K, N) ← the per-sensor sensitivities at the mean [ω̇, f] and the mid-interval rate ω + ΔJ/2."""
-    sens_in, means, dj = ws.sens_in, ws.means, ws.dj
+@_inline
+def correct_outputs(r0: int, r1: int, x: np.ndarray, sigma: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
+                    out_v: np.ndarray, out_w: np.ndarray, out_sig: np.ndarray) -> None:
+    """Rows r0 … r1−1 of the outputs: the nominal there corrected by the error-state mean x, σ ``sigma`` (9,)."""
+    ew, ex, ey, ez = _error_quaternion(x)
+    for k in range(r0, r1):
+        qw, qx, qy, qz = out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3]
+        out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = hamilton(ew, ex, ey, ez, qw, qx, qy, qz)
+        for i in range(3):
+            out_p[k, i] = out_p[k, i] - x[POS + i]
+            out_v[k, i] = out_v[k, i] - x[VEL + i]
+            out_w[k, i] = out_w[k, i] - x[RATE + i]
+        for i in range(PVA_DIM):
+            out_sig[k, i] = sigma[i]
+
+
+@_inline
+def sensitivities(sens_map: np.ndarray, w: np.ndarray, dj: np.ndarray, means: np.ndarray, sens: np.ndarray) -> None:
+    """``sens`` (K, N) ← the per-sensor sensitivities (``sens_map``, see :class:`StretchModel`) at the
+    interval-mean [ω̇, f] and the mid-interval rate ω + ΔJ/2."""
+    x1 = np.empty(13)  # [kinematic vector, 1]
     wm0, wm1, wm2 = w[0] + 0.5 * dj[0], w[1] + 0.5 * dj[1], w[2] + 0.5 * dj[2]
     for i in range(6):
-        sens_in[i] = means[i]
-    sens_in[6], sens_in[7], sens_in[8] = wm0 * wm0, wm1 * wm1, wm2 * wm2
-    sens_in[9], sens_in[10], sens_in[11] = wm0 * wm1, wm0 * wm2, wm1 * wm2
-    sens_in[12] = 1.0
-    n_kinds, n = sens_map.shape[0], sens_map.shape[1]
-    for b in range(n_kinds):
-        for s in range(n):
+        x1[i] = means[i]
+    x1[6], x1[7], x1[8] = wm0 * wm0, wm1 * wm1, wm2 * wm2
+    x1[9], x1[10], x1[11] = wm0 * wm1, wm0 * wm2, wm1 * wm2
+    x1[12] = 1.0
+    for b in range(sens_map.shape[0]):
+        for s in range(sens_map.shape[1]):
             val = 0.0
             for i in range(13):
-                val += sens_map[b, s, i] * sens_in[i]
-            ws.sens[b, s] = val
+                val += sens_map[b, s, i] * x1[i]
+            sens[b, s] = val
 
 
-@_jit
-def propagate_covariance(model: StretchModel, t_len: float, dt_sample: float, x: np.ndarray, p: np.ndarray,
-                         ws: _Workspace) -> None:
-    """x ← Φ x, P ← Φ P Φᵀ + Q_d over one interval of length ``t_len`` (P_ss gains only the random walks).
+@_inline
+def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndarray, qc: np.ndarray,
+                    cross_uw: np.ndarray, umix_f: np.ndarray, sens: np.ndarray, offsets: np.ndarray,
+                    phi_top: np.ndarray, qd: np.ndarray, mcross: np.ndarray) -> None:
+    """Φ's top rows ``phi_top`` (12, dim), Q_d ``qd`` (12, 12) and the body-frame noise cross-covariance
+    ``mcross`` (12, m) of one interval, C = ``c`` the mid-interval attitude.
 
-    Φ's top rows ``ws.phi_top`` = [D Φ_nn Dᵀ, (D E umix_f)·diag(g_k) per estimated block k].
+    Φ_top = [D Φ_nn Dᵀ, (D E umix_f)·diag(g_k) at the offset of each estimated block k] with
+    D = diag(C, C, C, I) and the blocks of :func:`interval_blocks`; Q_d = D Q_d,body Dᵀ.
     """
-    dim = p.shape[0]
-    n = model.umix_f.shape[1]
-    phi_top, phi_nn, b_rows = ws.phi_top, ws.phi_nn, ws.b_rows
-    interval_blocks(t_len, ws.means[3:6], model.qc, model.cross_uw, dt_sample, ws.phib, ws.emat, ws.qdb, ws.mcross)
-    _rotate_blocks(ws.c_half, ws.phib, phi_nn, True)
-    _rotate_blocks(ws.c_half, np.dot(ws.emat, model.umix_f), b_rows, False)
-    _rotate_blocks(ws.c_half, ws.qdb, ws.qd, True)
+    phib, emat, qdb = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, 6)), np.empty((NAV_DIM, NAV_DIM))
+    phi_nn, b_rows = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, umix_f.shape[1]))
+    interval_blocks(t_len, fbar, qc, cross_uw, dt_sample, phib, emat, qdb, mcross)
+    _rotate_blocks(c, phib, phi_nn, True)
+    _rotate_blocks(c, np.dot(emat, umix_f), b_rows, False)
+    _rotate_blocks(c, qdb, qd, True)
     for i in range(NAV_DIM):
         for k in range(NAV_DIM):
             phi_top[i, k] = phi_nn[i, k]
-        for b in range(len(model.sens_offsets)):
-            off = model.sens_offsets[b]
+        for b in range(len(offsets)):
+            off = offsets[b]
             if off >= 0:
-                for s in range(n):
-                    phi_top[i, off + s] = b_rows[i, s] * ws.sens[b, s]
+                for s in range(sens.shape[1]):
+                    phi_top[i, off + s] = b_rows[i, s] * sens[b, s]
+
+
+@_inline
+def propagate_covariance(phi_top: np.ndarray, qd: np.ndarray, rw_var: np.ndarray, t_len: float, x: np.ndarray,
+                         p: np.ndarray) -> None:
+    """x ← Φ x, P ← Φ P Φᵀ + Q_d in place, in blocks: Φ = [[Φ_top], [0, I]], so P_ss gains only the
+    sensor random walks (``rw_var`` (dim − 12,) variance rates per s) over ``t_len``."""
+    dim = p.shape[0]
     top = np.dot(phi_top, p)  # [Φ_nn P_nn + Φ_ns P_sn, Φ_nn P_ns + Φ_ns P_ss]
     pnn = np.dot(top, np.ascontiguousarray(phi_top.T))
-    qd = ws.qd
     for i in range(NAV_DIM):
         for k in range(i, NAV_DIM):
             val = 0.5 * (pnn[i, k] + pnn[k, i]) + 0.5 * (qd[i, k] + qd[k, i])
@@ -394,13 +383,52 @@ def propagate_covariance(model: StretchModel, t_len: float, dt_sample: float, x:
             p[i, c] = top[i, c]
             p[c, i] = top[i, c]
     for s in range(dim - NAV_DIM):
-        p[NAV_DIM + s, NAV_DIM + s] += model.rw_var[s] * t_len
+        p[NAV_DIM + s, NAV_DIM + s] += rw_var[s] * t_len
+    x_top = np.empty(NAV_DIM)
     for i in range(NAV_DIM):
         val = 0.0
         for k in range(dim):
             val += phi_top[i, k] * x[k]
-        ws.x_top[i] = val
-    x[:NAV_DIM] = ws.x_top
+        x_top[i] = val
+    x[:NAV_DIM] = x_top
+
+
+@_inline
+def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.ndarray, p: np.ndarray,
+                            pairs: np.ndarray, r_w: np.ndarray, h_sensor: np.ndarray, sens: np.ndarray,
+                            offsets: np.ndarray, hh: np.ndarray, nu: np.ndarray, r_eff: np.ndarray) -> None:
+    """H ``hh`` (m, dim), innovation ``nu`` (m,) and noise ``r_eff`` (m, m) of the centripetal measurement.
+
+    The measured interval mean of ωₐω_b (``pairs`` rows (a, b, term index), see :class:`StretchModel`)
+    against its Gaussian expectation at the interval-mean rate ω + mean ΔJ (the ΔJ-only part moved to
+    the data side); E[ωₐω_b] gains P_ab and the noise P_ac P_bd + P_ad P_bc (exact moments of a
+    quadratic), so the update stays sound as ω → 0.  H as in :func:`gfnav.filter.model.centripetal_jacobian`.
+    """
+    dim = p.shape[0]
+    m = pairs.shape[0]
+    wmean = np.empty(3)
+    for i in range(3):
+        wmean[i] = w[i] + means[18 + i]
+    for i in range(m):
+        a, b, term = pairs[i, 0], pairs[i, 1], pairs[i, 2]
+        for k in range(3):
+            hh[i, RATE + k] = 0.0
+        hh[i, RATE + a] -= wmean[b]
+        hh[i, RATE + b] -= wmean[a]
+        for blk in range(len(offsets)):
+            off = offsets[blk]
+            if off >= 0:
+                for s in range(h_sensor.shape[1]):
+                    hh[i, off + s] = h_sensor[i, s] * sens[blk, s]
+        val = (means[6 + term] - means[12 + term] + means[18 + a] * means[18 + b]
+               - wmean[a] * wmean[b] - p[RATE + a, RATE + b])
+        for k in range(RATE, dim):
+            val -= hh[i, k] * x[k]
+        nu[i] = val
+        for k in range(m):
+            c, d = pairs[k, 0], pairs[k, 1]
+            r_eff[i, k] = (r_w[i, k] / count + p[RATE + a, RATE + c] * p[RATE + b, RATE + d]
+                           + p[RATE + a, RATE + d] * p[RATE + b, RATE + c])
 
 
 @_jit
@@ -449,108 +477,71 @@ def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np
 
 
 @_jit
-def centripetal_update(model: StretchModel, w: np.ndarray, count: int, t_len: float, x: np.ndarray,
-                       p: np.ndarray, ws: _Workspace) -> tuple[float, int]:
-    """The centripetal update of x and P (in place) at the end of an interval of ``count`` samples.
-
-    The measured mean of ωₐω_b against its Gaussian expectation at the interval-mean rate ω + mean ΔJ
-    (the ΔJ-only part moved to the data side); E[ωₐω_b] gains P_ab and the noise P_ac P_bd + P_ad P_bc
-    (exact moments of a quadratic), so the update stays sound as ω → 0.  Returns (NIS, status).
-    """
-    dim = p.shape[0]
-    n = model.h_sensor.shape[1]
-    means, wmean, hh, nu, r_eff = ws.means, ws.wmean, ws.hh, ws.nu, ws.r_eff
-    pair_a, pair_b = model.pair_a, model.pair_b
-    m = len(pair_a)
-    for i in range(3):
-        wmean[i] = w[i] + means[18 + i]
-    for i in range(m):
-        a, b = pair_a[i], pair_b[i]
-        term = model.pair_term[i]
-        for k in range(3):
-            hh[i, RATE + k] = 0.0
-        hh[i, RATE + a] -= wmean[b]
-        hh[i, RATE + b] -= wmean[a]
-        for blk in range(len(model.sens_offsets)):
-            off = model.sens_offsets[blk]
-            if off >= 0:
-                for s in range(n):
-                    hh[i, off + s] = model.h_sensor[i, s] * ws.sens[blk, s]
-        val = (means[6 + term] - means[12 + term] + means[18 + a] * means[18 + b]
-               - wmean[a] * wmean[b] - p[RATE + a, RATE + b])
-        for k in range(RATE, dim):
-            val -= hh[i, k] * x[k]
-        nu[i] = val
-        for k in range(m):
-            c, d = pair_a[k], pair_b[k]
-            r_eff[i, k] = (model.r_w[i, k] / count + p[RATE + a, RATE + c] * p[RATE + b, RATE + d]
-                           + p[RATE + a, RATE + d] * p[RATE + b, RATE + c])
-    _mean_rate_correction(t_len, means[3:6], model.qc, hh, ws.mcross, r_eff, ws.xi_cross, ws.mc_eff)
-    _rotate_blocks(ws.c_half, ws.mc_eff, ws.cross, False)
-    return cholesky_update(x, p, nu, hh, r_eff, ws.cross, model.active, model.threshold)
-
-
-@_jit
-def _workspace(dim: int, n: int, n_kinds: int, m: int) -> _Workspace:
-    return _Workspace(
-        np.empty(_N_MEANS), np.zeros(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(4),
-        np.empty(4), np.empty((3, 3)), np.empty(13), np.empty((n_kinds, n)), np.zeros((NAV_DIM, dim)),
-        np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, 6)), np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, m)),
-        np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, n)), np.empty(NAV_DIM),
-        np.zeros((m, dim)), np.empty(m), np.empty((m, m)), np.empty((NAV_DIM, 3)), np.empty((NAV_DIM, m)),
-        np.empty((NAV_DIM, m)), np.empty(PVA_DIM))
-
-
-@_jit
 def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
                       out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
     """Run one stretch between resets: ``nominal``, x and P in place, the outputs and the logs.
 
     Writes rows 1..S of ``out``, every interval of ``log`` and, when it has rows, of ``smoother``.
     Returns :data:`gfnav.filter.kalman.OK` or ``NOT_POSITIVE_DEFINITE`` (innovation covariance).
+    The named tuples are read once here: the per-interval steps take arrays (every field read of a
+    named tuple costs two reference-count updates, ≈ 20 % of the run time if done per interval).
     """
-    t, ep = stretch.t, stretch.epochs
+    q, w, v, pos = nominal
+    t, terms, ep, gravity = stretch
+    qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold = model
+    out_p, out_v, out_q, out_w, out_sig = out
+    cov_end, nis, accepted, nominal_end = log
+    phi_store, x_pred, p_pred, x_post, p_post = smoother
     n_int = len(ep) - 1
-    m = len(model.pair_a)
-    store = smoother.phi.shape[0] > 0
-    ws = _workspace(p.shape[0], model.umix_f.shape[1], model.sens_map.shape[0], m)
+    dim, m = p.shape[0], pairs.shape[0]
+    store = phi_store.shape[0] > 0
+    # Per-interval quantities, allocated once per stretch.
+    acc, w1, dj, means, q_mid = np.empty(3), np.empty(3), np.empty(3), np.empty(_N_MEANS), np.empty(4)
+    c_half, sens = np.empty((3, 3)), np.empty((sens_map.shape[0], sens_map.shape[1]))
+    phi_top, qd, mcross = np.zeros((NAV_DIM, dim)), np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, m))
+    hh, nu, r_eff = np.zeros((m, dim)), np.empty(m), np.empty((m, m))
+    xi_cross, mc_eff, cross = np.empty((NAV_DIM, 3)), np.empty((NAV_DIM, m)), np.empty((NAV_DIM, m))
+    sig_prev = np.empty(PVA_DIM)
+    fbar = means[3:6]  # the interval-mean specific force (a view, updated with ``means``)
     for i in range(PVA_DIM):
-        ws.sig_prev[i] = math.sqrt(p[i, i])
-    acc = ws.acc
-    rotate(nominal.q, stretch.terms[0, 3:6], acc)
-    acc += stretch.gravity
-    w = nominal.w
+        sig_prev[i] = math.sqrt(p[i, i])
+    rotate(q, terms[0, 3:6], acc)
+    acc += gravity
     for j in range(n_int):
         k0, k1 = ep[j], ep[j + 1]
-        mechanize_interval(nominal, x, stretch, j, out, ws)
-        _quat_matrix(ws.q_mid, ws.c_half)
-        sensitivities(model.sens_map, w, ws)
+        mechanize_interval(t, terms, gravity, k0, k1, q, w, v, pos, acc, w1, dj, means, q_mid, out_q, out_p, out_v,
+                           out_w)
+        correct_outputs(k0 + 1, k1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by x at the start
+        _quat_matrix(q_mid, c_half)
+        sensitivities(sens_map, w, dj, means, sens)
         t_len = t[k1] - t[k0]
-        propagate_covariance(model, t_len, t[k0 + 1] - t[k0], x, p, ws)
+        transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, phi_top,
+                        qd, mcross)
+        propagate_covariance(phi_top, qd, rw_var, t_len, x, p)
         if store:
-            smoother.phi[j] = ws.phi_top
-            smoother.x_pred[j] = x
-            smoother.p_pred[j] = p
+            phi_store[j] = phi_top
+            x_pred[j] = x
+            p_pred[j] = p
         if m > 0:
-            value, status = centripetal_update(model, w, k1 - k0, t_len, x, p, ws)
+            centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, hh, nu, r_eff)
+            _mean_rate_correction(t_len, fbar, qc, hh, mcross, r_eff, xi_cross, mc_eff)
+            _rotate_blocks(c_half, mc_eff, cross, False)
+            value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)
             if status != OK:
                 return status
-            log.nis[j] = value
-            log.accepted[j] = value <= model.threshold
+            nis[j] = value
+            accepted[j] = value <= threshold
         for i in range(PVA_DIM):
-            ws.sig_prev[i] = math.sqrt(p[i, i])
+            sig_prev[i] = math.sqrt(p[i, i])
             for k in range(PVA_DIM):
-                log.cov_end[j, i, k] = p[i, k]
-        # The interval's last sample, corrected by the updated error-state mean.
-        _error_quaternion(x[ATT:ATT + 3], ws.q_err)
-        _output(nominal, x, ws.w1, k1, out, ws)
+                cov_end[j, i, k] = p[i, k]
+        correct_outputs(k1, k1 + 1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by the updated x
         for i in range(3):
-            w[i] = ws.w1[i]
-        nm = log.nominal_end
-        nm[j, 0:3], nm[j, 3:6], nm[j, 6:10], nm[j, 10:13] = nominal.p, nominal.v, nominal.q, w
+            w[i] = w1[i]
+        nominal_end[j, 0:3], nominal_end[j, 3:6], nominal_end[j, 6:10], nominal_end[j, 10:13] = pos, v, q, w
         if store:
-            smoother.x_post[j] = x
-            smoother.p_post[j] = p
+            x_post[j] = x
+            p_post[j] = p
         if j < n_int - 1:  # fold δω into the nominal rate
             for k in range(3):
                 w[k] -= x[RATE + k]

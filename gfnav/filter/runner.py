@@ -133,8 +133,7 @@ class _Stepper:
         self.sens_map = sensitivity_map(solver.array)
         m = len(self.obs)
         self.threshold = self.gate.threshold(m) if m else np.inf
-        self.pair_a = np.array([QUADRATIC_PAIRS[i - 6][0] for i in self.obs], dtype=np.int64)
-        self.pair_b = np.array([QUADRATIC_PAIRS[i - 6][1] for i in self.obs], dtype=np.int64)
+        self.pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in self.obs], dtype=np.int64).reshape(-1, 3)
         # Logs.
         n_s = len(t)
         self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
@@ -208,8 +207,8 @@ class _Stepper:
                                    self.cfg.motion_unobserved_angular_accel_psd)
         return self.kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.state.offsets(),
-            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pair_a, self.pair_b, obs - 6,
-            self.rw_var, ~self.frozen, self.threshold)
+            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
+            self.threshold)
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
