@@ -101,16 +101,14 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     smap = sensitivity_map(arr)
     kf = KalmanFilter(dim_x=dim, dim_z=3)
     kf.x = np.zeros((dim, 1))
-    kf.P = np.diag(np.concatenate([np.full(3, getattr(cfg, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
-                                  + [state.pack_sensors({b: np.full(n, cfg.sensor_sigma(b)) for b in state.blocks})])
-                   ** 2)
+    kf.P = np.diag(cfg.prior_sigma(state) ** 2)
     step = int(round(cfg.numerics_covariance_interval / h))
     fix_at = set(np.round((fixes.t - t[0]) / h).astype(int).tolist())
     h_pos = np.zeros((3, dim))
     h_pos[:, state.position] = -np.eye(3)
     eye = np.eye(dim)
     sensor_idx = np.arange(dim)[state.sensors]
-    walk = state.pack_sensors({b: np.full(n, cfg.sensor_random_walk(b) ** 2) for b in state.blocks})
+    walk = cfg.random_walk_variance(state)
     rates = result.trajectory.angular_rate
     mats = quat_to_matrix(result.trajectory.attitude)
     for k in range(1, len(t)):

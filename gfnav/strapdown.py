@@ -6,7 +6,7 @@ the two-sample rotation vector θ_k = h/2 (ω_{k−1} + ω_k) + h²/12 (ω_{k−
 navigation-frame acceleration a = C f + g, and
 p_k = p_{k−1} + h v_{k−1} + h² (2 a_{k−1} + a_k) / 6 (exact for a linear a).
 :func:`mechanize_step` is that one step; :func:`mechanize` runs it over a log and
-:mod:`gfnav.ekf_kernel` runs it for the filter's nominal state, so both navigate
+:mod:`gfnav.filter.kernel` runs it for the filter's nominal state, so both navigate
 with the same rules.  A sequential compiled loop: about 20 ns a sample.
 """
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from importlib import resources
 
 import numpy as np
@@ -13,15 +13,26 @@ from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
 from gfnav.exceptions import InputError
+from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig, load_filter_config
+from gfnav.filter.error_state import SENSOR_BLOCKS, ErrorState
 from gfnav.filter.kalman import cholesky_update, joseph_update
 from gfnav.filter.kernel import interval_blocks
-from gfnav.filter.model import continuous_error_model, reset_jacobian, true_sensor_errors
+from gfnav.filter.model import (
+    QUADRATIC_PAIRS,
+    centripetal_jacobian,
+    continuous_error_model,
+    reset_jacobian,
+    sensitivity_blocks,
+    sensitivity_map,
+    sensor_sensitivity,
+    true_sensor_errors,
+)
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
-from gfnav.geometry import builtin_array
+from gfnav.geometry import builtin_array, design_matrix
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
-from gfnav.sensor_model import SensorErrors
+from gfnav.sensor_model import SensorErrors, misaligned_axes
 from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
 
@@ -49,6 +60,87 @@ def test_discretisation_matches_van_loan(rng):
     aug[:12, :12], aug[:12, 12:] = f[:12, :12], ell[:12]
     integral = expm(aug * big_t)[:12, 12:]
     np.testing.assert_allclose(dm @ mb, h / big_t * integral @ cross_uw, atol=1e-15)
+
+
+def test_sensitivities_are_the_sensor_model_derivatives(rng):
+    """g_k,s = ∂y_s/∂e_k,s of the model (bias 1, α and β tilting the axis) by finite differences of
+    the sensor model y = design(positions, misaligned axes) x + b."""
+    arr = builtin_array("paper10", 0.1)
+    x12 = rng.normal(size=12)
+    sens = sensor_sensitivity(sensitivity_map(arr), x12)
+
+    def outputs(errors: dict) -> np.ndarray:
+        axes = misaligned_axes(arr.axes, np.column_stack([errors["alpha"], errors["beta"]]))
+        return design_matrix(arr.positions, axes) @ x12 + errors["bias"]
+
+    eps = 1e-6
+    for k, block in enumerate(SENSOR_BLOCKS):
+        for s in range(arr.n):
+            step = {b.name: np.zeros(arr.n) for b in SENSOR_BLOCKS}
+            step[block.name][s] = eps
+            fd = (outputs(step) - outputs({b: -v for b, v in step.items()})) / (2 * eps)
+            np.testing.assert_allclose(fd, np.eye(arr.n)[s] * sens[k, s], atol=1e-8)
+    assert np.abs(sens[1:]).min() > 1e-3  # the misalignment sensitivities are not trivially zero
+
+
+@pytest.mark.parametrize("blocks", [("bias", "alpha", "beta"), ("bias",), ("bias", "beta")])
+def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, rng):
+    """The compiled steps against the readable model, for any set of per-sensor blocks: sensitivities,
+    Φ's top rows and Q_d (Van Loan of continuous_error_model) and the centripetal H (centripetal_jacobian)."""
+    arr = builtin_array("paper10", 0.1)
+    state = ErrorState(arr.n, blocks)
+    smap = sensitivity_map(arr)
+    means = np.concatenate([rng.normal(size=12), np.zeros(6), rng.normal(size=3) * 0.01])
+    w, dj = rng.normal(size=3), rng.normal(size=3) * 0.01
+    sens = np.empty((len(SENSOR_BLOCKS), arr.n))
+    kernel.sensitivities(smap, w, dj, means, sens)
+    wm = w + dj / 2
+    x12 = np.concatenate([means[:6], [wm[0] ** 2, wm[1] ** 2, wm[2] ** 2, wm[0] * wm[1], wm[0] * wm[2],
+                                      wm[1] * wm[2]]])
+    np.testing.assert_allclose(sens, sensor_sensitivity(smap, x12), rtol=1e-13, atol=1e-15)
+    c = quat_to_matrix(quat_from_rotvec(rng.normal(size=3)))
+    umix = rng.normal(size=(12, arr.n))
+    a = rng.normal(size=(6, 6))
+    qc = a @ a.T * 1e-3
+    obs = np.array([6, 7, 8, 9, 10])
+    pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in obs])
+    big_t, h = 0.05, 1e-3
+    phi_top, qd, mcross = np.zeros((12, state.dim)), np.empty((12, 12)), np.empty((12, len(obs)))
+    kernel.transition_rows(big_t, h, means[3:6].copy(), c, qc, rng.normal(size=(6, len(obs))) * 1e-3,
+                           umix[0:6].copy(), sens, state.offsets(), phi_top, qd, mcross)
+    f, ell = continuous_error_model(c, means[3:6], sensitivity_blocks(umix[0:6], sens, state))
+    phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
+    np.testing.assert_allclose(phi_top, phi_ref[:12], atol=1e-12)
+    np.testing.assert_allclose(qd, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
+    hh, nu, r_eff = np.zeros((len(obs), state.dim)), np.empty(len(obs)), np.empty((len(obs), len(obs)))
+    kernel.centripetal_measurement(w, means, 10, rng.normal(size=state.dim) * 1e-3, np.eye(state.dim) * 1e-4, pairs,
+                                   np.eye(len(obs)), np.ascontiguousarray(-umix[obs]), sens, state.offsets(), hh,
+                                   nu, r_eff)
+    np.testing.assert_allclose(hh, centripetal_jacobian(w + means[18:21], pairs[:, :2], umix[obs], sens, state),
+                               atol=1e-15)
+
+
+def test_filter_without_misalignment_states_equals_known_misalignments(rng):
+    """An error state without the α, β blocks runs the same filter as one whose misalignments are known
+    exactly (prior σ 0, kept at the prior): the runner and the kernel do not assume three blocks."""
+
+    @dataclass(frozen=True)
+    class BiasOnly(FilterConfig):
+        def error_state(self, n: int) -> ErrorState:
+            return ErrorState(n, ("bias",))
+
+    arr, _errs, sim = simulated("paper10", 3.0, rng)
+    known = replace(load_filter_config(), sensors_misalignment_sigma=0.0, sensors_estimate_misalignment=False)
+    aiding = [fixes(sim.truth, rng)]
+    full = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, known, aiding)
+    bias = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, BiasOnly(**asdict(known)), aiding)
+    assert bias.state.dim == 12 + arr.n and bias.sensor_estimates.shape == (len(full.reset_t), arr.n)
+    np.testing.assert_allclose(bias.trajectory.position, full.trajectory.position, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(bias.sigma, full.sigma, rtol=1e-9)
+    est, sig = full.state.unpack_sensors(full.sensor_estimates), full.state.unpack_sensors(full.sensor_sigma)
+    np.testing.assert_allclose(bias.sensor_estimates, est["bias"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(bias.sensor_sigma, sig["bias"], rtol=1e-9)
+    np.testing.assert_allclose(bias.centripetal_nis, full.centripetal_nis, rtol=1e-9)
 
 
 def test_reset_jacobian_against_finite_differences(rng):

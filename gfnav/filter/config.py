@@ -12,8 +12,10 @@ import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
 
+import numpy as np
+
 from gfnav.exceptions import InputError
-from gfnav.filter.error_state import SENSOR_BLOCKS, ErrorState
+from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
 
 __all__ = ["FilterConfig", "load_filter_config"]
 
@@ -58,9 +60,21 @@ class FilterConfig:
         """Prior σ of the per-sensor block ``block`` (``sensors.<setting>_sigma``)."""
         return getattr(self, f"sensors_{ErrorState.setting(block)}_sigma")
 
-    def sensor_random_walk(self, block: str) -> float:
-        """Random-walk density of the per-sensor block ``block``, unit/√s (``sensors.<setting>_random_walk``)."""
-        return getattr(self, f"sensors_{ErrorState.setting(block)}_random_walk")
+    def prior_sigma(self, state: ErrorState, overrides: dict[str, np.ndarray | None] | None = None) -> np.ndarray:
+        """Prior σ (dim,) in state order: ``initial.<block>_sigma``, then per sensor ``sensors.<setting>_sigma``
+        or, where ``overrides`` holds an array (N,) for that setting (e.g. a calibration's), that array."""
+        overrides = overrides or {}
+        sensors = {}
+        for block in state.blocks:
+            given = overrides.get(state.setting(block))
+            sensors[block] = np.full(state.n, self.sensor_sigma(block)) if given is None else np.asarray(given, float)
+        nav = [np.full(3, getattr(self, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
+        return np.concatenate(nav + [state.pack_sensors(sensors)])
+
+    def random_walk_variance(self, state: ErrorState) -> np.ndarray:
+        """Variance rates (dim − 12,) per s of the sensor states: ``sensors.<setting>_random_walk`` squared."""
+        return state.pack_sensors({b: np.full(state.n, getattr(self, f"sensors_{state.setting(b)}_random_walk") ** 2)
+                                   for b in state.blocks})
 
     def frozen_blocks(self) -> tuple[str, ...]:
         """Per-sensor blocks kept at their prior (consider states): the misalignments unless estimated."""

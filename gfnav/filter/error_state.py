@@ -14,7 +14,9 @@ Every component is *estimate minus truth*::
 The navigation offsets are module-level integers, so the compiled kernel reads them as
 compile-time constants; the per-sensor offsets depend on N and on which blocks a run
 estimates and are given by :class:`ErrorState`.  Adding a per-sensor block means adding a
-:class:`SensorBlock` here and its Jacobian terms in the model, nothing else.
+:class:`SensorBlock` here, its terms in :mod:`gfnav.filter.model` (sensitivity, compensation,
+true value) and its settings ``sensors.<setting>_sigma`` / ``_random_walk`` in the
+configuration; the kernel, runner, reports and files follow from these.
 
 Example
 -------

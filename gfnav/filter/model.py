@@ -62,11 +62,11 @@ def sensitivity_map(array: SensorArray) -> np.ndarray:
     g_k,s = map[k, s, :12] · x + map[k, s, 12] for the kinematic vector x (12,).
     """
     u1, u2 = tangent_basis(array.axes)
-    maps = {"bias": np.zeros((array.n, 12)), "alpha": design_matrix(array.positions, u1),
-            "beta": design_matrix(array.positions, u2)}
-    constant = {"bias": 1.0}
-    return np.stack([np.column_stack([maps[b.name], np.full(array.n, constant.get(b.name, 0.0))])
-                     for b in SENSOR_BLOCKS])
+    ones, zeros = np.ones((array.n, 1)), np.zeros((array.n, 1))
+    affine = {"bias": np.hstack([np.zeros((array.n, 12)), ones]),  # ∂y/∂b = 1
+              "alpha": np.hstack([design_matrix(array.positions, u1), zeros]),  # ∂y/∂α = u1·a
+              "beta": np.hstack([design_matrix(array.positions, u2), zeros])}  # ∂y/∂β = u2·a
+    return np.stack([affine[b.name] for b in SENSOR_BLOCKS])
 
 
 def sensor_sensitivity(smap: np.ndarray, x: np.ndarray) -> np.ndarray:

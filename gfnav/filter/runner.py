@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gfnav.exceptions import InputError
+from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig
-from gfnav.filter.error_state import NAV_BLOCKS, NAV_DIM, PVA_DIM, ErrorState
+from gfnav.filter.error_state import NAV_DIM, PVA_DIM, ErrorState
 from gfnav.filter.kalman import OK, Gate, joseph_update
 from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measurement_model
 from gfnav.filter.model import QUADRATIC_PAIRS, compensation, reset_jacobian, sensitivity_map, term_noise
@@ -97,14 +98,9 @@ class _Stepper:
     """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs."""
 
     def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
-                 prior_sigma: dict[str, np.ndarray], updates: dict, smooth: bool):
-        from gfnav.filter import kernel  # numba: compiled (and cached) on first use, not at import
-
-        self.kernel = kernel
-        self.solver, self.t, self.y, self.cfg, self.updates = solver, t, y, cfg, updates
-        n = y.shape[1]
-        self.state = state = cfg.error_state(n)
-        dim = state.dim
+                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool):
+        self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
+        n, dim = state.n, state.dim
         self.h = float(np.median(np.diff(t)))
         self.sigma_y = np.full(n, cfg.sensors_noise_density / math.sqrt(self.h))
         observable = solver.observable
@@ -115,11 +111,7 @@ class _Stepper:
         for block in cfg.frozen_blocks():
             if state.has(block):
                 self.frozen[state.block(block)] = True
-        # Prior covariance (diagonal), in state order.
-        diag = np.concatenate([np.full(3, getattr(cfg, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
-                              + [state.pack_sensors(prior_sigma)]) ** 2
-        self.p = np.zeros((dim, dim))
-        self.p[np.arange(dim), np.arange(dim)] = diag
+        self.p = np.diag(prior_sigma**2)
         self.prior_sensor = self.p[state.sensors, state.sensors].copy()
         self.x = np.zeros(dim)
         self.nominal = kernel.Nominal(np.array(init.attitude, float), np.array(init.angular_rate, float),
@@ -127,10 +119,9 @@ class _Stepper:
         self.gravity = np.asarray(init.gravity, float)
         self.sensor_hat = np.zeros(dim - NAV_DIM)
         self.gate = Gate(cfg.aiding_gate_probability)
-        rw_var = state.pack_sensors({b: np.full(n, cfg.sensor_random_walk(b) ** 2) for b in state.blocks})
-        rw_var[self.frozen[NAV_DIM:]] = 0.0  # states kept at their prior stay there
-        self.rw_var = rw_var
-        self.sens_map = sensitivity_map(solver.array)
+        self.rw_var = cfg.random_walk_variance(state)
+        self.rw_var[self.frozen[NAV_DIM:]] = 0.0  # states kept at their prior stay there
+        self.sens_map, self.sens_offsets = sensitivity_map(solver.array), state.offsets()
         m = len(self.obs)
         self.threshold = self.gate.threshold(m) if m else np.inf
         self.pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in self.obs], dtype=np.int64).reshape(-1, 3)
@@ -200,19 +191,19 @@ class _Stepper:
         self.reset(0)
 
     # ---- a stretch between resets
-    def _stretch_model(self, umix: np.ndarray) -> object:
+    def _stretch_model(self, umix: np.ndarray) -> kernel.StretchModel:
         """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N)."""
         obs = self.obs
         cov_terms, qc = term_noise(umix, self.sigma_y, self.h, self.unobserved_accel,
                                    self.cfg.motion_unobserved_angular_accel_psd)
-        return self.kernel.StretchModel(
-            qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.state.offsets(),
+        return kernel.StretchModel(
+            qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
             np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
             self.threshold)
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
-        kernel, dim = self.kernel, self.state.dim
+        dim = self.state.dim
         if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
             raise InputError(f"the filter diverged before t = {self.t[s0]:.6g} s; check the initial state (rate, "
                              "attitude) and the filter configuration")
@@ -226,7 +217,7 @@ class _Stepper:
         kept = kernel.SmootherLog(np.empty((rows, NAV_DIM, dim)), np.empty((rows, dim)), np.empty((rows, dim, dim)),
                                   np.empty((rows, dim)), np.empty((rows, dim, dim)))
         ks = slice(s0, s1 + 1)
-        out = kernel.Outputs(*(a[ks] for a in self.out))
+        out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
         status = kernel.propagate_stretch(self.nominal, self.x, self.p,
                                           kernel.Stretch(self.t[ks], terms, ep, self.gravity),
                                           self._stretch_model(umix), out, log, kept)
@@ -283,17 +274,13 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     n = y.shape[1]
     zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
     state = cfg.error_state(n)
-    overrides = {"bias": bias_sigma, "misalignment": misalignment_sigma}
-    prior_sigma = {}
-    for block in state.blocks:
-        given = overrides.get(state.setting(block))
-        prior_sigma[block] = np.full(n, cfg.sensor_sigma(block)) if given is None else np.asarray(given, float)
+    prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma})
     epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
     if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
         need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
-    run = _Stepper(solver, t, y, init, cfg, prior_sigma, updates, smooth)
+    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth)
     run.first_epoch()
     starts = np.concatenate([[0], ends[:-1]])
     for i, (s0, s1) in enumerate(zip(starts, ends)):
