@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gfnav.aiding import AidingSeries
 from gfnav.experiments.manoeuvres import MANOEUVRE, START
+from gfnav.filter.measurements import AidingSeries
 from gfnav.geometry import builtin_array
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate

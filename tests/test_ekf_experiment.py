@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from gfnav.ekf import nis_band
 from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, run
+from gfnav.filter.kalman import nis_band
 
 
 def test_fast_variant(tmp_path):

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from gfnav.filter.error_state import NAV_BLOCKS, ErrorState
+from gfnav.filter.report import navigation_errors
 from gfnav.plots import COLORS, UNITS, figure_legend, log_floor, new_figure, save_figure
-from gfnav.plots_filter import navigation_errors
 from gfnav.state import Trajectory
 
 __all__ = ["plot_errors", "plot_sensor_errors", "plot_tracks"]
@@ -58,7 +58,7 @@ def plot_tracks(path: Path, openloop: Trajectory, ekf: Trajectory, truth: Trajec
 def plot_errors(path: Path, truth: Trajectory, ekf: Trajectory, sigma: np.ndarray,
                 smoothed: Trajectory | None = None, smoothed_sigma: np.ndarray | None = None) -> None:
     """3×3 grid: position, velocity and attitude errors (estimate − truth) per axis with ±3σ envelopes;
-    ``sigma`` (T, 9) in the column order of :func:`gfnav.plots_filter.navigation_errors`."""
+    ``sigma`` (T, 9) in the column order of :func:`gfnav.filter.report.navigation_errors`."""
     fig, axes = new_figure(3, 3, (13.0, 9.0), "Navigation errors against the truth (estimate − truth) with "
                            "the filter's ±3σ", sharex=True)
     err = navigation_errors(ekf, truth)
