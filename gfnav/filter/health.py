@@ -1,0 +1,277 @@
+"""Health of a filtered run: the checks that say when its estimated errors cannot be trusted.
+
+Every filtered run ends with a verdict, ``"ok"``, ``"warning"`` or ``"failed"`` (the worst of its
+checks), written to ``summary.json`` as
+``{"status", "checks": [{"name", "status", "value", "limit", "message", "t"}]}``.  A check's
+``limit`` is the one its status was decided by (a band as ``[low, high]``); ``t`` (s) is the
+first time the check was violated, or null.
+
+The rules, each with the reason a *correct* filter passes it (a false alarm per check and
+run of about 10⁻³ or less):
+
+* ``nis_<kind>`` — mean NIS of the accepted updates of one aiding kind inside the two-sided
+  χ² band of probability ``band_probability`` for the mean of n values of ``dim`` degrees of
+  freedom (exact for a consistent filter).  Outside: warning; above ``nis_fail_ratio``·dim
+  (σ too small by √3 or more): failed, ``t`` where the mean of five consecutive accepted
+  updates first exceeds that.
+* ``nis_centripetal`` — the centripetal rate measurement sees thousands of updates, so a plain
+  χ² band (width ∝ 1/√n) would fail on any small modelling error of its noise.  Its band is the
+  χ² band widened to ``[dim·(1 − tol), dim·(1 + tol)]`` (``centripetal_tolerance``), and every
+  window of ``window`` s is checked too, rejected updates included (a gate hides a divergence
+  from the accepted mean): a window mean above ``nis_fail_ratio``·dim fails the run.
+* ``gated_fraction_<kind>`` — rejected share of the updates after ``settle_time`` s: above
+  ``gated_warning`` warning, above ``gated_failure`` failed (the gate's false-rejection rate is
+  1 − gate probability, 10⁻⁴ by default).
+* ``consecutive_gated_<kind>`` — longest run of consecutive rejections: at ``recover_after`` the
+  filter recovers (warning), at 3 × ``recover_after`` the recovery did not help (failed).
+* ``position_sigma_growth`` — σ of position at a rejected aiding update over its σ at the last
+  accepted one: growth without bound while fixes are rejected.  Above ``sigma_growth`` failed.
+* ``attitude_sigma`` — largest attitude σ: beyond ``attitude_warning`` rad the small-angle error
+  model loses accuracy (warning), beyond ``attitude_failure`` rad it is no longer valid (failed).
+* ``rate_sign`` — share of covariance intervals after ``settle_time`` in which an observed rate
+  product ωᵢωⱼ and the filter's ω̂ᵢω̂ⱼ are both significant (> 3σ of the measurement) and of
+  opposite sign: the filter holds a rate of the wrong sign.  Above ``sign_warning`` warning,
+  above ``sign_failure`` failed.
+
+Example
+-------
+>>> import numpy as np
+>>> lim = HealthLimits.defaults()
+>>> t = np.arange(1.0, 61.0)
+>>> check = nis_check("position", t, np.full(60, 3.0), np.ones(60, bool), 3, lim)
+>>> check.status, check.limit[0] < 3.0 < check.limit[1]
+('ok', True)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["Check", "Health", "HealthLimits", "assess", "attitude_sigma_check", "centripetal_check",
+           "consecutive_gated_check", "gated_fraction_check", "nis_band", "nis_check", "rate_sign_check",
+           "sigma_growth_check"]
+
+_ORDER = {"ok": 0, "warning": 1, "failed": 2}
+
+
+@dataclass(frozen=True)
+class HealthLimits:
+    """Limits of the health checks (keys of the ``[health]`` table of the filter TOML)."""
+
+    band_probability: float
+    nis_fail_ratio: float
+    centripetal_tolerance: float
+    window: float
+    settle_time: float
+    gated_warning: float
+    gated_failure: float
+    recover_after: int
+    sigma_growth: float
+    attitude_warning: float
+    attitude_failure: float
+    sign_warning: float
+    sign_failure: float
+
+    @classmethod
+    def defaults(cls) -> HealthLimits:
+        """The shipped limits (``[health]`` of gfnav/data/filter_default.toml)."""
+        import tomllib
+        from importlib import resources
+
+        text = resources.files("gfnav").joinpath("data/filter_default.toml").read_text("utf-8")
+        return cls(**tomllib.loads(text)["health"])
+
+
+@dataclass(frozen=True)
+class Check:
+    """One health check: name, status, measured value, the limit that decided, a message, first time."""
+
+    name: str
+    status: str
+    value: float | list[float] | None
+    limit: float | list[float]
+    message: str
+    t: float | None = None
+
+    def as_dict(self) -> dict:
+        """JSON-ready form."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Health:
+    """The verdict of a run: its checks and the worst status."""
+
+    checks: tuple[Check, ...]
+
+    @property
+    def status(self) -> str:
+        return max((c.status for c in self.checks), key=_ORDER.__getitem__, default="ok")
+
+    def problems(self) -> list[Check]:
+        """Checks that did not pass, worst first."""
+        return sorted((c for c in self.checks if c.status != "ok"), key=lambda c: -_ORDER[c.status])
+
+    def as_dict(self) -> dict:
+        return {"status": self.status, "checks": [c.as_dict() for c in self.checks]}
+
+
+def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:
+    """Two-sided χ² band of the mean of n NIS values with ``dim`` degrees of freedom each."""
+    from scipy.special import chdtri  # inverse χ² survival function (scipy.stats is slow to import)
+
+    tail = (1.0 - probability) / 2
+    dof = n * dim
+    return float(chdtri(dof, 1.0 - tail) / n), float(chdtri(dof, tail) / n)
+
+
+def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
+    return float(t[np.argmax(mask)]) if mask.any() else None
+
+
+def nis_check(kind: str, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim: int,
+              lim: HealthLimits) -> Check:
+    """``nis_<kind>``: mean NIS of the accepted updates (times t (M,), s) against the χ² band."""
+    name = f"nis_{kind}"
+    ok = nis[accepted]
+    if len(ok) == 0:
+        return Check(name, "failed", None, [0.0, 0.0], f"{kind}: no update was accepted ({len(nis)} rejected)",
+                     _first(t, ~accepted))
+    band = nis_band(len(ok), dim, lim.band_probability)
+    mean = float(np.mean(ok))
+    if mean > lim.nis_fail_ratio * dim:
+        recent = np.convolve(ok, np.ones(5) / 5)[:len(ok)]  # mean of the last five accepted updates
+        return Check(name, "failed", mean, lim.nis_fail_ratio * dim,
+                     f"{kind}: mean NIS {mean:.3g} for {dim} degrees of freedom: the estimated errors are far too "
+                     "small for these measurements (diverged filter, wrong set-up or faulty aiding)",
+                     _first(t[accepted], recent > lim.nis_fail_ratio * dim))
+    if not band[0] <= mean <= band[1]:
+        side = "above" if mean > band[1] else "below"
+        meaning = "σ too small (overconfident)" if side == "above" else "σ too large (conservative)"
+        return Check(name, "warning", mean, list(band), f"{kind}: mean NIS {mean:.3g} {side} its "
+                     f"{lim.band_probability:.1%} band [{band[0]:.3g}, {band[1]:.3g}]: {meaning}")
+    return Check(name, "ok", mean, list(band), f"{kind}: mean NIS {mean:.3g} inside [{band[0]:.3g}, {band[1]:.3g}]")
+
+
+def centripetal_check(t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim: int, lim: HealthLimits) -> Check:
+    """``nis_centripetal``: mean NIS in the widened band, and no window mean (gated included) above the fail ratio."""
+    name = "nis_centripetal"
+    fail = lim.nis_fail_ratio * dim
+    edges = np.arange(t[0], t[-1] + lim.window, lim.window)
+    which = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
+    sums = np.bincount(which, weights=np.minimum(nis, 1e12), minlength=len(edges))
+    counts = np.bincount(which, minlength=len(edges))
+    means = np.where(counts > 0, sums / np.maximum(counts, 1), 0.0)
+    if (means > fail).any():
+        k = int(np.argmax(means > fail))
+        return Check(name, "failed", float(means.max()), fail,
+                     f"centripetal rate measurement: mean NIS {means.max():.3g} over {lim.window:g} s windows from "
+                     f"t = {edges[k]:.6g} s for {dim} degrees of freedom: the rate estimate lost the data (rate sign "
+                     "or magnitude wrong, wrong array size --d, or a faulty sensor)", float(edges[k]))
+    mean = float(np.mean(nis[accepted])) if accepted.any() else math.inf
+    chi = nis_band(max(int(accepted.sum()), 1), dim, lim.band_probability)
+    band = [min(chi[0], dim * (1 - lim.centripetal_tolerance)), max(chi[1], dim * (1 + lim.centripetal_tolerance))]
+    if not band[0] <= mean <= band[1]:
+        return Check(name, "warning", mean, band, f"centripetal rate measurement: mean NIS {mean:.3g} outside "
+                     f"[{band[0]:.3g}, {band[1]:.3g}] for {dim} degrees of freedom: its noise model does not fit")
+    return Check(name, "ok", mean, band, f"centripetal: mean NIS {mean:.3g} inside [{band[0]:.3g}, {band[1]:.3g}]")
+
+
+def gated_fraction_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim: HealthLimits) -> Check:
+    """``gated_fraction_<kind>``: share of rejected updates after the settling time."""
+    name = f"gated_fraction_{kind}"
+    late = t >= t[0] + lim.settle_time if len(t) else np.zeros(0, bool)
+    if not late.any():
+        return Check(name, "ok", 0.0, lim.gated_warning, f"{kind}: no update after the first {lim.settle_time:g} s")
+    frac = float(np.mean(~accepted[late]))
+    first = _first(t[late], ~accepted[late])
+    msg = f"{kind}: {int(np.sum(~accepted[late]))} of {int(late.sum())} updates rejected by the gate after " \
+          f"{lim.settle_time:g} s ({frac:.1%})"
+    if frac > lim.gated_failure:
+        return Check(name, "failed", frac, lim.gated_failure, msg + ": the filter no longer agrees with this aiding",
+                     first)
+    if frac > lim.gated_warning:
+        return Check(name, "warning", frac, lim.gated_warning, msg + ": outliers, or a filter drifting away", first)
+    return Check(name, "ok", frac, lim.gated_warning, msg, first)
+
+
+def _longest_run(mask: np.ndarray) -> tuple[int, int]:
+    """Length and start index of the longest run of True in ``mask``."""
+    best, start, run = 0, 0, 0
+    for k, flag in enumerate(mask):
+        run = run + 1 if flag else 0
+        if run > best:
+            best, start = run, k - run + 1
+    return best, start
+
+
+def consecutive_gated_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim: HealthLimits) -> Check:
+    """``consecutive_gated_<kind>``: longest run of consecutive rejections against the recovery count."""
+    name = f"consecutive_gated_{kind}"
+    run, start = _longest_run(~accepted)
+    at = float(t[start]) if run else None
+    if run >= 3 * lim.recover_after:
+        return Check(name, "failed", float(run), float(3 * lim.recover_after),
+                     f"{kind}: {run} consecutive updates rejected from t = {at:.6g} s; recovery after "
+                     f"{lim.recover_after} did not bring the filter back", at)
+    if run >= lim.recover_after:
+        return Check(name, "warning", float(run), float(lim.recover_after),
+                     f"{kind}: {run} consecutive updates rejected from t = {at:.6g} s; the filter recovered from this "
+                     "aiding (outliers or a jump in the aiding, or a drifting filter)", at)
+    return Check(name, "ok", float(run), float(lim.recover_after), f"{kind}: at most {run} consecutive rejections")
+
+
+def sigma_growth_check(t_updates: np.ndarray, accepted: np.ndarray, sigma_at_update: np.ndarray,
+                       lim: HealthLimits) -> Check:
+    """``position_sigma_growth``: position σ at rejected updates over σ at the last accepted one (all kinds, t order)."""
+    name = "position_sigma_growth"
+    worst, at, last = 1.0, None, None
+    for tk, ok, sig in zip(t_updates, accepted, sigma_at_update):
+        if ok:
+            last = sig
+        elif last is not None and last > 0 and sig / last > worst:
+            worst, at = float(sig / last), float(tk)
+    if worst > lim.sigma_growth:
+        return Check(name, "failed", worst, lim.sigma_growth,
+                     f"position σ grew {worst:.3g}× while aiding was rejected (until t = {at:.6g} s): the filter is "
+                     "navigating open loop without bound", at)
+    return Check(name, "ok", worst, lim.sigma_growth, f"position σ grew at most {worst:.3g}× while aiding was rejected")
+
+
+def attitude_sigma_check(t: np.ndarray, attitude_sigma: np.ndarray, lim: HealthLimits) -> Check:
+    """``attitude_sigma``: the largest attitude σ (rad) of the run against the linear range."""
+    name = "attitude_sigma"
+    per_t = np.max(attitude_sigma, axis=1)
+    worst = float(np.max(per_t))
+    for status, limit in (("failed", lim.attitude_failure), ("warning", lim.attitude_warning)):
+        if worst > limit:
+            return Check(name, status, worst, limit,
+                         f"attitude σ reaches {worst:.3g} rad (from t = {_first(t, per_t > limit):.6g} s): beyond "
+                         f"{limit:g} rad the small-angle error model is {'not valid' if status == 'failed' else 'poor'}",
+                         _first(t, per_t > limit))
+    return Check(name, "ok", worst, lim.attitude_warning, f"attitude σ at most {worst:.3g} rad")
+
+
+def rate_sign_check(t: np.ndarray, measured: np.ndarray, predicted: np.ndarray, sigma: np.ndarray,
+                    lim: HealthLimits) -> Check:
+    """``rate_sign``: intervals (t (K,), products (K, m), measurement σ (m,) or (K, m)) with opposite significant signs."""
+    name = "rate_sign"
+    late = t >= t[0] + lim.settle_time
+    wrong = ((np.abs(measured) > 3 * sigma) & (np.abs(predicted) > 3 * sigma)
+             & (np.sign(measured) != np.sign(predicted))).any(axis=1) & late
+    frac = float(wrong.sum() / max(int(late.sum()), 1))
+    first = _first(t, wrong)
+    for status, limit in (("failed", lim.sign_failure), ("warning", lim.sign_warning)):
+        if frac > limit:
+            return Check(name, status, frac, limit,
+                         f"the filter's rate has the wrong sign in {frac:.1%} of the intervals (first at t = "
+                         f"{first:.6g} s): a rate component lost its sign near zero rate", first)
+    return Check(name, "ok", frac, lim.sign_warning, f"rate sign wrong in {frac:.2%} of the intervals")
+
+
+def assess(checks: list[Check]) -> Health:
+    """The verdict of a list of checks."""
+    return Health(tuple(checks))
