@@ -145,14 +145,14 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
     args = build_parser().parse_args(argv)
     try:
-        args.func(args)
+        code = args.func(args)
     except InputError as exc:
         print(f"gfnav: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gfnav: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return code or 0
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ always; with any aiding ``ekf.csv``, ``sensor_errors.csv``,
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -69,11 +70,12 @@ def _read_truth(path: str, t: np.ndarray):
 
 
 def _truth_stats(truth, runs: dict) -> dict:
+    """RMSE and RMS(error/σ) of each run against the truth (over the run's samples: a diverged filter stops early)."""
     from gfnav.filter.report import navigation_errors
 
     out = {}
     for name, (traj, sigma) in runs.items():
-        err = navigation_errors(traj, truth)
+        err = navigation_errors(traj, truth.slice(0, len(traj.t)))
         entry = {"rmse_position_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3] ** 2, axis=1)))),
                  "rmse_velocity_mps": float(np.sqrt(np.mean(np.sum(err[:, 3:6] ** 2, axis=1)))),
                  "rmse_attitude_rad": float(np.sqrt(np.mean(np.sum(err[:, 6:9] ** 2, axis=1))))}
@@ -83,8 +85,8 @@ def _truth_stats(truth, runs: dict) -> dict:
     return out
 
 
-def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav navigate`` (see module doc)."""
+def run(args: argparse.Namespace) -> int:
+    """Run ``gfnav navigate`` (see module doc); the exit code: 0, or 3 when the filter failed its health checks."""
     from gfnav import io
     from gfnav.filter.config import load_filter_config
     from gfnav.progress import Progress, step
@@ -131,21 +133,24 @@ def run(args: argparse.Namespace) -> None:
     if not aided:
         io.write_trajectory_csv(out / "openloop.csv", openloop)
         step(f"wrote {out / 'openloop.csv'}")
-        return
+        return 0
+    from gfnav.filter.health import assess
     from gfnav.filter.report import filter_summary
     from gfnav.filter.runner import run_filter
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
     result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
                         progress=Progress("EKF stretch", every=5.0))
+    health = assess(result, cfg.health_limits())
     smoothed = None
-    if args.smooth:
+    if args.smooth and result.smoother is not None:
         from gfnav.filter.smoother import smooth_result
 
         step("RTS smoother")
         smoothed, smoothed_sigma = smooth_result(result)
     summary = filter_summary(result, array.ids)
     summary["calibration"] = args.calibration
+    summary["health"] = health.as_dict()
     if truth is not None:
         runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}
         if smoothed is not None:
@@ -168,7 +173,14 @@ def run(args: argparse.Namespace) -> None:
     plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
                        result.state, array.ids)
     if truth is not None:
-        plot_errors(out / "errors_3sigma.png", truth, result.trajectory, result.sigma, smoothed,
-                    smoothed_sigma if smoothed is not None else None)
+        plot_errors(out / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
+                    result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
     step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
          f"innovations.csv, summary.json and plots to {out}")
+    for check in health.problems():
+        print(f"gfnav: warning: {check.name} ({check.status}): {check.message}", file=sys.stderr)
+    if health.status == "failed":
+        print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates and "
+              "σ cannot be trusted", file=sys.stderr)
+        return 3
+    return 0

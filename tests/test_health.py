@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from gfnav.filter.config import load_filter_config
 from gfnav.filter.health import (
     Check,
     Health,
@@ -22,12 +23,12 @@ from gfnav.filter.health import (
 )
 
 LIM = HealthLimits(band_probability=0.999, nis_fail_ratio=3.0, centripetal_tolerance=0.5, window=1.0,
-                   settle_time=10.0, gated_warning=0.01, gated_failure=0.1, recover_after=5, sigma_growth=10.0,
+                   settle_time=10.0, gated_warning=0.01, gated_failure=0.25, recover_after=3, sigma_growth=10.0,
                    attitude_warning=0.05, attitude_failure=0.2, sign_warning=0.01, sign_failure=0.05)
 
 
 def test_shipped_limits_are_read_from_the_default_toml():
-    assert HealthLimits.defaults() == LIM
+    assert load_filter_config().health_limits() == LIM
 
 
 def test_nis_band_false_alarm_rate_of_a_consistent_filter(rng):
@@ -71,11 +72,13 @@ def test_gated_fraction_counts_only_after_the_settling_time():
     accepted[20] = False  # 1 of the 50 updates after t0 + 10 s: 2 % → warning
     check = gated_fraction_check("position", t, accepted, LIM)
     assert check.status == "warning" and check.value == pytest.approx(1 / 50) and check.t == 21.0
-    accepted[30:40] = False
+    accepted[30:40] = False  # 11 of 50: 22 %, still a warning
+    assert gated_fraction_check("position", t, accepted, LIM).status == "warning"
+    accepted[40:43] = False  # 14 of 50: 28 % → failed
     assert gated_fraction_check("position", t, accepted, LIM).status == "failed"
 
 
-@pytest.mark.parametrize(("run", "status"), [(4, "ok"), (5, "warning"), (14, "warning"), (15, "failed")])
+@pytest.mark.parametrize(("run", "status"), [(2, "ok"), (3, "warning"), (8, "warning"), (9, "failed")])
 def test_consecutive_gated_against_the_recovery_count(run, status):
     t = np.arange(1.0, 61.0)
     accepted = np.ones(60, bool)

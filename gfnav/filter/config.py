@@ -16,13 +16,15 @@ import numpy as np
 
 from gfnav.exceptions import InputError
 from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
+from gfnav.filter.health import HealthLimits
 
 __all__ = ["FilterConfig", "load_filter_config"]
 
 #: Settings that must be strictly positive (the others are non-negative or booleans).
 _POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_zupt_interval",
              "sensors_noise_density", "aiding_position_sigma", "aiding_velocity_sigma", "aiding_attitude_sigma",
-             "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma", "aiding_gate_probability")
+             "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma", "aiding_gate_probability",
+             "aiding_recover_after", "health_band_probability", "health_window")
 
 
 @dataclass(frozen=True)
@@ -48,9 +50,28 @@ class FilterConfig:
     aiding_zero_rate: bool
     aiding_zupt_interval: float
     aiding_gate_probability: float
+    aiding_recover_after: float
     numerics_covariance_interval: float
     numerics_reset_interval: float
     numerics_centripetal: bool
+    health_band_probability: float
+    health_nis_fail_ratio: float
+    health_centripetal_tolerance: float
+    health_window: float
+    health_settle_time: float
+    health_gated_warning: float
+    health_gated_failure: float
+    health_sigma_growth: float
+    health_attitude_warning: float
+    health_attitude_failure: float
+    health_sign_warning: float
+    health_sign_failure: float
+
+    def health_limits(self) -> HealthLimits:
+        """The limits of the run's health checks (``[health]``, and ``aiding.recover_after``)."""
+        values = {f.name.removeprefix("health_"): getattr(self, f.name) for f in fields(self)
+                  if f.name.startswith("health_")}
+        return HealthLimits(recover_after=int(self.aiding_recover_after), **values)
 
     def error_state(self, n: int) -> ErrorState:
         """The error state of a run with ``n`` sensors (every per-sensor block)."""

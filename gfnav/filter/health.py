@@ -36,7 +36,10 @@ run of about 10⁻³ or less):
 Example
 -------
 >>> import numpy as np
->>> lim = HealthLimits.defaults()
+
+from gfnav.filter.kalman import nis_band
+>>> from gfnav.filter.config import load_filter_config
+>>> lim = load_filter_config().health_limits()
 >>> t = np.arange(1.0, 61.0)
 >>> check = nis_check("position", t, np.full(60, 3.0), np.ones(60, bool), 3, lim)
 >>> check.status, check.limit[0] < 3.0 < check.limit[1]
@@ -51,15 +54,23 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 __all__ = ["Check", "Health", "HealthLimits", "assess", "attitude_sigma_check", "centripetal_check",
-           "consecutive_gated_check", "gated_fraction_check", "nis_band", "nis_check", "rate_sign_check",
+           "consecutive_gated_check", "divergence_check", "gated_fraction_check", "nis_check", "rate_sign_check",
            "sigma_growth_check"]
+
+def nis_band(n: int, dim: int, probability: float) -> tuple[float, float]:
+    """The χ² band of a mean NIS (:func:`gfnav.filter.kalman.nis_band`; imported on use: it loads numba)."""
+    from gfnav.filter.kalman import nis_band as band
+
+    return band(n, dim, probability)
+
 
 _ORDER = {"ok": 0, "warning": 1, "failed": 2}
 
 
 @dataclass(frozen=True)
 class HealthLimits:
-    """Limits of the health checks (keys of the ``[health]`` table of the filter TOML)."""
+    """Limits of the health checks: the ``[health]`` table of the filter TOML and ``aiding.recover_after``
+    (:meth:`gfnav.filter.config.FilterConfig.health_limits`)."""
 
     band_probability: float
     nis_fail_ratio: float
@@ -74,15 +85,6 @@ class HealthLimits:
     attitude_failure: float
     sign_warning: float
     sign_failure: float
-
-    @classmethod
-    def defaults(cls) -> HealthLimits:
-        """The shipped limits (``[health]`` of gfnav/data/filter_default.toml)."""
-        import tomllib
-        from importlib import resources
-
-        text = resources.files("gfnav").joinpath("data/filter_default.toml").read_text("utf-8")
-        return cls(**tomllib.loads(text)["health"])
 
 
 @dataclass(frozen=True)
@@ -119,15 +121,6 @@ class Health:
         return {"status": self.status, "checks": [c.as_dict() for c in self.checks]}
 
 
-def nis_band(n: int, dim: int, probability: float = 0.95) -> tuple[float, float]:
-    """Two-sided χ² band of the mean of n NIS values with ``dim`` degrees of freedom each."""
-    from scipy.special import chdtri  # inverse χ² survival function (scipy.stats is slow to import)
-
-    tail = (1.0 - probability) / 2
-    dof = n * dim
-    return float(chdtri(dof, 1.0 - tail) / n), float(chdtri(dof, tail) / n)
-
-
 def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
     return float(t[np.argmax(mask)]) if mask.any() else None
 
@@ -138,8 +131,8 @@ def nis_check(kind: str, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, d
     name = f"nis_{kind}"
     ok = nis[accepted]
     if len(ok) == 0:
-        return Check(name, "failed", None, [0.0, 0.0], f"{kind}: no update was accepted ({len(nis)} rejected)",
-                     _first(t, ~accepted))
+        return Check(name, "failed", None, [0.0, 0.0], f"{kind}: no update was accepted ({len(nis)} rejected): "
+                     "check the set-up (gravity vector, initial state, array or --d, calibration)", _first(t, ~accepted))
     band = nis_band(len(ok), dim, lim.band_probability)
     mean = float(np.mean(ok))
     if mean > lim.nis_fail_ratio * dim:
@@ -191,8 +184,9 @@ def gated_fraction_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim: He
     msg = f"{kind}: {int(np.sum(~accepted[late]))} of {int(late.sum())} updates rejected by the gate after " \
           f"{lim.settle_time:g} s ({frac:.1%})"
     if frac > lim.gated_failure:
-        return Check(name, "failed", frac, lim.gated_failure, msg + ": the filter no longer agrees with this aiding",
-                     first)
+        return Check(name, "failed", frac, lim.gated_failure, msg + ": the filter no longer agrees with this aiding "
+                     "(a wrong set-up — gravity vector, initial state, array or --d, calibration — or a diverged "
+                     "filter)", first)
     if frac > lim.gated_warning:
         return Check(name, "warning", frac, lim.gated_warning, msg + ": outliers, or a filter drifting away", first)
     return Check(name, "ok", frac, lim.gated_warning, msg, first)
@@ -226,7 +220,9 @@ def consecutive_gated_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim:
 
 def sigma_growth_check(t_updates: np.ndarray, accepted: np.ndarray, sigma_at_update: np.ndarray,
                        lim: HealthLimits) -> Check:
-    """``position_sigma_growth``: position σ at rejected updates over σ at the last accepted one (all kinds, t order)."""
+    """``position_sigma_growth``: position σ at rejected updates over σ at the last accepted one.
+
+    Updates of every aiding kind in time order: times (M,), gate decisions (M,), position σ (M,) in m."""
     name = "position_sigma_growth"
     worst, at, last = 1.0, None, None
     for tk, ok, sig in zip(t_updates, accepted, sigma_at_update):
@@ -250,14 +246,17 @@ def attitude_sigma_check(t: np.ndarray, attitude_sigma: np.ndarray, lim: HealthL
         if worst > limit:
             return Check(name, status, worst, limit,
                          f"attitude σ reaches {worst:.3g} rad (from t = {_first(t, per_t > limit):.6g} s): beyond "
-                         f"{limit:g} rad the small-angle error model is {'not valid' if status == 'failed' else 'poor'}",
+                         f"{limit:g} rad the small-angle error model is "
+                         f"{'not valid' if status == 'failed' else 'poor'}",
                          _first(t, per_t > limit))
     return Check(name, "ok", worst, lim.attitude_warning, f"attitude σ at most {worst:.3g} rad")
 
 
 def rate_sign_check(t: np.ndarray, measured: np.ndarray, predicted: np.ndarray, sigma: np.ndarray,
                     lim: HealthLimits) -> Check:
-    """``rate_sign``: intervals (t (K,), products (K, m), measurement σ (m,) or (K, m)) with opposite significant signs."""
+    """``rate_sign``: share of intervals with significant products of opposite sign.
+
+    Interval times t (K,), measured and predicted products (K, m), measurement σ (m,) or (K, m)."""
     name = "rate_sign"
     late = t >= t[0] + lim.settle_time
     wrong = ((np.abs(measured) > 3 * sigma) & (np.abs(predicted) > 3 * sigma)
@@ -272,6 +271,42 @@ def rate_sign_check(t: np.ndarray, measured: np.ndarray, predicted: np.ndarray, 
     return Check(name, "ok", frac, lim.sign_warning, f"rate sign wrong in {frac:.2%} of the intervals")
 
 
-def assess(checks: list[Check]) -> Health:
-    """The verdict of a list of checks."""
+def divergence_check(diverged: dict | None) -> Check:
+    """``divergence``: the filter's equations stopped holding (S not positive definite, non-finite state)."""
+    if diverged is None:
+        return Check("divergence", "ok", 0.0, 0.0, "the filter ran to the end of the log")
+    return Check("divergence", "failed", diverged["t"], 0.0,
+                 f"the filter diverged after t = {diverged['t']:.6g} s ({diverged['reason']}); outputs stop there: "
+                 "check the initial state (rate, attitude, gravity), the array (--array, --d) and the calibration",
+                 diverged["t"])
+
+
+def assess(result, lim: HealthLimits) -> Health:
+    """The verdict of a filter run (:class:`gfnav.filter.runner.FilterResult`) under the limits ``lim``."""
+    from gfnav.filter.measurements import KIND_CODES
+
+    names = {code: kind for kind, code in KIND_CODES.items()}
+    log = result.log
+    checks = [divergence_check(log.diverged)]
+    rows = result.innovations
+    t_all = np.array([r[0] for r in rows])
+    ok_all = np.array([bool(r[4]) for r in rows], dtype=bool)
+    codes = np.array([r[1] for r in rows])
+    for code in sorted(set(codes.tolist())):
+        sel = codes == code
+        kind, dim = names[code], int(rows[int(np.argmax(sel))][2])
+        t, ok = t_all[sel], ok_all[sel]
+        nis = np.array([r[3] for r, s in zip(rows, sel) if s])
+        checks += [nis_check(kind, t, nis, ok, dim, lim), gated_fraction_check(kind, t, ok, lim),
+                   consecutive_gated_check(kind, t, ok, lim)]
+    if len(rows):
+        order = np.argsort(t_all, kind="stable")
+        checks.append(sigma_growth_check(t_all[order], ok_all[order], log.update_sigma_p[order], lim))
+    if len(result.centripetal_nis):
+        checks.append(centripetal_check(log.centripetal_t, result.centripetal_nis, log.centripetal_accepted,
+                                        result.centripetal_dim, lim))
+        checks.append(gated_fraction_check("centripetal", log.centripetal_t, log.centripetal_accepted, lim))
+        checks.append(rate_sign_check(log.centripetal_t, log.products_measured, log.products_predicted,
+                                      log.products_sigma, lim))
+    checks.append(attitude_sigma_check(result.trajectory.t, result.sigma[:, 6:9], lim))
     return Health(tuple(checks))

@@ -17,9 +17,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from gfnav.exceptions import InputError
-
-__all__ = ["NOT_POSITIVE_DEFINITE", "OK", "Gate", "cholesky_update", "joseph_update", "nis_band"]
+__all__ = ["NOT_POSITIVE_DEFINITE", "OK", "DivergenceError", "Gate", "cholesky_update", "joseph_update", "nis_band"]
 
 #: Status codes of :func:`cholesky_update` (and of the compiled kernel).
 OK, NOT_POSITIVE_DEFINITE = 0, 1
@@ -76,8 +74,7 @@ def joseph_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r
     try:
         low = np.linalg.cholesky(s)
     except np.linalg.LinAlgError:
-        raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
-                         "state and the filter configuration") from None
+        raise DivergenceError("innovation covariance not positive definite") from None
     std = np.linalg.solve(low, nu)
     nis = float(std @ std)
     if gate is not None and not gate[0].accept(gate[1], nis, len(nu)):
@@ -92,6 +89,10 @@ def joseph_update(x: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r
         term = ikh @ cross @ k.T
         new_p -= term + term.T
     return x + k @ nu, (new_p + new_p.T) * 0.5, nis, std, True
+
+
+class DivergenceError(RuntimeError):
+    """The filter left the domain where its equations hold (S not positive definite, non-finite state)."""
 
 
 @numba.njit(cache=True, nogil=True)

@@ -27,17 +27,36 @@ from gfnav.exceptions import InputError
 from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig
 from gfnav.filter.error_state import NAV_DIM, PVA_DIM, ErrorState
-from gfnav.filter.kalman import OK, Gate, joseph_update
+from gfnav.filter.kalman import OK, DivergenceError, Gate, joseph_update
 from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measurement_model
 from gfnav.filter.model import QUADRATIC_PAIRS, compensation, reset_jacobian, sensitivity_map, term_noise
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
 
-__all__ = ["SMOOTHER_MEMORY_LIMIT", "FilterResult", "run_filter"]
+__all__ = ["RECOVERY_BLOCK", "SMOOTHER_MEMORY_LIMIT", "FilterLog", "FilterResult", "run_filter"]
 
+#: The error-state block an aiding kind measures: re-opened when that aiding is rejected too often.
+RECOVERY_BLOCK = {"position": "position", "velocity": "velocity", "attitude": "attitude", "zero_velocity": "velocity",
+                  "zero_rate": "rate"}
 #: Largest memory (bytes) the smoother's stored covariances may take.
 SMOOTHER_MEMORY_LIMIT = 4 * 2**30
+
+
+@dataclass(frozen=True)
+class FilterLog:
+    """What the health checks read besides the innovations: centripetal update times (K,) and gate decisions,
+    position σ (m) before each aiding update, recoveries (t, kind, NIS), per interval the measured and predicted
+    observed products ωₐω_b (K, m) with the measurement noise σ (K, m), and the divergence (t, reason) or None."""
+
+    centripetal_t: np.ndarray
+    centripetal_accepted: np.ndarray
+    update_sigma_p: np.ndarray
+    recoveries: list
+    products_measured: np.ndarray
+    products_predicted: np.ndarray
+    products_sigma: np.ndarray
+    diverged: dict | None
 
 
 @dataclass
@@ -60,6 +79,7 @@ class FilterResult:
     epoch_cov: np.ndarray  # (K, 9, 9) covariance of [δp, δv, φ] at the epochs, matching the output there
     smoother: dict | None = None
     extra: dict = field(default_factory=dict)
+    log: FilterLog | None = None
 
 
 def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):
@@ -124,13 +144,20 @@ class _Stepper:
         self.sens_map, self.sens_offsets = sensitivity_map(solver.array), state.offsets()
         m = len(self.obs)
         self.threshold = self.gate.threshold(m) if m else np.inf
+        self.recover_after = max(int(cfg.aiding_recover_after), 1)
         self.pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in self.obs], dtype=np.int64).reshape(-1, 3)
         # Logs.
         n_s = len(t)
         self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
                                   np.empty((n_s, PVA_DIM)))
         self.innovations: list = []
+        self.update_sigma_p: list = []  # position σ (m, norm) before each aiding update
+        self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
+        self.recoveries: list = []  # (t, kind, NIS) of every recovery
         self.cnis: list = []
+        self.c_t: list = []  # times of the centripetal updates
+        self.c_accepted: list = []
+        self.products: list = []  # per interval: measured and predicted observed products, their noise σ
         self.reset_t: list = []
         self.sens_hist: list = []
         self.sens_sig: list = []
@@ -150,9 +177,23 @@ class _Stepper:
             hh = np.zeros((len(r), self.state.dim))
             hh[:, :NAV_DIM] = hn
             nu = r - hh @ self.x
+            self.update_sigma_p.append(math.sqrt(np.trace(self.p[self.state.position, self.state.position])))
             self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen,
                                                          gate=(self.gate, kind))
+            self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
+            if not ok and self.streak[kind] % self.recover_after == 0:
+                self._recover(kind, nis, nu, hh, rr, self.t[k] + dt)
             self.innovations.append((self.t[k] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
+
+    def _recover(self, kind: str, nis: float, nu: np.ndarray, hh: np.ndarray, rr: np.ndarray, t: float) -> None:
+        """After ``aiding.recover_after`` consecutive rejections of ``kind``: re-open the block it measures
+        (its error scaled by √λ, λ = NIS/dim: P ← D P D, D = I but √λ on the block) and apply the update."""
+        block = getattr(self.state, RECOVERY_BLOCK[kind])
+        scale = np.ones(self.state.dim)
+        scale[block] = math.sqrt(max(nis / len(nu), 1.0))
+        self.p = self.p * np.outer(scale, scale)
+        self.x, self.p, *_ = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen)
+        self.recoveries.append((t, kind, nis))
 
     def record_epoch(self) -> None:
         """Keep x, P and the nominal after the updates and before the reset (for the smoother)."""
@@ -205,8 +246,7 @@ class _Stepper:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
         dim = self.state.dim
         if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
-            raise InputError(f"the filter diverged before t = {self.t[s0]:.6g} s; check the initial state (rate, "
-                             "attitude) and the filter configuration")
+            raise DivergenceError("the error state or its covariance is not finite")
         ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
         n_int = len(ep) - 1
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
@@ -222,10 +262,12 @@ class _Stepper:
                                           kernel.Stretch(self.t[ks], terms, ep, self.gravity),
                                           self._stretch_model(umix), out, log, kept)
         if status != OK:
-            raise InputError("the filter diverged: innovation covariance not positive definite; check the initial "
-                             "state and the filter configuration")
+            raise DivergenceError("centripetal innovation covariance not positive definite")
         if len(self.obs):
             self.cnis.extend(log.nis.tolist())
+            self.c_t.extend(self.t[s0 + ep[1:]].tolist())
+            self.c_accepted.extend(log.accepted.tolist())
+            self._log_products(terms, ep, self.out.w[ks], umix)
             c_counts = self.gate.counts.setdefault("centripetal", {"accepted": 0, "rejected": 0})
             c_counts["accepted"] += int(log.accepted.sum())
             c_counts["rejected"] += int(n_int - log.accepted.sum())
@@ -237,6 +279,17 @@ class _Stepper:
         self.reset(s1)
         nom = self.nominal
         self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
+
+    def _log_products(self, terms: np.ndarray, ep: np.ndarray, rate: np.ndarray, umix: np.ndarray) -> None:
+        """Interval means of the observed products ωₐω_b: measured (unmixed terms) and predicted (filter rate)."""
+        pairs = self.pairs
+        starts = ep[:-1] + 1
+        counts = np.diff(ep)
+        measured = np.add.reduceat(terms[1:, 6 + pairs[:, 2]], starts - 1, axis=0) / counts[:, None]
+        predicted = np.add.reduceat(rate[1:, pairs[:, 0]] * rate[1:, pairs[:, 1]], starts - 1, axis=0)
+        predicted /= counts[:, None]
+        noise = np.sqrt(np.einsum("ij,j,ij->i", umix[6 + pairs[:, 2]], self.sigma_y**2, umix[6 + pairs[:, 2]]))
+        self.products.append((measured, predicted, noise[None, :] / np.sqrt(counts)[:, None]))
 
     def _keep_for_smoother(self, kept, nominal_end: np.ndarray) -> None:
         """The smoother's transitions A = Φ G (G the reset before the first interval), predictions, posteriors."""
@@ -281,14 +334,24 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
     run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth)
-    run.first_epoch()
     starts = np.concatenate([[0], ends[:-1]])
-    for i, (s0, s1) in enumerate(zip(starts, ends)):
-        if progress is not None:
-            progress(i, len(ends))
-        run.stretch(s0, s1, epochs)
-    out = run.out
-    return FilterResult(Trajectory(t, out.p, out.v, out.q, out.w), out.sigma, state, np.array(run.reset_t),
-                        np.array(run.sens_hist), np.array(run.sens_sig), run.innovations, np.array(run.cnis),
-                        len(run.obs), run.gate.counts, run.prior_sensor, run.p, epochs,
-                        np.concatenate(run.epoch_cov), run.store, {"unused_aiding": unused})
+    last, diverged = len(t), None
+    try:
+        run.first_epoch()
+        for i, (s0, s1) in enumerate(zip(starts, ends)):
+            if progress is not None:
+                progress(i, len(ends))
+            run.stretch(s0, s1, epochs)
+    except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
+        last = int(s0) + 1 if run.reset_t else 1
+        diverged = {"t": float(t[last - 1]), "reason": str(exc)}
+        run.store = None
+    out, kept = run.out, slice(0, last)
+    products = [np.concatenate(a) for a in zip(*run.products)] if run.products else [np.zeros((0, 0))] * 3
+    return FilterResult(Trajectory(t[kept], out.p[kept], out.v[kept], out.q[kept], out.w[kept]), out.sigma[kept],
+                        state, np.array(run.reset_t), np.array(run.sens_hist), np.array(run.sens_sig),
+                        run.innovations, np.array(run.cnis), len(run.obs), run.gate.counts, run.prior_sensor, run.p,
+                        epochs[epochs < last], np.concatenate(run.epoch_cov)[:int(np.sum(epochs < last))], run.store,
+                        {"unused_aiding": unused},
+                        FilterLog(np.array(run.c_t), np.array(run.c_accepted, dtype=bool), np.array(run.update_sigma_p),
+                                  run.recoveries, *products, diverged))
