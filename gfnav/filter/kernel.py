@@ -2,21 +2,25 @@
 
 Every covariance interval j of a stretch between resets, in three steps:
 
-1. :func:`mechanize_interval` — the nominal q, v, p advance sample by sample with the open
-   loop's :func:`gfnav.strapdown.mechanize_step`, ω with the measured ω̇; the per-sample
-   outputs (nominal minus the error-state mean) and the interval means of the terms;
-2. :func:`propagate_covariance` — Φ's top rows and Q_d from the body-frame blocks of
-   :func:`interval_blocks`, rotated to the navigation frame, with the sensor columns from the
-   per-sensor sensitivities (:func:`sensitivities`); x and P propagated in blocks
-   (Φ = [[Φ_nn, Φ_ns], [0, I]]: P_ss gets just the sensor random walks);
-3. :func:`centripetal_update` — the centripetal measurement updates x and P through the
-   Cholesky factor of S (:func:`gfnav.filter.kalman.cholesky_update`);
+1. interval mechanization — :func:`mechanize_interval`: the nominal q, v, p advance sample by
+   sample with the open loop's :func:`gfnav.strapdown.mechanize_step`, ω with the measured ω̇;
+   the interval means of the terms; :func:`correct_outputs` the per-sample outputs (nominal
+   minus the error-state mean);
+2. covariance propagation — :func:`sensitivities` of the per-sensor errors,
+   :func:`transition_rows` (Φ's top rows and Q_d from the body-frame blocks of
+   :func:`interval_blocks`, rotated to the navigation frame) and :func:`propagate_covariance`
+   (x and P in blocks, Φ = [[Φ_nn, Φ_ns], [0, I]]: P_ss gets just the sensor random walks);
+3. centripetal update — :func:`centripetal_measurement` (H, ν, R), the noise terms of the
+   interval-mean rate and :func:`gfnav.filter.kalman.cholesky_update`;
 
-then the interval's last output and δω folded into ω.  The model is the readable one of
-:mod:`gfnav.filter.model` (the tests compare both); the navigation offsets of
-:mod:`gfnav.filter.error_state` are compile-time constants, the per-sensor blocks come as
-offsets and affine sensitivity maps (:class:`StretchModel`), so the kernel has no code per
-sensor-error kind.
+then the interval's last output and δω folded into ω.  The steps take arrays and are inlined
+(``inline="always"``): every array passed to a compiled call, or read from a named tuple,
+costs a reference count, which measured a few per cent per step at 10 samples an interval.
+
+The model is the readable one of :mod:`gfnav.filter.model` (the tests compare both); the
+navigation offsets of :mod:`gfnav.filter.error_state` are compile-time constants, the per-sensor
+blocks come as offsets and affine sensitivity maps (:class:`StretchModel`), so the kernel has no
+code per sensor-error kind.
 
 Why compiled: each interval is a few dozen small matrix operations whose inputs depend on
 the previous interval's update (ω feeds Φ and H), so they cannot be vectorised over time;
@@ -222,6 +226,7 @@ def _error_quaternion(x: np.ndarray) -> tuple[float, float, float, float]:
     q_err = np.array([1.0, 0.0, 0.0, 0.0])
     rotation_step(q_err, -x[ATT], -x[ATT + 1], -x[ATT + 2])
     return q_err[0], q_err[1], q_err[2], q_err[3]
+
 
 @_jit
 def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -> None:
