@@ -132,7 +132,8 @@ def nis_check(kind: str, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, d
     ok = nis[accepted]
     if len(ok) == 0:
         return Check(name, "failed", None, [0.0, 0.0], f"{kind}: no update was accepted ({len(nis)} rejected): "
-                     "check the set-up (gravity vector, initial state, array or --d, calibration)", _first(t, ~accepted))
+                     "check the set-up (gravity vector, initial state, array or --d, calibration)",
+                     _first(t, ~accepted))
     band = nis_band(len(ok), dim, lim.band_probability)
     mean = float(np.mean(ok))
     if mean > lim.nis_fail_ratio * dim:
