@@ -33,6 +33,7 @@ import numpy as np
 
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.filter.config import load_filter_config
+from gfnav.filter.health import assess
 from gfnav.filter.kalman import nis_band
 from gfnav.filter.measurements import AidingSeries
 from gfnav.filter.model import true_sensor_errors
@@ -99,7 +100,9 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     err_ekf = navigation_errors(res.trajectory, truth)
     true_s = true_sensor_errors(errs, res.state)
     rel_e = navigation_errors(released.trajectory, truth)
+    health = assess(res, cfg.health_limits())
     return {
+        "health": health.status, "health_problems": ",".join(c.name for c in health.problems()),
         "err_open": navigation_errors(open_loop, truth), "err_ekf": err_ekf,
         "err_smooth": navigation_errors(smoothed, truth), "sigma_ekf": res.sigma, "sigma_smooth": smoothed_sigma,
         "nees": _nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
@@ -181,6 +184,11 @@ def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
                       "ratio_ekf_over_openloop": float(rel_ekf / rel_open),
                       "ekf_attitude_error_growth_rad": float(_rms_norm(stack["release_ekf"][:, -1, 6:9])),
                       "openloop_attitude_error_rad": float(_rms_norm(stack["release_open"][:, -1, 6:9]))}
+    statuses = list(stack["health"])
+    problems = [name for row in stack["health_problems"] for name in str(row).split(",") if name]
+    res["health"] = {"runs": {s: statuses.count(s) for s in ("ok", "warning", "failed")},
+                     "fraction_ok": statuses.count("ok") / m,
+                     "checks_not_ok": {name: problems.count(name) for name in sorted(set(problems))}}
     res["innovations"] = {"position_mean_nis": float(np.mean(stack["pos_nis"])), "position_dim": 3,
                           "centripetal_mean_nis": float(np.mean(stack["cnis"])), "centripetal_dim": 5}
     _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup, suffix)
@@ -191,6 +199,8 @@ def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
     step("ANEES, band [{:.2f}, {:.2f}]: ".format(*band) + ", ".join(
         f"{name} {a['mean_over_time']:.2f} ({100 * a['fraction_of_epochs_inside']:.0f} % of epochs inside)"
         for name, a in res["anees"].items()))
+    step(f"health: {res['health']['runs']['ok']} of {m} runs ok" + "".join(
+        f", {name} not ok in {count}" for name, count in res["health"]["checks_not_ok"].items()))
     step(f"release test: EKF/open-loop error growth {res['release']['ratio_ekf_over_openloop']:.3f} (≤ 0.2 required)")
     return res
 

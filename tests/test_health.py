@@ -13,6 +13,7 @@ from gfnav.filter.health import (
     Check,
     Health,
     HealthLimits,
+    allowed_rejections,
     attitude_sigma_check,
     centripetal_check,
     consecutive_gated_check,
@@ -22,7 +23,7 @@ from gfnav.filter.health import (
     sigma_growth_check,
 )
 
-LIM = HealthLimits(band_probability=0.999, nis_fail_ratio=3.0, centripetal_tolerance=0.5, window=1.0,
+LIM = HealthLimits(band_probability=0.999, gate_probability=0.9999, nis_fail_ratio=3.0, centripetal_tolerance=0.5, window=1.0,
                    settle_time=10.0, gated_warning=0.01, gated_failure=0.25, recover_after=3, sigma_growth=10.0,
                    attitude_warning=0.05, attitude_failure=0.2, sign_warning=0.01, sign_failure=0.05)
 
@@ -64,14 +65,25 @@ def test_centripetal_band_tolerates_a_known_model_error_but_not_a_divergence(rng
     assert check.status == "failed" and check.t == pytest.approx(30.0) and check.value == pytest.approx(200.0)
 
 
+def test_allowed_rejections_is_the_binomial_quantile():
+    """Against the Binomial tail written out: n = 50, rate 1e-4 → P(K > 0) = 5.0e-3, P(K > 1) = 1.2e-5."""
+    assert allowed_rejections(50, 1e-4, 0.999) == 1
+    assert allowed_rejections(50, 1e-4, 0.99) == 0
+    # Large n: the 99.9 % quantile of Binomial(360000, 1e-4) (mean 36) is 56 (Poisson(36): P(K > 55) = 1.2e-3,
+    # P(K > 56) = 7.4e-4).
+    assert allowed_rejections(360000, 1e-4, 0.999) == 56
+
+
 def test_gated_fraction_counts_only_after_the_settling_time():
     t = np.arange(1.0, 61.0)
     accepted = np.ones(60, bool)
     accepted[:9] = False  # all inside the first 10 s
     assert gated_fraction_check("position", t, accepted, LIM).status == "ok"
-    accepted[20] = False  # 1 of the 50 updates after t0 + 10 s: 2 % → warning
+    accepted[20] = False  # 1 of the 50 updates after t0 + 10 s: allowed (P = 0.5 % for a consistent filter)
+    assert gated_fraction_check("position", t, accepted, LIM).status == "ok"
+    accepted[25] = False  # 2 of 50: P(K ≥ 2) = 1.2e-5 < 1e-3 → warning
     check = gated_fraction_check("position", t, accepted, LIM)
-    assert check.status == "warning" and check.value == pytest.approx(1 / 50) and check.t == 21.0
+    assert check.status == "warning" and check.value == pytest.approx(2 / 50) and check.t == 21.0
     accepted[30:40] = False  # 11 of 50: 22 %, still a warning
     assert gated_fraction_check("position", t, accepted, LIM).status == "warning"
     accepted[40:43] = False  # 14 of 50: 28 % → failed

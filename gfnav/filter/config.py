@@ -71,7 +71,8 @@ class FilterConfig:
         """The limits of the run's health checks (``[health]``, and ``aiding.recover_after``)."""
         values = {f.name.removeprefix("health_"): getattr(self, f.name) for f in fields(self)
                   if f.name.startswith("health_")}
-        return HealthLimits(recover_after=int(self.aiding_recover_after), **values)
+        return HealthLimits(recover_after=int(self.aiding_recover_after), gate_probability=self.aiding_gate_probability,
+                            **values)
 
     def error_state(self, n: int) -> ErrorState:
         """The error state of a run with ``n`` sensors (every per-sensor block)."""

@@ -19,9 +19,10 @@ run of about 10⁻³ or less):
   χ² band widened to ``[dim·(1 − tol), dim·(1 + tol)]`` (``centripetal_tolerance``), and every
   window of ``window`` s is checked too, rejected updates included (a gate hides a divergence
   from the accepted mean): a window mean above ``nis_fail_ratio``·dim fails the run.
-* ``gated_fraction_<kind>`` — rejected share of the updates after ``settle_time`` s: above
-  ``gated_warning`` warning, above ``gated_failure`` failed (the gate's false-rejection rate is
-  1 − gate probability, 10⁻⁴ by default).
+* ``gated_fraction_<kind>`` — rejected share of the updates after ``settle_time`` s.  A consistent
+  filter's gate rejects each update with probability 1 − ``gate_probability``, so the count is
+  Binomial: more rejections than that allows at ``band_probability`` (and more than
+  ``gated_warning`` of the updates): warning; above ``gated_failure``: failed.
 * ``consecutive_gated_<kind>`` — longest run of consecutive rejections: at ``recover_after`` the
   filter recovers (warning), at 3 × ``recover_after`` the recovery did not help (failed).
 * ``position_sigma_growth`` — σ of position at a rejected aiding update over its σ at the last
@@ -53,9 +54,21 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["Check", "Health", "HealthLimits", "assess", "attitude_sigma_check", "centripetal_check",
-           "consecutive_gated_check", "divergence_check", "gated_fraction_check", "nis_check", "rate_sign_check",
-           "sigma_growth_check"]
+__all__ = [
+    "Check",
+    "Health",
+    "HealthLimits",
+    "allowed_rejections",
+    "assess",
+    "attitude_sigma_check",
+    "centripetal_check",
+    "consecutive_gated_check",
+    "divergence_check",
+    "gated_fraction_check",
+    "nis_check",
+    "rate_sign_check",
+    "sigma_growth_check",
+]
 
 def nis_band(n: int, dim: int, probability: float) -> tuple[float, float]:
     """The χ² band of a mean NIS (:func:`gfnav.filter.kalman.nis_band`; imported on use: it loads numba)."""
@@ -73,6 +86,7 @@ class HealthLimits:
     (:meth:`gfnav.filter.config.FilterConfig.health_limits`)."""
 
     band_probability: float
+    gate_probability: float
     nis_fail_ratio: float
     centripetal_tolerance: float
     window: float
@@ -174,23 +188,43 @@ def centripetal_check(t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim:
     return Check(name, "ok", mean, band, f"centripetal: mean NIS {mean:.3g} inside [{band[0]:.3g}, {band[1]:.3g}]")
 
 
+def allowed_rejections(n: int, rate: float, probability: float) -> int:
+    """Most rejections of n updates a consistent filter shows with ``probability``: the gate rejects each with
+    ``rate`` = 1 − gate probability, so k ~ Binomial(n, rate); the smallest k with P(K > k) ≤ 1 − probability."""
+    if rate <= 0.0 or n == 0:
+        return 0
+    if rate >= 1.0:
+        return n
+    log_p, log_q = math.log(rate), math.log1p(-rate)
+    cdf, k = 0.0, 0
+    while k <= n:
+        cdf += math.exp(math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) + k * log_p
+                        + (n - k) * log_q)
+        if 1.0 - cdf <= 1.0 - probability:
+            return k
+        k += 1
+    return n
+
+
 def gated_fraction_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim: HealthLimits) -> Check:
     """``gated_fraction_<kind>``: share of rejected updates after the settling time."""
     name = f"gated_fraction_{kind}"
     late = t >= t[0] + lim.settle_time if len(t) else np.zeros(0, bool)
     if not late.any():
         return Check(name, "ok", 0.0, lim.gated_warning, f"{kind}: no update after the first {lim.settle_time:g} s")
-    frac = float(np.mean(~accepted[late]))
+    n, rejected = int(late.sum()), int(np.sum(~accepted[late]))
+    frac = rejected / n
     first = _first(t[late], ~accepted[late])
-    msg = f"{kind}: {int(np.sum(~accepted[late]))} of {int(late.sum())} updates rejected by the gate after " \
-          f"{lim.settle_time:g} s ({frac:.1%})"
+    msg = f"{kind}: {rejected} of {n} updates rejected by the gate after {lim.settle_time:g} s ({frac:.1%})"
     if frac > lim.gated_failure:
         return Check(name, "failed", frac, lim.gated_failure, msg + ": the filter no longer agrees with this aiding "
                      "(a wrong set-up — gravity vector, initial state, array or --d, calibration — or a diverged "
                      "filter)", first)
-    if frac > lim.gated_warning:
-        return Check(name, "warning", frac, lim.gated_warning, msg + ": outliers, or a filter drifting away", first)
-    return Check(name, "ok", frac, lim.gated_warning, msg, first)
+    allowed = max(allowed_rejections(n, 1.0 - lim.gate_probability, lim.band_probability), lim.gated_warning * n)
+    if rejected > allowed:
+        return Check(name, "warning", frac, allowed / n, msg + f", more than the {allowed:g} a consistent filter "
+                     "shows: outliers in the aiding, or σ too small", first)
+    return Check(name, "ok", frac, allowed / n, msg, first)
 
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:
