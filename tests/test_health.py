@@ -23,7 +23,8 @@ from gfnav.filter.health import (
     sigma_growth_check,
 )
 
-LIM = HealthLimits(band_probability=0.999, gate_probability=0.9999, nis_fail_ratio=3.0, centripetal_tolerance=0.5, window=1.0,
+LIM = HealthLimits(band_probability=0.999, gate_probability=0.9999, nis_fail_ratio=3.0, centripetal_tolerance=0.5,
+                   window=1.0,
                    settle_time=10.0, gated_warning=0.01, gated_failure=0.25, recover_after=3, sigma_growth=10.0,
                    attitude_warning=0.05, attitude_failure=0.2, sign_warning=0.01, sign_failure=0.05)
 
