@@ -7,14 +7,13 @@ are InputErrors naming the file and the key.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
 
 import numpy as np
 
-from gfnav.exceptions import InputError
+from gfnav import validation as check
 from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.health import HealthLimits
 
@@ -107,25 +106,16 @@ class FilterConfig:
 def _settings(data: dict, source: str) -> dict:
     """The ``<section>_<key>`` values of a parsed filter TOML, each checked (InputError naming the key)."""
     kinds = {f.name: f.type for f in fields(FilterConfig)}
+    sections = sorted({name.partition("_")[0] for name in kinds})
+    check.known_keys(data, sections, source=source, what="section")
     values = {}
-    for section, table in data.items():
-        if not isinstance(table, dict):
-            raise InputError("expected a [section] table", source=source, where=section)
-        for key, value in table.items():
+    for section, entries in data.items():
+        entries = check.table(entries, section, source, "a [section] table")
+        check.known_keys(entries, [n.partition("_")[2] for n in kinds if n.startswith(section + "_")], section, source)
+        for key, value in entries.items():
             name, where = f"{section}_{key}", f"{section}.{key}"
-            if name not in kinds:
-                raise InputError("unknown key", source=source, where=where)
-            if kinds[name] == "bool":
-                if not isinstance(value, bool):
-                    raise InputError("must be true or false", source=source, where=where)
-            elif (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
-                  or value < 0):
-                raise InputError("must be a non-negative finite number", source=source, where=where)
-            values[name] = value if kinds[name] == "bool" else float(value)
-    for name in _POSITIVE:
-        if name in values and values[name] <= 0:
-            section, _, key = name.partition("_")
-            raise InputError("must be positive", source=source, where=f"{section}.{key}")
+            values[name] = (check.boolean(value, where, source) if kinds[name] == "bool" else
+                            check.number(value, where, source, nonnegative=True, positive=name in _POSITIVE))
     return values
 
 
