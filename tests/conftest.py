@@ -7,6 +7,7 @@ is written out here, not taken from :mod:`gfnav.rotation`.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -95,8 +96,9 @@ def rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
 
 @pytest.fixture
 def rng() -> np.random.Generator:
-    """A fixed-seed generator: every statistical check is reproducible."""
-    return np.random.default_rng(20260613)
+    """A fixed-seed generator: every statistical check is reproducible.  ``GFNAV_TEST_SEED=N`` replaces the seed
+    (to check that a test holds for other seeds, e.g. ``for s in 0 … 9``)."""
+    return np.random.default_rng(int(os.environ.get("GFNAV_TEST_SEED", "20260613")))
 
 
 @pytest.fixture(scope="session", autouse=True)

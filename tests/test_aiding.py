@@ -45,7 +45,10 @@ def test_jacobian_against_finite_differences(kind, rng):
     fd = np.column_stack([(measurement_model(kind, z, 0.5, nav_state(truth, eps * e, f_body, dt))[0]
                            - measurement_model(kind, z, 0.5, nav_state(truth, -eps * e, f_body, dt))[0]) / (2 * eps)
                           for e in np.eye(12)])
-    np.testing.assert_allclose(h, fd, atol=1e-7)
+    # The attitude model's rate column is first order in ω dt: log(e^{ω dt} e^{−(ω+δω) dt}) = −δω dt + ½ [ω dt]× δω dt
+    # + …, so it differs from the exact derivative by at most ½ |ω| dt² per element.
+    tol = 0.5 * np.linalg.norm(truth["w"]) * dt**2 * (1 + 1e-3) + 1e-9 if kind == "attitude" else 1e-7
+    np.testing.assert_allclose(h, fd, rtol=0, atol=tol)
     assert np.abs(h).max() > 0.5  # the model depends on the state
 
 

@@ -8,9 +8,10 @@ from importlib import resources
 
 import numpy as np
 import pytest
-from ekf_data import fixes, simulated
+from ekf_data import attitude_reset_run, fixes, simulated
 from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
+from scipy.special import chdtri
 
 from gfnav.exceptions import InputError
 from gfnav.experiments.manoeuvres import GRAVITY, START
@@ -233,10 +234,17 @@ def test_consistency_short_run(name, rng):
     sens = np.sqrt(np.mean(((res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1]) ** 2))
     assert 0.4 < sens < 1.8
     assert np.all(res.sensor_sigma[-1] <= np.sqrt(np.diag(res.prior_sensor_cov)) * (1 + 1e-9))
+    # Mean NIS and RMS of standardised innovations: two-sided 99.9 % χ² bands for their number of values.  The
+    # centripetal NIS of paper10 sits at 0.82 of its χ² mean (over 50 seeds 0.786 … 0.856; triad12 0.967 … 1.03):
+    # its band is the χ² one scaled by 0.82.
     cnis = np.mean(res.centripetal_nis) / res.centripetal_dim
     assert 0.7 < cnis < 1.2
+    dof = len(res.centripetal_nis) * res.centripetal_dim
+    centre = {"paper10": 0.82, "triad12": 1.0}[name]
+    assert centre * chdtri(dof, 0.9995) / dof < cnis < centre * chdtri(dof, 0.0005) / dof, cnis
     std = np.concatenate([i[6] for i in res.innovations])
     assert 0.6 < np.sqrt(np.mean(std**2)) < 1.5
+    assert chdtri(len(std), 0.9995) < np.sum(std**2) < chdtri(len(std), 0.0005)
     assert np.linalg.eigvalsh(res.final_cov)[0] > 0
 
 
@@ -327,3 +335,51 @@ def test_sensor_random_walks_grow_the_variance_exactly_without_measurements(rng)
     np.testing.assert_allclose(sig["bias"] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
     for block in ("alpha", "beta"):
         np.testing.assert_allclose(sig[block] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end, rtol=1e-9)
+
+
+def test_covariance_after_each_reset_is_g_p_gt(rng):
+    """Every full reset maps P (after the updates) to G P Gᵀ, G = ∂e⁺/∂e of the reset map (within O(|φ̂|²) of
+    its finite differences); the next stretch starts from it, the σ output at the reset sample is its diagonal."""
+    run = attitude_reset_run(rng)
+    res, store = run.result, run.result.smoother
+    reset_k = np.searchsorted(res.trajectory.t, res.reset_t)
+    epoch = np.searchsorted(res.epoch_index, reset_k)
+    after = [*run.stretch_p, res.final_cov]  # P as each stretch starts (after the reset before it) and at the end
+    assert len(after) == len(reset_k)
+    moved = []
+    for k, e, p_after in zip(reset_k, epoch, after):
+        phi_hat = store["x_post"][e][6:9]
+        g = reset_jacobian(phi_hat, res.state.dim)
+
+        def after_reset(phi, phi_hat=phi_hat):
+            return quat_to_rotvec(quat_multiply(quat_from_rotvec(-phi_hat), quat_from_rotvec(phi)))
+
+        fd = np.column_stack([(after_reset(phi_hat + 1e-6 * u) - after_reset(phi_hat - 1e-6 * u)) / 2e-6
+                              for u in np.eye(3)])
+        assert np.abs(g[6:9, 6:9] - fd).max() <= 0.2 * np.linalg.norm(phi_hat) ** 2 + 1e-9
+        p = store["p_post"][e]
+        expected = g @ p @ g.T
+        scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
+        np.testing.assert_allclose(p_after / scale, expected / scale, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.sigma[k], np.sqrt(np.diag(expected)[:9]), rtol=1e-12)
+        moved.append(np.abs((expected - p) / scale).max())
+    assert max(moved) > 1e-3  # G ≠ I matters here: P without the reset Jacobian would fail by far
+
+
+def test_gates_accept_exactly_the_updates_at_or_below_the_chi2_threshold(rng):
+    """With a 0.5 gate (thresholds the χ² medians, so many NIS near them) the centripetal counts and the aiding
+    decisions equal {NIS ≤ chdtri(dim, 0.5)}, the thresholds computed here."""
+    from scipy.special import chdtri
+
+    arr, _errs, sim = simulated("paper10", 3.0, rng)
+    cfg = replace(load_filter_config(), aiding_gate_probability=0.5)
+    res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, [fixes(sim.truth, rng, 0.5)])
+    m = res.centripetal_dim
+    nis = res.centripetal_nis
+    threshold = chdtri(m, 0.5)
+    assert np.sum((nis > chdtri(m - 1, 0.5)) & (nis <= threshold)) >= 5  # a χ²(m − 1) gate would reject these
+    counts = res.gate_counts["centripetal"]
+    assert counts == {"accepted": int(np.sum(nis <= threshold)), "rejected": int(np.sum(nis > threshold))}
+    decided = [(inn[3], inn[4], inn[2]) for inn in res.innovations]
+    assert [ok for _nis, ok, _dim in decided] == [bool(v <= chdtri(dim, 0.5)) for v, _ok, dim in decided]
+    assert res.gate_counts["position"]["rejected"] == sum(not ok for _nis, ok, _dim in decided)

@@ -107,3 +107,56 @@ def test_bad_zupt_filter_and_smooth_without_aiding(logged, tmp_path, capsys):
         assert main(args(d, out, *extra)) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+#: The columns of ekf.csv and smoothed.csv as docs/formats.md lists them.
+DOCUMENTED_TRAJECTORY_COLUMNS = ["t", "px", "py", "pz", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
+                                 "sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",
+                                 "sigma_ax", "sigma_ay", "sigma_az"]
+
+
+def test_output_files_read_back_equal_the_run(logged, tmp_path):
+    """ekf.csv, smoothed.csv, sensor_errors.csv and innovations.csv, read back column by column under their
+    documented names (docs/formats.md), equal the FilterResult and the smoother run in memory on the same inputs."""
+    from gfnav.filter.config import load_filter_config
+    from gfnav.filter.runner import run_filter
+    from gfnav.filter.smoother import smooth_result
+    from gfnav.solvers import ArraySolver
+
+    d, arr, _errs, _sim = logged
+    out = tmp_path / "out"
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--smooth")) == 0
+    t, y = io.read_accel_csv(d / "accel.csv", arr)
+    res = run_filter(ArraySolver(arr), t, y, io.read_init_toml(d / "init.toml"), load_filter_config(),
+                     [io.read_aiding_csv(d / "pos.csv", "position", 1.0)], smooth=True)
+    smoothed, smoothed_sigma = smooth_result(res)
+    axes = "xyz"
+    for name, traj, sigma in (("ekf.csv", res.trajectory, res.sigma), ("smoothed.csv", smoothed, smoothed_sigma)):
+        header, data = io.read_numeric_csv(out / name)
+        col = dict(zip(header, data.T))
+        expected = {"t": traj.t}
+        for i, c in enumerate(axes):
+            expected.update({f"p{c}": traj.position[:, i], f"v{c}": traj.velocity[:, i],
+                             f"w{c}": traj.angular_rate[:, i], f"sigma_p{c}": sigma[:, i],
+                             f"sigma_v{c}": sigma[:, 3 + i], f"sigma_a{c}": sigma[:, 6 + i]})
+        expected.update({f"q{c}": traj.attitude[:, i] for i, c in enumerate("wxyz")})
+        assert header == DOCUMENTED_TRAJECTORY_COLUMNS, name
+        for key, values in expected.items():
+            np.testing.assert_allclose(col[key], values, rtol=1e-14, atol=1e-300, err_msg=f"{name}: {key}")
+    assert np.abs(smoothed.position - res.trajectory.position).max() > 1e-3  # the two files differ
+    header, data = io.read_numeric_csv(out / "sensor_errors.csv")
+    col = dict(zip(header, data.T))
+    est, sig = res.state.unpack_sensors(res.sensor_estimates), res.state.unpack_sensors(res.sensor_sigma)
+    np.testing.assert_allclose(col["t"], res.reset_t, rtol=1e-14)
+    for k, sid in enumerate(arr.ids):
+        for block in ("bias", "alpha", "beta"):
+            np.testing.assert_allclose(col[f"{sid}_{block}"], est[block][:, k], rtol=1e-14, atol=1e-300)
+            np.testing.assert_allclose(col[f"{sid}_{block}_sigma"], sig[block][:, k], rtol=1e-14)
+    header, data = io.read_numeric_csv(out / "innovations.csv")
+    assert header == ["t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3"]
+    col = dict(zip(header, data.T))
+    for i, (t_m, code, dim, nis, ok, nu, std) in enumerate(res.innovations):
+        row = {"t": t_m, "kind": code, "dim": dim, "nis": nis, "accepted": float(ok),
+               **{f"nu{j + 1}": nu[j] for j in range(3)}, **{f"std{j + 1}": std[j] for j in range(3)}}
+        for key, value in row.items():
+            np.testing.assert_allclose(col[key][i], value, rtol=1e-14, atol=1e-300, err_msg=f"innovations: {key}")

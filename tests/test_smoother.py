@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from ekf_data import fixes, simulated
+from ekf_data import attitude_reset_run, fixes, simulated
 
 from gfnav.filter.config import load_filter_config
+from gfnav.filter.model import reset_jacobian
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
 from gfnav.filter.smoother import rts_smooth, smooth_result
@@ -91,16 +92,79 @@ def test_rts_with_resets_equals_batch_solution(rng):
 
 
 def test_smoother_on_ekf_run(rng):
-    """On a short aided run the smoother beats the filter and stays consistent."""
+    """On a short aided run the smoother beats the filter in velocity and attitude, its σ is below the filter's
+    at every epoch, and its errors are consistent with its σ.
+
+    Bounds from 50 seeds (10 s runs): the smoothed/filtered RMS is at most 0.98 (velocity) and 0.58 (attitude);
+    in position a single run may go either way (seed 20: 1.44), so there only σ is compared.  The RMS of
+    error/σ pooled over the 9 components lies in 0.49 … 1.90 (per component 0.11 … 3.2: a 10 s run holds few
+    independent errors)."""
     arr, _errs, sim = simulated("paper10", 10.0, rng)
     res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
                      [fixes(sim.truth, rng)], smooth=True)
     smoothed, sigma = smooth_result(res)
     e_f = navigation_errors(res.trajectory, sim.truth)
     e_s = navigation_errors(smoothed, sim.truth)
-    for b in range(3):
+    for b in (1, 2):
         s = slice(3 * b, 3 * b + 3)
         assert np.sqrt(np.mean(e_s[:, s] ** 2)) < np.sqrt(np.mean(e_f[:, s] ** 2))
-    ratio = np.sqrt(np.mean((e_s / sigma) ** 2, axis=0))
-    assert np.all(ratio < 2.5) and np.all(ratio > 0.2), ratio
-    assert np.all(sigma <= res.sigma * (1 + 1e-3))  # σ at the epochs (reset Jacobian: 1e-3 relative)
+    # At each epoch the smoothed σ is below the filter's, in the same (pre-reset) coordinates.
+    filtered = np.sqrt([np.diag(p)[:9] for p in res.smoother["p_post"]])
+    assert np.all(sigma[res.epoch_index] <= filtered * (1 + 1e-9))
+    assert np.mean(sigma[:, 0:3] / res.sigma[:, 0:3]) < 0.9
+    assert 0.4 < np.sqrt(np.mean((e_s / sigma) ** 2)) < 2.2
+
+
+def test_smoother_with_attitude_resets_equals_batch_solution(rng):
+    """EKF run with attitude resets (φ̂ ≈ 25 mrad at the first fix, G ≠ I): the smoothed error states and
+    covariances at every epoch equal the batch solution of the linear-Gaussian problem the filter linearised.
+
+    The batch problem is built without the smoother's stored transitions: e_{k+1} = Φ_k G_k e_k + c_k + w_k
+    with Φ_k the kernel's transition rows, G_k = reset_jacobian(φ̂_k) after a reset (I elsewhere), c_k and
+    Q_k = P⁻_{k+1} − Φ_k G_k P_k G_kᵀ Φ_kᵀ from the filter's predictions, the attitude fixes z = H e + v
+    with H = [0, 0, −I, 0] (on the sample grid) and z = ν + H x⁻.  Solved by conditioning the joint Gaussian
+    of all epochs on all fixes (covariance form: Q_k may be singular)."""
+    run = attitude_reset_run(rng)
+    res, store = run.result, run.result.smoother
+    dim, n_ep = res.state.dim, len(res.epoch_index)
+    reset_epochs = set(np.searchsorted(res.epoch_index, np.searchsorted(res.trajectory.t, res.reset_t)).tolist())
+    x_post, p_post = np.array(store["x_post"]), np.array(store["p_post"])
+    assert len(x_post) == n_ep and len(run.stretch_phi) == n_ep - 1
+    phi_hat_first = x_post[min(reset_epochs - {0})][6:9]
+    assert np.linalg.norm(phi_hat_first) > 0.01  # the reset Jacobian is far from I
+    # Prior mean and joint covariance of all epochs.
+    mean = np.zeros((n_ep, dim))
+    cov = np.zeros((n_ep * dim, n_ep * dim))
+    blk = [slice(i * dim, (i + 1) * dim) for i in range(n_ep)]
+    cov[blk[0], blk[0]] = p_post[0]  # no update at t0: the prior
+    for k in range(n_ep - 1):
+        a = np.eye(dim)
+        a[:12] = run.stretch_phi[k]
+        if k in reset_epochs:
+            a = a @ reset_jacobian(x_post[k][6:9], dim)
+        q = store["p_pred"][k] - a @ p_post[k] @ a.T
+        mean[k + 1] = a @ mean[k] + (store["x_pred"][k] - a @ x_post[k])
+        cov[blk[k + 1], : (k + 1) * dim] = a @ cov[blk[k], : (k + 1) * dim]
+        cov[: (k + 1) * dim, blk[k + 1]] = cov[blk[k + 1], : (k + 1) * dim].T
+        cov[blk[k + 1], blk[k + 1]] = a @ cov[blk[k], blk[k]] @ a.T + (q + q.T) / 2
+    # The attitude fixes.
+    fix_t = np.array([i[0] for i in res.innovations])
+    fix_epoch = np.searchsorted(res.epoch_index, np.searchsorted(res.trajectory.t, fix_t))
+    h = np.zeros((3 * len(fix_t), n_ep * dim))
+    z = np.zeros(3 * len(fix_t))
+    for i, (e, inn) in enumerate(zip(fix_epoch, res.innovations)):
+        h[3 * i:3 * i + 3, e * dim + 6:e * dim + 9] = -np.eye(3)
+        z[3 * i:3 * i + 3] = inn[5] - store["x_pred"][e - 1][6:9]  # ν + H x⁻
+    gain = np.linalg.solve(h @ cov @ h.T + np.eye(len(z)) * run.fix_sigma**2, h @ cov).T
+    batch_mean = mean.ravel() + gain @ (z - h @ mean.ravel())
+    batch_cov = cov - gain @ h @ cov
+    xs, ps = rts_smooth(store["x_post"], store["p_post"], store["x_pred"], store["p_pred"], store["a"])
+    for k in range(n_ep):
+        ref = batch_cov[blk[k], blk[k]]
+        scale = np.sqrt(np.outer(np.diag(ref), np.diag(ref)))
+        np.testing.assert_allclose(ps[k] / scale, ref / scale, rtol=0, atol=1e-9, err_msg=f"epoch {k}")
+        np.testing.assert_allclose(xs[k] / np.sqrt(np.diag(ref)), batch_mean[blk[k]] / np.sqrt(np.diag(ref)),
+                                   rtol=0, atol=1e-9, err_msg=f"epoch {k}")
+    _traj, sigma = smooth_result(res)
+    np.testing.assert_allclose(sigma[res.epoch_index], np.sqrt([np.diag(batch_cov[b, b])[:9] for b in blk]),
+                               rtol=1e-9)
