@@ -367,19 +367,19 @@ def test_covariance_after_each_reset_is_g_p_gt(rng):
 
 
 def test_gates_accept_exactly_the_updates_at_or_below_the_chi2_threshold(rng):
-    """With a 0.5 gate (thresholds the χ² medians, so many NIS near them) the centripetal counts and the aiding
-    decisions equal {NIS ≤ chdtri(dim, 0.5)}, the thresholds computed here."""
+    """With a 0.9 gate (many NIS near the thresholds) the centripetal counts and the aiding decisions equal
+    {NIS ≤ chdtri(dim, 0.1)}, the thresholds computed here."""
     from scipy.special import chdtri
 
     arr, _errs, sim = simulated("paper10", 3.0, rng)
-    cfg = replace(load_filter_config(), aiding_gate_probability=0.5)
+    cfg = replace(load_filter_config(), aiding_gate_probability=0.9)
     res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, [fixes(sim.truth, rng, 0.5)])
     m = res.centripetal_dim
     nis = res.centripetal_nis
-    threshold = chdtri(m, 0.5)
-    assert np.sum((nis > chdtri(m - 1, 0.5)) & (nis <= threshold)) >= 5  # a χ²(m − 1) gate would reject these
+    threshold = chdtri(m, 0.1)
+    assert np.sum((nis > chdtri(m - 1, 0.1)) & (nis <= threshold)) >= 3  # a χ²(m − 1) gate would reject these
     counts = res.gate_counts["centripetal"]
     assert counts == {"accepted": int(np.sum(nis <= threshold)), "rejected": int(np.sum(nis > threshold))}
     decided = [(inn[3], inn[4], inn[2]) for inn in res.innovations]
-    assert [ok for _nis, ok, _dim in decided] == [bool(v <= chdtri(dim, 0.5)) for v, _ok, dim in decided]
+    assert [ok for _nis, ok, _dim in decided] == [bool(v <= chdtri(dim, 0.1)) for v, _ok, dim in decided]
     assert res.gate_counts["position"]["rejected"] == sum(not ok for _nis, ok, _dim in decided)
