@@ -41,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def sensor_error_columns(state: ErrorState, ids: tuple[str, ...]) -> list[str]:
-    """Columns of sensor_errors.csv: t, then per id each per-sensor block of ``state`` (bias, α, β) with its σ."""
+    """Columns of sensor_errors.csv: t, then per id each per-sensor block of ``state`` (bias, α, β, scale), its σ."""
     cols = ["t"]
     for sid in ids:
         for name in state.blocks:
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"the first accel sample is at t = {t[0]!r} but the initial state is at t0 = {init.t0!r}",
                          source=args.init, where="t0")
     truth = _read_truth(args.truth, t) if args.truth else None
-    bias_sigma, mis_sigma = None, None
+    bias_sigma, mis_sigma, scale_sigma = None, None, None
     if cal is not None:
         from gfnav.calibration.calfile import apply_calibration
 
@@ -123,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         solver = ArraySolver(nav_array, nominal=array)
         bias_sigma = np.where(np.isfinite(cal.bias_sigma), cal.bias_sigma, cfg.sensors_bias_sigma)
         mis_sigma = np.where(np.isfinite(cal.axis_sigma), cal.axis_sigma, cfg.sensors_misalignment_sigma)
+        scale_sigma = np.where(np.isfinite(cal.scale_sigma), cal.scale_sigma, cfg.sensors_scale_sigma)
     else:
         solver = ArraySolver(array)
 
@@ -139,8 +140,8 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.filter.runner import run_filter
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
-    result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
-                        progress=Progress("EKF stretch", every=5.0))
+    result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
+                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0))
     health = assess(result, cfg.health_limits())
     smoothed = None
     if args.smooth and result.smoother is not None:

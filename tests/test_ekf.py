@@ -13,7 +13,7 @@ from filterpy.common import van_loan_discretization
 from scipy.linalg import expm
 
 from gfnav.exceptions import InputError
-from gfnav.experiments.manoeuvres import GRAVITY, START
+from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.error_state import SENSOR_BLOCKS, ErrorState
@@ -64,15 +64,15 @@ def test_discretisation_matches_van_loan(rng):
 
 
 def test_sensitivities_are_the_sensor_model_derivatives(rng):
-    """g_k,s = ∂y_s/∂e_k,s of the model (bias 1, α and β tilting the axis) by finite differences of
-    the sensor model y = design(positions, misaligned axes) x + b."""
+    """g_k,s = ∂y_s/∂e_k,s of the model (bias 1, α and β tilting the axis, κ scaling it) by finite
+    differences of the sensor model y = (1 + κ) design(positions, misaligned axes) x + b."""
     arr = builtin_array("paper10", 0.1)
     x12 = rng.normal(size=12)
     sens = sensor_sensitivity(sensitivity_map(arr), x12)
 
     def outputs(errors: dict) -> np.ndarray:
         axes = misaligned_axes(arr.axes, np.column_stack([errors["alpha"], errors["beta"]]))
-        return design_matrix(arr.positions, axes) @ x12 + errors["bias"]
+        return (1.0 + errors["scale"]) * (design_matrix(arr.positions, axes) @ x12) + errors["bias"]
 
     eps = 1e-6
     for k, block in enumerate(SENSOR_BLOCKS):
@@ -84,7 +84,8 @@ def test_sensitivities_are_the_sensor_model_derivatives(rng):
     assert np.abs(sens[1:]).min() > 1e-3  # the misalignment sensitivities are not trivially zero
 
 
-@pytest.mark.parametrize("blocks", [("bias", "alpha", "beta"), ("bias",), ("bias", "beta")])
+@pytest.mark.parametrize("blocks", [("bias", "alpha", "beta", "scale"), ("bias", "alpha", "beta"), ("bias",),
+                                    ("bias", "beta"), ("bias", "scale")])
 def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, rng):
     """The compiled steps against the readable model, for any set of per-sensor blocks: sensitivities,
     Φ's top rows and Q_d (Van Loan of continuous_error_model) and the centripetal H (centripetal_jacobian)."""
@@ -131,7 +132,8 @@ def test_filter_without_misalignment_states_equals_known_misalignments(rng):
             return ErrorState(n, ("bias",))
 
     arr, _errs, sim = simulated("paper10", 3.0, rng)
-    known = replace(load_filter_config(), sensors_misalignment_sigma=0.0, sensors_estimate_misalignment=False)
+    known = replace(load_filter_config(), sensors_misalignment_sigma=0.0, sensors_estimate_misalignment=False,
+                    sensors_scale_sigma=0.0)
     aiding = [fixes(sim.truth, rng)]
     full = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, known, aiding)
     bias = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, BiasOnly(**asdict(known)), aiding)
@@ -142,6 +144,56 @@ def test_filter_without_misalignment_states_equals_known_misalignments(rng):
     np.testing.assert_allclose(bias.sensor_estimates, est["bias"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(bias.sensor_sigma, sig["bias"], rtol=1e-9)
     np.testing.assert_allclose(bias.centripetal_nis, full.centripetal_nis, rtol=1e-9)
+
+
+def test_scale_sigma_zero_drops_the_scale_block_and_equals_known_scale_factors(rng):
+    """``sensors.scale_sigma = 0``: no scale states (12 + 3N), and the same filter as one that carries them
+    with prior σ 0 (known exactly: zero gain, estimates stay 0); with σ > 0 the block follows β."""
+
+    @dataclass(frozen=True)
+    class WithScale(FilterConfig):
+        def error_state(self, n: int) -> ErrorState:
+            return ErrorState(n)
+
+    arr, _errs, sim = simulated("paper10", 3.0, rng)
+    cfg = replace(load_filter_config(), sensors_scale_sigma=0.0)
+    assert load_filter_config().error_state(arr.n).blocks == ("bias", "alpha", "beta", "scale")
+    aiding = [fixes(sim.truth, rng)]
+    off = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, aiding)
+    known = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, WithScale(**asdict(cfg)), aiding)
+    assert off.state.blocks == ("bias", "alpha", "beta") and off.state.dim == 12 + 3 * arr.n
+    assert known.state.block("scale") == slice(12 + 3 * arr.n, 12 + 4 * arr.n)
+    np.testing.assert_array_equal(known.state.unpack_sensors(known.sensor_estimates)["scale"], 0.0)
+    np.testing.assert_array_equal(known.state.unpack_sensors(known.sensor_sigma)["scale"], 0.0)
+    np.testing.assert_allclose(off.trajectory.position, known.trajectory.position, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(off.sigma, known.sigma, rtol=1e-9)
+    np.testing.assert_allclose(off.sensor_estimates, known.sensor_estimates[:, :3 * arr.n], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(off.centripetal_nis, known.centripetal_nis, rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper10", "triad12"])
+def test_scale_errors_in_the_truth_cost_little_position_accuracy(name):
+    """Scale errors N(0, 1e-3) in the truth, scale states on: position RMSE within 10 % of the same run
+    (same biases, misalignments, noise and fixes) without scale errors; the scale estimates beat the prior."""
+    rmse, runs = [], []
+    for scale_sd in (0.0, 1e-3):
+        rng = np.random.default_rng(77)
+        arr = builtin_array(name, 0.1)
+        n = arr.n
+        errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
+                                                noise_density=np.full(n, 5e-4),
+                                                scale=scale_sd * np.random.default_rng(78).normal(size=n))
+        sim = simulate(arr, errs, MANOEUVRE, START, 12.0, 1000.0, rng)
+        res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, load_filter_config(),
+                         [fixes(sim.truth, rng)])
+        err = navigation_errors(res.trajectory, sim.truth)
+        rmse.append(np.sqrt(np.mean(np.sum(err[:, 0:3] ** 2, axis=1))))
+        runs.append((errs, res))
+    assert abs(rmse[1] / rmse[0] - 1.0) < 0.1, rmse
+    errs, res = runs[1]
+    est, sig = res.state.unpack_sensors(res.sensor_estimates[-1]), res.state.unpack_sensors(res.sensor_sigma[-1])
+    assert np.sqrt(np.mean((est["scale"] - errs.scale) ** 2)) < np.sqrt(np.mean(errs.scale**2))
+    assert np.sqrt(np.mean(((est["scale"] - errs.scale) / sig["scale"]) ** 2)) < 2.0
 
 
 def test_reset_jacobian_against_finite_differences(rng):
@@ -320,10 +372,11 @@ def test_sensor_random_walks_grow_the_variance_exactly_without_measurements(rng)
     """No aiding, no centripetal update: each bias/misalignment variance is prior² + q² t, exactly."""
     arr, _errs, sim = simulated("triad12", 2.0, rng, errors=False)
     cfg = replace(load_filter_config(), numerics_centripetal=False, sensors_bias_random_walk=1e-3,
-                  sensors_misalignment_random_walk=2e-4)
+                  sensors_misalignment_random_walk=2e-4, sensors_scale_random_walk=3e-5)
     res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg)
     t_end = sim.truth.t[-1]
     sig = res.state.unpack_sensors(res.sensor_sigma[-1])
     np.testing.assert_allclose(sig["bias"] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
     for block in ("alpha", "beta"):
         np.testing.assert_allclose(sig[block] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end, rtol=1e-9)
+    np.testing.assert_allclose(sig["scale"] ** 2, cfg.sensors_scale_sigma**2 + 9e-10 * t_end, rtol=1e-9)

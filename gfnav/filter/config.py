@@ -37,6 +37,8 @@ class FilterConfig:
     sensors_bias_random_walk: float
     sensors_misalignment_random_walk: float
     sensors_estimate_misalignment: bool
+    sensors_scale_sigma: float
+    sensors_scale_random_walk: float
     motion_unobserved_angular_accel_psd: float
     initial_position_sigma: float
     initial_velocity_sigma: float
@@ -74,8 +76,9 @@ class FilterConfig:
         return HealthLimits(recover_after=int(self.aiding_recover_after), **values)
 
     def error_state(self, n: int) -> ErrorState:
-        """The error state of a run with ``n`` sensors (every per-sensor block)."""
-        return ErrorState(n)
+        """The error state of a run with ``n`` sensors: every per-sensor block, but the scale factors
+        only when ``sensors.scale_sigma`` > 0."""
+        return ErrorState(n, tuple(b.name for b in SENSOR_BLOCKS if b.name != "scale" or self.sensors_scale_sigma > 0))
 
     def sensor_sigma(self, block: str) -> float:
         """Prior σ of the per-sensor block ``block`` (``sensors.<setting>_sigma``)."""

@@ -9,7 +9,7 @@ Every component is *estimate minus truth*::
 * δω — body frame, rad/s;
 * per-sensor blocks, in the order of :data:`SENSOR_BLOCKS`, each holding one value per sensor in
   array order: δb (m/s²), δα, δβ (rad, the tangent-plane misalignment angles of
-  :mod:`gfnav.sensor_model`).
+  :mod:`gfnav.sensor_model`), δκ (the scale-factor errors, dimensionless: y = (1 + κ) s'·a + b).
 
 The navigation offsets are module-level integers, so the compiled kernel reads them as
 compile-time constants; the per-sensor offsets depend on N and on which blocks a run
@@ -22,7 +22,7 @@ Example
 -------
 >>> es = ErrorState(n=10)
 >>> es.dim, es.block("alpha")
-(42, slice(22, 32, None))
+(52, slice(22, 32, None))
 >>> es.names(tuple(f"m{k}" for k in range(1, 11)))[12:14]
 ['m1_bias', 'm2_bias']
 """
@@ -72,6 +72,7 @@ SENSOR_BLOCKS = (
     SensorBlock("bias", "m/s²", "bias", "bias"),
     SensorBlock("alpha", "rad", "misalignment α", "misalignment"),
     SensorBlock("beta", "rad", "misalignment β", "misalignment"),
+    SensorBlock("scale", "1", "scale-factor error κ", "scale"),
 )
 _BY_NAME = {b.name: b for b in SENSOR_BLOCKS}
 

@@ -8,8 +8,10 @@ navigation frame), δω (body frame), then the per-sensor blocks, every componen
 g_k,s = ∂y_s/∂e_k,s, affine in the kinematic vector x = [ω̇, f, ωωᵀ terms]
 (:data:`gfnav.geometry.KINEMATIC_TERMS`): bias 1, misalignment α and β the output of
 the tangent axes u1, u2 (u·a, a the specific force at the sensor, see
-:mod:`gfnav.sensor_model`).  The estimates compensate the outputs: the bias is
-subtracted, the axes tilted by (α̂, β̂) in the unmixing (:func:`compensation`).
+:mod:`gfnav.sensor_model`), scale factor κ the output of the axis itself (s·a).  The
+estimates compensate the outputs: the bias is subtracted, the scale divided out
+(y_c = (y − b̂)/(1 + κ̂), folded into the unmixing's columns), the axes tilted by (α̂, β̂)
+in the unmixing (:func:`compensation`).
 
 **Process model.**  The unmixed outputs u = [ω̇, f] of the compensated outputs drive
 the nominal: ω integrates ω̇ (components the array cannot sense follow a random walk),
@@ -65,7 +67,8 @@ def sensitivity_map(array: SensorArray) -> np.ndarray:
     ones, zeros = np.ones((array.n, 1)), np.zeros((array.n, 1))
     affine = {"bias": np.hstack([np.zeros((array.n, 12)), ones]),  # ∂y/∂b = 1
               "alpha": np.hstack([design_matrix(array.positions, u1), zeros]),  # ∂y/∂α = u1·a
-              "beta": np.hstack([design_matrix(array.positions, u2), zeros])}  # ∂y/∂β = u2·a
+              "beta": np.hstack([design_matrix(array.positions, u2), zeros]),  # ∂y/∂β = u2·a
+              "scale": np.hstack([design_matrix(array.positions, array.axes), zeros])}  # ∂y/∂κ = s·a
     return np.stack([affine[b.name] for b in SENSOR_BLOCKS])
 
 
@@ -88,17 +91,20 @@ def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
     """Output offset (N,) and unmixing (12, N) of the compensated outputs: terms = (y − offset) Uᵀ.
 
     ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ.
+    The unmixing includes the scale compensation: U = U_axes · diag(1/(1 + κ̂)), and U_axes weighs the
+    compensated outputs, whose noise σ is sigma/(1 + κ̂).
     """
     est = state.unpack_sensors(estimates)
     zero = np.zeros(state.n)
     axes = misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
-    return est.get("bias", zero), solver.unmixing(axes, sigma)
+    gain = 1.0 + est.get("scale", zero)
+    return est.get("bias", zero), solver.unmixing(axes, sigma / gain) / gain
 
 
 def true_sensor_errors(errors: SensorErrors, state: ErrorState) -> np.ndarray:
     """The true values (B·N,) of the per-sensor blocks in state order."""
     return state.pack_sensors({"bias": errors.bias, "alpha": errors.misalignment[:, 0],
-                               "beta": errors.misalignment[:, 1]})
+                               "beta": errors.misalignment[:, 1], "scale": errors.scale})
 
 
 def term_noise(umix: np.ndarray, sigma: np.ndarray, h: float, unobserved_accel: np.ndarray,

@@ -11,7 +11,7 @@ is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates
 P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
 Sensor errors may follow random walks (``sensors.bias_random_walk``,
-``sensors.misalignment_random_walk``); the bias one's default, 3·10⁻⁴ (m/s²)/√s, is also
+``sensors.misalignment_random_walk``, ``sensors.scale_random_walk``); the bias one's default, 3·10⁻⁴ (m/s²)/√s, is also
 stabilising noise that keeps the EKF from over-trusting weakly observable
 bias/misalignment/attitude combinations.
 """
@@ -312,14 +312,15 @@ class _Stepper:
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
                bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
-               smooth: bool = False, progress=None) -> FilterResult:
+               scale_sigma: np.ndarray | None = None, smooth: bool = False, progress=None) -> FilterResult:
     """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
 
     ``solver`` is the open loop's :class:`~gfnav.solvers.ArraySolver`: its array (possibly
     calibrated; the misalignment states tilt its axes) and the observable terms of its nominal
     layout.  ``aiding`` is any list of position/velocity/attitude series; ``zupts`` (K, 2)
-    zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma`` (N,) override the
-    configuration's priors (e.g. from a calibration file).  With ``smooth`` the quantities the
+    zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma``/``scale_sigma`` (N,) override
+    the configuration's priors (e.g. from a calibration file; ``scale_sigma`` only where the
+    configuration estimates the scale factors, ``sensors.scale_sigma`` > 0).  With ``smooth`` the quantities the
     RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called per stretch.
     """
     t = np.asarray(t, dtype=float)
@@ -327,7 +328,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     n = y.shape[1]
     zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
     state = cfg.error_state(n)
-    prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma})
+    prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma,
+                                          "scale": scale_sigma})
     epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
     if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
         need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
