@@ -1,7 +1,7 @@
 """Benchmark of the aided EKF: 1 h of 1 kHz ``paper10`` data with 1 Hz position fixes, on one core.
 
 ``python -m gfnav.experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60]
-[--covariance-interval S] [--out DIR]``
+[--covariance-interval S] [--filter FILE] [--out DIR]``
 
 Prints samples/s of the whole filter (nominal propagation, covariance every
 ``covariance_interval``, centripetal and position updates, resets, per-sample
@@ -134,9 +134,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--baseline-seconds", type=float, default=60.0)
     p.add_argument("--covariance-interval", type=float, help="override numerics.covariance_interval, s")
+    p.add_argument("--filter", help="filter TOML (e.g. sensors.scale_sigma = 0: without the scale states)")
     p.add_argument("--out", help="directory for bench_ekf.json")
     args = p.parse_args(argv)
-    cfg = load_filter_config()
+    cfg = load_filter_config(args.filter)
     if args.covariance_interval:
         from dataclasses import replace
 

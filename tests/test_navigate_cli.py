@@ -46,18 +46,22 @@ def test_aided_run_writes_every_output(logged, tmp_path, capsys):
     header, _sens = io.read_numeric_csv(out / "sensor_errors.csv")
     assert header == sensor_error_columns(ErrorState(arr.n), arr.ids) and header[1:7] == [
         "m1_bias", "m1_bias_sigma", "m1_alpha", "m1_alpha_sigma", "m1_beta", "m1_beta_sigma"]
+    assert header[7:9] == ["m1_scale", "m1_scale_sigma"] and header[9] == "m2_bias"
     header, inn = io.read_numeric_csv(out / "innovations.csv")
     assert len(inn) == 6 and np.all(inn[:, 1] == 1)  # six position fixes, kind code 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["innovations"]["position"]["accepted"] == 6
     assert summary["truth"]["ekf"]["rmse_position_m"] < 0.1 * summary["truth"]["openloop"]["rmse_position_m"]
     assert set(summary["final_sensor_errors"]) == set(arr.ids)
-    assert summary["observability"]["n_states"] == 30
+    assert summary["observability"]["n_states"] == 40  # bias, α, β, scale per sensor
+    assert set(summary["final_sensor_errors"]["m1"]) == {"bias", "bias_sigma", "alpha", "alpha_sigma", "beta",
+                                                         "beta_sigma", "scale", "scale_sigma"}
 
 
 def test_calibration_gives_priors_and_corrects(logged, tmp_path):
     d, arr, errs, _sim = logged
-    sensors = {sid: {"bias": float(errs.bias[k]), "bias_sigma": 1e-3, "scale": 0.0, "scale_sigma": None,
+    sensors = {sid: {"bias": float(errs.bias[k]), "bias_sigma": 1e-3, "scale": 0.0,
+                     "scale_sigma": None if k == 0 else 2e-4,
                      "axis": [float(v) for v in arr.axes[k]], "axis_sigma": 2e-3} for k, sid in enumerate(arr.ids)}
     (tmp_path / "cal.json").write_text(json.dumps({"sensors": sensors}))
     out = tmp_path / "out"
@@ -65,6 +69,9 @@ def test_calibration_gives_priors_and_corrects(logged, tmp_path):
     header, sens = io.read_numeric_csv(out / "sensor_errors.csv")
     assert sens[0, header.index("m1_bias_sigma")] <= 1e-3 + 1e-12  # the calibration σ is the prior
     assert 1.5e-3 < sens[0, header.index("m1_alpha_sigma")] <= 2e-3 + 1e-12
+    # scale_sigma: the calibration's where given, the configuration's (1e-3) where null.
+    assert 0.8e-3 < sens[0, header.index("m1_scale_sigma")] <= 1e-3 + 1e-12
+    assert 1.5e-4 < sens[0, header.index("m2_scale_sigma")] <= 2e-4 + 1e-12
     # The outputs were corrected with the true biases: the residual bias estimates stay within 3σ of zero.
     b = sens[-1, [header.index(f"{s}_bias") for s in arr.ids]]
     bs = sens[-1, [header.index(f"{s}_bias_sigma") for s in arr.ids]]
