@@ -4,8 +4,8 @@
   sensor (m/s², specific force along its sensitive axis), matched by id in any
   order; a missing or unknown id is an error.
 * trajectory CSV: ``t,px,py,pz,vx,vy,vz,qw,qx,qy,qz,wx,wy,wz``.
-* init TOML: ``position``, ``velocity``, ``attitude`` (wxyz), ``angular_rate``,
-  ``gravity`` (required), optional ``t0``.
+* init TOML: ``position``, ``velocity``, ``attitude`` (wxyz), ``gravity`` (required),
+  optional ``angular_rate`` (None when absent) and ``t0``.
 * aiding CSVs: position ``t,px,py,pz[,sigma]`` (navigation frame, m), velocity
   ``t,vx,vy,vz[,sigma]`` (m/s), attitude ``t,qw,qx,qy,qz[,sigma]`` (rad); zero-velocity
   intervals ``t_start,t_end`` (s).
@@ -336,7 +336,8 @@ def init_from_dict(data: dict, source: str = "init") -> InitialState:
 
     position, velocity = vector("position"), vector("velocity")
     attitude = check.get(data, "attitude", check.unit_quaternion, source=source)
-    rate, gravity = vector("angular_rate"), vector("gravity")
+    rate = check.get(data, "angular_rate", check.vector, source=source, default=None)
+    gravity = vector("gravity")
     return InitialState(position, velocity, attitude, rate, gravity,
                         check.get(data, "t0", check.number, source=source, default=0.0))
 
@@ -347,9 +348,10 @@ def read_init_toml(path: str | os.PathLike) -> InitialState:
 
 
 def write_init_toml(path: str | os.PathLike, init: InitialState) -> None:
-    """Write an init TOML file (atomic)."""
+    """Write an init TOML file (atomic); ``angular_rate`` only when known."""
+    rate = {} if init.angular_rate is None else {"angular_rate": list(init.angular_rate)}
     data = {"t0": init.t0, "position": list(init.position), "velocity": list(init.velocity),
-            "attitude": list(init.attitude), "angular_rate": list(init.angular_rate), "gravity": list(init.gravity)}
+            "attitude": list(init.attitude), **rate, "gravity": list(init.gravity)}
     write_toml(path, data, "gfnav initial state: SI units; attitude body->navigation, scalar first")
 
 

@@ -27,7 +27,8 @@ INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav navigate`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
-    p.add_argument("--init", required=True, help="init TOML: position, velocity, attitude, angular_rate, gravity")
+    p.add_argument("--init", required=True,
+                   help="init TOML: position, velocity, attitude, gravity, angular_rate (else estimated from the log)")
     p.add_argument("--position", help="position fixes CSV: t,px,py,pz[,sigma] (navigation frame, m)")
     p.add_argument("--velocity", help="velocity fixes CSV: t,vx,vy,vz[,sigma] (m/s)")
     p.add_argument("--attitude", help="attitude fixes CSV: t,qw,qx,qy,qz[,sigma] (rad)")
@@ -87,6 +88,7 @@ def run(args: argparse.Namespace) -> None:
     """Run ``gfnav navigate`` (see module doc)."""
     from gfnav import io
     from gfnav.filter.config import load_filter_config
+    from gfnav.filter.initial_rate import with_initial_rate
     from gfnav.progress import Progress, step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
@@ -125,6 +127,7 @@ def run(args: argparse.Namespace) -> None:
         solver = ArraySolver(array)
 
     # ---- compute
+    init, rate_cov = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
     openloop = navigate_open_loop(solver, t, y, init)
     out = Path(args.out)
@@ -137,7 +140,7 @@ def run(args: argparse.Namespace) -> None:
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
     result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, smooth=args.smooth,
-                        progress=Progress("EKF stretch", every=5.0))
+                        progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov)
     smoothed = None
     if args.smooth:
         from gfnav.filter.smoother import smooth_result

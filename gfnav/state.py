@@ -17,12 +17,16 @@ __all__ = ["InitialState", "Kinematics", "Trajectory"]
 
 @dataclass(frozen=True)
 class InitialState:
-    """Initial navigation state and the environment (gravity)."""
+    """Initial navigation state and the environment (gravity).
+
+    ``angular_rate`` is None when not known (``gfnav navigate`` then estimates it from the log:
+    :mod:`gfnav.filter.initial_rate`).
+    """
 
     position: np.ndarray
     velocity: np.ndarray
     attitude: np.ndarray
-    angular_rate: np.ndarray
+    angular_rate: np.ndarray | None
     gravity: np.ndarray
     t0: float = 0.0
 

@@ -259,7 +259,7 @@ class _Stepper:
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
                bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
-               smooth: bool = False, progress=None) -> FilterResult:
+               smooth: bool = False, progress=None, rate_cov: np.ndarray | None = None) -> FilterResult:
     """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
 
     ``solver`` is the open loop's :class:`~gfnav.solvers.ArraySolver`: its array (possibly
@@ -268,6 +268,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma`` (N,) override the
     configuration's priors (e.g. from a calibration file).  With ``smooth`` the quantities the
     RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called per stretch.
+    ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
+    (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -281,6 +283,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
     run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth)
+    if rate_cov is not None:
+        run.p[state.rate, state.rate] = rate_cov
     run.first_epoch()
     starts = np.concatenate([[0], ends[:-1]])
     for i, (s0, s1) in enumerate(zip(starts, ends)):
