@@ -131,6 +131,16 @@ def test_init_round_trip(tmp_path):
     assert back.t0 == 12.25
 
 
+def test_init_without_angular_rate_parses_and_round_trips(tmp_path):
+    (tmp_path / "init.toml").write_text(INIT.replace("angular_rate = [1.0, 2.0, 3.0]\n", ""))
+    init = read_init_toml(tmp_path / "init.toml")
+    assert init.angular_rate is None
+    np.testing.assert_array_equal(init.position, [1.0, 2.0, 3.0])
+    write_init_toml(tmp_path / "back.toml", init)
+    assert "angular_rate" not in (tmp_path / "back.toml").read_text()
+    assert read_init_toml(tmp_path / "back.toml").angular_rate is None
+
+
 def test_init_quaternion_is_normalised(tmp_path):
     (tmp_path / "init.toml").write_text(INIT.replace("[1.0, 0.0, 0.0, 0.0]", "[0.0, 0.6, 0.0, 0.8000001]"))
     np.testing.assert_allclose(np.linalg.norm(read_init_toml(tmp_path / "init.toml").attitude), 1.0, rtol=1e-15)
