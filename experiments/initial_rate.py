@@ -117,7 +117,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     rows = [ekf_row(name, args.runs, args.duration)
             for name in ("paper10 d=0.1", "paper10 d=0.2", "triad12 d=0.1", "manoeuvre_ned")]
-    print("\n| case | seeds | RMSE true ω(0), m | RMSE from data, m | ratio | median | max | max \|err/σ\| | statuses |")
+    print()
+    print(r"| case | seeds | RMSE true ω(0), m | RMSE from data, m | ratio | median | max | max \|err/σ\| | statuses |")
     print("|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     print("\n| log | seeds | statuses | largest sign LLR |\n|---|---|---|---|")

@@ -25,7 +25,9 @@ patterns of the first block's |ω| carried by the integral of the sensed ω̇.
   lowest minimum, J_i the other distinct minima: the log odds of the best branch against all
   others) reaches :data:`LLR_THRESHOLD` = 25.  Under the model a wrong sign then has
   probability ≤ e⁻²⁵ ≈ 10⁻¹¹; on constant-rate logs (no sign information: the null) the
-  measured LLRs stay ≤ 9.4 (12 seeds per case, ``python -m gfnav.experiments.initial_rate``).
+  measured LLRs stayed ≤ 9.4 (the issue-9 study's 1–8 s logs; 7.0 over 12 seeds of 8 s at
+  ω = [1, 2, 3] rad/s, ``python -m gfnav.experiments.initial_rate``), and the 48 changing-rate
+  logs of that command decide with LLR > 10⁴.
   The rate is ω̂(0) of the :data:`REFINE_WINDOW` fit (8 s or the log) when that decides the
   same sign, else of the deciding window; its covariance (3, 3) is the Gauss–Newton
   posterior (JᵀJ)⁻¹ mapped to ω(0), i.e. marginalised over the sensor errors.
