@@ -99,3 +99,13 @@ def test_ekf_without_the_rate_is_as_accurate_as_with_it():
                                 rate_cov=found.cov))
     assert given < 2.0
     assert abs(estimated / given - 1.0) < 0.10
+
+
+def test_rest_threshold_is_the_chi2_quantile():
+    from scipy.special import chdtri
+
+    from gfnav.filter.initial_rate import TEST_PROBABILITY, ZERO_THRESHOLD, _chi2_quantile
+
+    for dof in (15, 18, 24, 36, 60):  # 3(p + 1) for the windows 0.5 … 8 s
+        assert _chi2_quantile(dof) == pytest.approx(chdtri(dof, 1 - TEST_PROBABILITY), rel=5e-3)
+    assert abs(ZERO_THRESHOLD - chdtri(3, 1 - TEST_PROBABILITY)) < 0.01

@@ -76,7 +76,7 @@ ZERO_THRESHOLD = 16.27
 _SIGNS = np.array([[a, b, c] for a in (1, -1) for b in (1, -1) for c in (1, -1)], dtype=float)
 
 
-def chi2_quantile(dof: int) -> float:
+def _chi2_quantile(dof: int) -> float:
     """χ²_dof quantile at :data:`TEST_PROBABILITY` (Wilson–Hilferty: within 0.5 % for dof ≥ 12)."""
     a = 2.0 / (9.0 * dof)
     return dof * (1.0 - a + _NORMAL_QUANTILE * math.sqrt(a)) ** 3
@@ -322,7 +322,7 @@ def _zero_cost(fit: _Fit) -> float:
 def _without_sign(fit: _Fit) -> InitialRate:
     """``rest``, ``zero`` or ``undecided`` from the longest window's fit (module doc)."""
     win, p = fit.window, fit.window.phi.shape[1] - 1
-    threshold = chi2_quantile(win.n_c)
+    threshold = _chi2_quantile(win.n_c)
     rest, js = _rest_cost(win)
     nan = float("nan")
     if rest - fit.cost <= threshold:
