@@ -28,7 +28,8 @@ INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav navigate`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
-    p.add_argument("--init", required=True, help="init TOML: position, velocity, attitude, angular_rate, gravity")
+    p.add_argument("--init", required=True,
+                   help="init TOML: position, velocity, attitude, gravity, angular_rate (else estimated from the log)")
     p.add_argument("--position", help="position fixes CSV: t,px,py,pz[,sigma] (navigation frame, m)")
     p.add_argument("--velocity", help="velocity fixes CSV: t,vx,vy,vz[,sigma] (m/s)")
     p.add_argument("--attitude", help="attitude fixes CSV: t,qw,qx,qy,qz[,sigma] (rad)")
@@ -89,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``gfnav navigate`` (see module doc); the exit code: 0, or 3 when the filter failed its health checks."""
     from gfnav import io
     from gfnav.filter.config import load_filter_config
+    from gfnav.filter.initial_rate import with_initial_rate
     from gfnav.progress import Progress, step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
@@ -128,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         solver = ArraySolver(array)
 
     # ---- compute
+    init, rate_cov = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
     openloop = navigate_open_loop(solver, t, y, init)
     out = Path(args.out)
@@ -141,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
     result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
-                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0))
+                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov)
     health = assess(result, cfg.health_limits())
     smoothed = None
     if args.smooth and result.smoother is not None:
