@@ -84,12 +84,14 @@ def test_sensitivities_are_the_sensor_model_derivatives(rng):
     assert np.abs(sens[1:]).min() > 1e-3  # the misalignment sensitivities are not trivially zero
 
 
-@pytest.mark.parametrize("blocks", [("bias", "alpha", "beta"), ("bias",), ("bias", "beta")])
-def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, rng):
-    """The compiled steps against the readable model, for any set of per-sensor blocks: sensitivities,
-    Φ's top rows and Q_d (Van Loan of continuous_error_model) and the centripetal H (centripetal_jacobian)."""
+@pytest.mark.parametrize("blocks, accel_axes", [(("bias", "alpha", "beta"), (0,)), (("bias",), ()),
+                                                (("bias", "beta"), (0, 2))])
+def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, accel_axes, rng):
+    """The compiled steps against the readable model, for any set of per-sensor blocks and angular-acceleration
+    states: sensitivities, Φ's top rows and Q_d (Van Loan of continuous_error_model: the δa columns are
+    the response to a constant ω̇ error) and the centripetal H (centripetal_jacobian)."""
     arr = builtin_array("paper10", 0.1)
-    state = ErrorState(arr.n, blocks)
+    state = ErrorState(arr.n, blocks, accel_axes)
     smap = sensitivity_map(arr)
     means = np.concatenate([rng.normal(size=12), np.zeros(6), rng.normal(size=3) * 0.01])
     w, dj = rng.normal(size=3), rng.normal(size=3) * 0.01
@@ -108,17 +110,18 @@ def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, rng
     big_t, h = 0.05, 1e-3
     phi_top, qd, mcross = np.zeros((12, state.dim)), np.empty((12, 12)), np.empty((12, len(obs)))
     kernel.transition_rows(big_t, h, means[3:6].copy(), c, qc, rng.normal(size=(6, len(obs))) * 1e-3,
-                           umix[0:6].copy(), sens, state.offsets(), phi_top, qd, mcross)
-    f, ell = continuous_error_model(c, means[3:6], sensitivity_blocks(umix[0:6], sens, state))
+                           umix[0:6].copy(), sens, state.offsets(), np.array(accel_axes, dtype=np.int64), phi_top,
+                           qd, mcross)
+    f, ell = continuous_error_model(c, means[3:6], sensitivity_blocks(umix[0:6], sens, state), accel_axes)
     phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
     np.testing.assert_allclose(phi_top, phi_ref[:12], atol=1e-12)
     np.testing.assert_allclose(qd, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
     hh, nu, r_eff = np.zeros((len(obs), state.dim)), np.empty(len(obs)), np.empty((len(obs), len(obs)))
     kernel.centripetal_measurement(w, means, 10, rng.normal(size=state.dim) * 1e-3, np.eye(state.dim) * 1e-4, pairs,
-                                   np.eye(len(obs)), np.ascontiguousarray(-umix[obs]), sens, state.offsets(), hh,
-                                   nu, r_eff)
-    np.testing.assert_allclose(hh, centripetal_jacobian(w + means[18:21], pairs[:, :2], umix[obs], sens, state),
-                               atol=1e-15)
+                                   np.eye(len(obs)), np.ascontiguousarray(-umix[obs]), sens, state.offsets(), phi_top,
+                                   state.angular_accel.start, hh, nu, r_eff)
+    np.testing.assert_allclose(hh, centripetal_jacobian(w + means[18:21], pairs[:, :2], umix[obs], sens, state,
+                                                        big_t), atol=1e-15)
 
 
 def test_filter_without_misalignment_states_equals_known_misalignments(rng):
@@ -135,7 +138,8 @@ def test_filter_without_misalignment_states_equals_known_misalignments(rng):
     aiding = [fixes(sim.truth, rng)]
     full = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, known, aiding)
     bias = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, BiasOnly(**asdict(known)), aiding)
-    assert bias.state.dim == 12 + arr.n and bias.sensor_estimates.shape == (len(full.reset_t), arr.n)
+    assert bias.state.accel_axes == (0,)  # paper10 cannot sense ω̇x: one angular-acceleration state
+    assert bias.state.dim == 12 + arr.n + 1 and bias.sensor_estimates.shape == (len(full.reset_t), arr.n)
     np.testing.assert_allclose(bias.trajectory.position, full.trajectory.position, rtol=0, atol=1e-9)
     np.testing.assert_allclose(bias.sigma, full.sigma, rtol=1e-9)
     est, sig = full.state.unpack_sensors(full.sensor_estimates), full.state.unpack_sensors(full.sensor_sigma)
@@ -327,3 +331,31 @@ def test_sensor_random_walks_grow_the_variance_exactly_without_measurements(rng)
     np.testing.assert_allclose(sig["bias"] ** 2, cfg.sensors_bias_sigma**2 + 1e-6 * t_end, rtol=1e-9)
     for block in ("alpha", "beta"):
         np.testing.assert_allclose(sig[block] ** 2, cfg.sensors_misalignment_sigma**2 + 4e-8 * t_end, rtol=1e-9)
+
+
+def test_unsensed_rate_through_a_near_zero_passage():
+    """manoeuvre_ned (seeds 43, errors 8), 60–75 s from the true state at 60 s: at 68 s all rates pass near
+    zero.  With ω̇x a random walk on ω_x the prediction stalled at zero, the p² term committed to the
+    wrong side and the position fixes were gated (before issue 9: max position error 228 m, 6 of 15 fixes
+    gated, health failed); with the angular-acceleration state the rate is predicted through the passage."""
+    from gfnav.filter.health import assess
+    from gfnav.filter.measurements import AidingSeries
+    from gfnav.simulation import scenario_from_dict, simulate_outputs, simulate_truth, simulated_fixes
+
+    data = tomllib.loads(open("experiments/scenarios/manoeuvre_ned.toml", encoding="utf-8").read())
+    data["seed"], data["errors"]["random"]["seed"] = 43, 8
+    sc = scenario_from_dict(data, "experiments/scenarios")
+    start = simulate_truth(sc.motion, sc.init, 60.0, sc.sample_rate)
+    init = start.initial_state(sc.init.gravity, len(start.t) - 1)
+    truth = simulate_truth(sc.motion, init, 15.0, sc.sample_rate)
+    rng = np.random.default_rng(sc.seed)
+    y, _ = simulate_outputs(sc.array, sc.errors, truth, sc.sample_rate, rng)
+    fx = simulated_fixes(truth, "position", 1.0, 1.0, rng)
+    cfg = load_filter_config()
+    res = run_filter(ArraySolver(sc.array), truth.t, y, init, cfg,
+                     [AidingSeries("position", fx[:, 0], fx[:, 1:4], fx[:, 4])])
+    assert np.linalg.norm(truth.angular_rate[7000:9000], axis=1).min() < 0.5  # the passage is in the window
+    err = navigation_errors(res.trajectory, truth.trajectory())
+    assert np.abs(err[:, 0:3]).max() < 5.0
+    assert res.gate_counts["position"]["rejected"] == 0
+    assert assess(res, cfg.health_limits()).status == "ok"

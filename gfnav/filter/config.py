@@ -38,10 +38,12 @@ class FilterConfig:
     sensors_misalignment_random_walk: float
     sensors_estimate_misalignment: bool
     motion_unobserved_angular_accel_psd: float
+    motion_unobserved_angular_jerk_psd: float
     initial_position_sigma: float
     initial_velocity_sigma: float
     initial_attitude_sigma: float
     initial_rate_sigma: float
+    initial_angular_accel_sigma: float
     aiding_position_sigma: float
     aiding_velocity_sigma: float
     aiding_attitude_sigma: float
@@ -83,19 +85,23 @@ class FilterConfig:
 
     def prior_sigma(self, state: ErrorState, overrides: dict[str, np.ndarray | None] | None = None) -> np.ndarray:
         """Prior σ (dim,) in state order: ``initial.<block>_sigma``, then per sensor ``sensors.<setting>_sigma``
-        or, where ``overrides`` holds an array (N,) for that setting (e.g. a calibration's), that array."""
+        or, where ``overrides`` holds an array (N,) for that setting (e.g. a calibration's), that array,
+        then ``initial.angular_accel_sigma`` for the angular-acceleration states."""
         overrides = overrides or {}
         sensors = {}
         for block in state.blocks:
             given = overrides.get(state.setting(block))
             sensors[block] = np.full(state.n, self.sensor_sigma(block)) if given is None else np.asarray(given, float)
         nav = [np.full(3, getattr(self, f"initial_{name}_sigma")) for name, *_ in NAV_BLOCKS]
-        return np.concatenate(nav + [state.pack_sensors(sensors)])
+        accel = np.full(len(state.accel_axes), self.initial_angular_accel_sigma)
+        return np.concatenate(nav + [state.pack_sensors(sensors), accel])
 
     def random_walk_variance(self, state: ErrorState) -> np.ndarray:
-        """Variance rates (dim − 12,) per s of the sensor states: ``sensors.<setting>_random_walk`` squared."""
-        return state.pack_sensors({b: np.full(state.n, getattr(self, f"sensors_{state.setting(b)}_random_walk") ** 2)
-                                   for b in state.blocks})
+        """Variance rates (dim − 12,) per s of the non-navigation states: ``sensors.<setting>_random_walk``
+        squared, then ``motion.unobserved_angular_jerk_psd`` for the angular-acceleration states."""
+        sensors = state.pack_sensors({b: np.full(state.n, getattr(self, f"sensors_{state.setting(b)}_random_walk")
+                                                 ** 2) for b in state.blocks})
+        return np.concatenate([sensors, np.full(len(state.accel_axes), self.motion_unobserved_angular_jerk_psd)])
 
     def frozen_blocks(self) -> tuple[str, ...]:
         """Per-sensor blocks kept at their prior (consider states): the misalignments unless estimated."""

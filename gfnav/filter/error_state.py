@@ -2,14 +2,17 @@
 
 Every component is *estimate minus truth*::
 
-    e = [δp (3), δv (3), φ (3), δω (3) | one block of N values per sensor-error kind]
+    e = [δp (3), δv (3), φ (3), δω (3) | one block of N values per sensor-error kind | δa (A)]
 
 * δp, δv — navigation frame, m and m/s;
 * φ — attitude error on the **left**, navigation frame: q̂ = exp(φ) ⊗ q, Ĉ ≈ (I + [φ]×) C, rad;
 * δω — body frame, rad/s;
 * per-sensor blocks, in the order of :data:`SENSOR_BLOCKS`, each holding one value per sensor in
   array order: δb (m/s²), δα, δβ (rad, the tangent-plane misalignment angles of
-  :mod:`gfnav.sensor_model`).
+  :mod:`gfnav.sensor_model`);
+* the motion block δa — one angular-acceleration error (rad/s²) per rate component whose ω̇ the
+  array cannot sense (``accel_axes``, paper10: x; none for arrays that sense all of ω̇): the nominal
+  rate integrates the estimate â there (:mod:`gfnav.filter.model`).
 
 The navigation offsets are module-level integers, so the compiled kernel reads them as
 compile-time constants; the per-sensor offsets depend on N and on which blocks a run
@@ -33,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "PVA_DIM", "RATE", "SENSOR_BLOCKS", "VEL", "ErrorState",
-           "SensorBlock"]
+__all__ = ["ACCEL_BLOCK", "ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "PVA_DIM", "RATE", "SENSOR_BLOCKS", "VEL",
+           "ErrorState", "SensorBlock"]
 
 #: Offsets of the navigation blocks (3 components each).
 POS, VEL, ATT, RATE = 0, 3, 6, 9
@@ -75,17 +78,22 @@ SENSOR_BLOCKS = (
 )
 _BY_NAME = {b.name: b for b in SENSOR_BLOCKS}
 
+#: The motion block after the sensor blocks: (name, unit, label, component-name prefix).
+ACCEL_BLOCK = ("angular_accel", "rad/s²", "angular-acceleration error δa", "da")
+
 
 @dataclass(frozen=True)
 class ErrorState:
     """Layout of the error state for ``n`` sensors and the per-sensor blocks a run estimates.
 
     ``blocks`` names the per-sensor blocks in state order (a subsequence of
-    :data:`SENSOR_BLOCKS`); by default all of them.
+    :data:`SENSOR_BLOCKS`); by default all of them.  ``accel_axes`` are the rate components
+    (0 x, 1 y, 2 z) with an angular-acceleration state, in state order after the sensor blocks.
     """
 
     n: int
     blocks: tuple[str, ...] = tuple(b.name for b in SENSOR_BLOCKS)
+    accel_axes: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         order = [b.name for b in SENSOR_BLOCKS]
@@ -94,12 +102,14 @@ class ErrorState:
             raise ValueError(f"unknown sensor-error block(s) {unknown}; known: {order}")
         if list(self.blocks) != sorted(self.blocks, key=order.index):
             raise ValueError(f"sensor-error blocks must follow the order {order}")
+        if list(self.accel_axes) != sorted(set(self.accel_axes)) or not set(self.accel_axes) <= {0, 1, 2}:
+            raise ValueError(f"accel_axes must be increasing rate components 0…2, got {self.accel_axes}")
 
     # ---- sizes and slices
     @property
     def dim(self) -> int:
-        """Length of the error state, 12 + N · (number of per-sensor blocks)."""
-        return NAV_DIM + self.n * len(self.blocks)
+        """Length of the error state, 12 + N · (number of per-sensor blocks) + len(accel_axes)."""
+        return NAV_DIM + self.n * len(self.blocks) + len(self.accel_axes)
 
     position = slice(POS, POS + 3)
     velocity = slice(VEL, VEL + 3)
@@ -110,7 +120,12 @@ class ErrorState:
     @property
     def sensors(self) -> slice:
         """All per-sensor blocks."""
-        return slice(NAV_DIM, self.dim)
+        return slice(NAV_DIM, NAV_DIM + self.n * len(self.blocks))
+
+    @property
+    def angular_accel(self) -> slice:
+        """The angular-acceleration block δa (one component per entry of ``accel_axes``)."""
+        return slice(self.sensors.stop, self.dim)
 
     def has(self, name: str) -> bool:
         """Whether the per-sensor block ``name`` is part of this state."""
@@ -137,25 +152,26 @@ class ErrorState:
 
     # ---- names and labels
     def names(self, ids: tuple[str, ...]) -> list[str]:
-        """Component names: ``dpx … dwz``, then ``<id>_<block>`` per block and sensor."""
+        """Component names: ``dpx … dwz``, then ``<id>_<block>`` per block and sensor, then ``dax`` …."""
         nav = [f"{_NAV_PREFIX[name]}{c}" for name, _o, _u, _l, comps in NAV_BLOCKS for c in comps]
-        return nav + [f"{sid}_{b}" for b in self.blocks for sid in ids]
+        return (nav + [f"{sid}_{b}" for b in self.blocks for sid in ids]
+                + [f"{ACCEL_BLOCK[3]}{'xyz'[c]}" for c in self.accel_axes])
 
     @staticmethod
     def unit(name: str) -> str:
-        """Unit of a navigation or per-sensor block."""
+        """Unit of a navigation, per-sensor or motion block."""
         for nav_name, _o, unit, _l, _c in NAV_BLOCKS:
             if nav_name == name:
                 return unit
-        return _BY_NAME[name].unit
+        return ACCEL_BLOCK[1] if name == ACCEL_BLOCK[0] else _BY_NAME[name].unit
 
     @staticmethod
     def label(name: str) -> str:
-        """Readable label of a navigation or per-sensor block."""
+        """Readable label of a navigation, per-sensor or motion block."""
         for nav_name, _o, _u, label, _c in NAV_BLOCKS:
             if nav_name == name:
                 return label
-        return _BY_NAME[name].label
+        return ACCEL_BLOCK[2] if name == ACCEL_BLOCK[0] else _BY_NAME[name].label
 
     @staticmethod
     def setting(name: str) -> str:

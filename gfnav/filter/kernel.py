@@ -55,12 +55,15 @@ _N_MEANS = 12 + 6 + 3
 
 
 class Nominal(NamedTuple):
-    """Nominal state, updated in place: attitude q (4,) body→navigation, body rate ω (3,), v, p (3,) navigation."""
+    """Nominal state, updated in place: attitude q (4,) body→navigation, body rate ω (3,), v, p (3,) navigation,
+    and â (3,) rad/s², the angular acceleration the rate integrates on the components the array cannot sense
+    (zero on the others, whose ω̇ comes from the outputs)."""
 
     q: np.ndarray
     w: np.ndarray
     v: np.ndarray
     p: np.ndarray
+    a: np.ndarray
 
 
 class Stretch(NamedTuple):
@@ -88,7 +91,8 @@ class StretchModel(NamedTuple):
     observed terms; ``r_w`` (m, m) their per-sample noise; ``pairs`` (m, 3) int: the rate components
     (a, b) of each product ωₐω_b and its index in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]; ``rw_var``
     (dim − 12,) random-walk variance rates of the sensor states (per s); ``active`` (dim,) False for
-    consider states; ``threshold`` the NIS gate of the centripetal update.
+    consider states; ``threshold`` the NIS gate of the centripetal update; ``accel_axes`` (A,) int the rate
+    components with an angular-acceleration state (the last A states).
     """
 
     qc: np.ndarray
@@ -102,6 +106,7 @@ class StretchModel(NamedTuple):
     rw_var: np.ndarray
     active: np.ndarray
     threshold: float
+    accel_axes: np.ndarray
 
 
 class Outputs(NamedTuple):
@@ -257,14 +262,15 @@ def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -
 
 @_inline
 def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0: int, k1: int, q: np.ndarray,
-                       w: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray, w1: np.ndarray,
+                       w: np.ndarray, a_hat: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray, w1: np.ndarray,
                        dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
                        out_v: np.ndarray, out_w: np.ndarray) -> None:
     """The nominal over the samples k0+1 … k1 of one interval (see :class:`Stretch` for ``t``, ``terms``).
 
     Advances q, v, p (in place; ``acc`` carries C f + g from sample to sample); the rate is
     ω + ΔJ(τ), ``w`` (3,) its value at the interval start (unchanged), ΔJ the trapezoid integral of
-    the measured ω̇, and ``w1`` its value at the interval end.  Writes the nominal of each sample to
+    the measured ω̇ plus the constant ``a_hat`` (3,) of the unsensed components, and ``w1`` its value
+    at the interval end (the mean ω̇ in ``means`` includes ``a_hat``).  Writes the nominal of each sample to
     ``out_*`` (corrected by :func:`correct_outputs`), the interval means (21,) of the terms (12), of
     ΔJ_a ΔJ_b (6, in [ω₁², …, ω₂ω₃] order) and of ΔJ (3) to ``means``, ΔJ at the end to ``dj`` and
     the mid-interval attitude to ``q_mid``.
@@ -279,7 +285,7 @@ def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0
     for k in range(k0 + 1, k1 + 1):
         h = t[k] - t[k - 1]
         for i in range(3):
-            dj[i] += h * (terms[k - 1, i] + terms[k, i]) / 2
+            dj[i] += h * ((terms[k - 1, i] + terms[k, i]) / 2 + a_hat[i])
             w0[i] = w1[i]
             w1[i] = w[i] + dj[i]
             f1[i] = terms[k, 3 + i]  # a copy, cheaper than a view (a reference count) per sample
@@ -308,6 +314,8 @@ def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0
             out_v[k, i] = v[i]
             out_w[k, i] = w1[i]
     means /= count
+    for i in range(3):
+        means[i] += a_hat[i]
 
 
 @_inline
@@ -348,12 +356,14 @@ def sensitivities(sens_map: np.ndarray, w: np.ndarray, dj: np.ndarray, means: np
 @_inline
 def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndarray, qc: np.ndarray,
                     cross_uw: np.ndarray, umix_f: np.ndarray, sens: np.ndarray, offsets: np.ndarray,
-                    phi_top: np.ndarray, qd: np.ndarray, mcross: np.ndarray) -> None:
+                    accel_axes: np.ndarray, phi_top: np.ndarray, qd: np.ndarray, mcross: np.ndarray) -> None:
     """Φ's top rows ``phi_top`` (12, dim), Q_d ``qd`` (12, 12) and the body-frame noise cross-covariance
     ``mcross`` (12, m) of one interval, C = ``c`` the mid-interval attitude.
 
-    Φ_top = [D Φ_nn Dᵀ, (D E umix_f)·diag(g_k) at the offset of each estimated block k] with
-    D = diag(C, C, C, I) and the blocks of :func:`interval_blocks`; Q_d = D Q_d,body Dᵀ.
+    Φ_top = [D Φ_nn Dᵀ, (D E umix_f)·diag(g_k) at the offset of each estimated block k, −D E[:, c] for
+    each angular-acceleration state (the last ones, components c = ``accel_axes``)] with
+    D = diag(C, C, C, I) and the blocks of :func:`interval_blocks`; Q_d = D Q_d,body Dᵀ.  The δa column is
+    the response to a constant ω̇ input error (E is the response to −δu).
     """
     phib, emat, qdb = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, 6)), np.empty((NAV_DIM, NAV_DIM))
     phi_nn, b_rows = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, umix_f.shape[1]))
@@ -361,6 +371,13 @@ def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndar
     _rotate_blocks(c, phib, phi_nn, True)
     _rotate_blocks(c, np.dot(emat, umix_f), b_rows, False)
     _rotate_blocks(c, qdb, qd, True)
+    a0 = phi_top.shape[1] - len(accel_axes)
+    if len(accel_axes) > 0:
+        de = np.empty((NAV_DIM, 6))
+        _rotate_blocks(c, emat, de, False)
+        for i in range(NAV_DIM):
+            for ja in range(len(accel_axes)):
+                phi_top[i, a0 + ja] = -de[i, accel_axes[ja]]
     for i in range(NAV_DIM):
         for k in range(NAV_DIM):
             phi_top[i, k] = phi_nn[i, k]
@@ -401,13 +418,16 @@ def propagate_covariance(phi_top: np.ndarray, qd: np.ndarray, rw_var: np.ndarray
 @_inline
 def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.ndarray, p: np.ndarray,
                             pairs: np.ndarray, r_w: np.ndarray, h_sensor: np.ndarray, sens: np.ndarray,
-                            offsets: np.ndarray, hh: np.ndarray, nu: np.ndarray, r_eff: np.ndarray) -> None:
+                            offsets: np.ndarray, phi_top: np.ndarray, first_mean: int, hh: np.ndarray,
+                            nu: np.ndarray, r_eff: np.ndarray) -> None:
     """H ``hh`` (m, dim), innovation ``nu`` (m,) and noise ``r_eff`` (m, m) of the centripetal measurement.
 
     The measured interval mean of ωₐω_b (``pairs`` rows (a, b, term index), see :class:`StretchModel`)
     against its Gaussian expectation at the interval-mean rate ω + mean ΔJ (the ΔJ-only part moved to
     the data side); E[ωₐω_b] gains P_ab and the noise P_ac P_bd + P_ad P_bc (exact moments of a
-    quadratic), so the update stays sound as ω → 0.  H as in :func:`gfnav.filter.model.centripetal_jacobian`.
+    quadratic), so the update stays sound as ω → 0.  H as in :func:`gfnav.filter.model.centripetal_jacobian`:
+    the interval-mean rate error carries half of the interval's drift Φ_ω,c δe_c of the states c ≥
+    ``first_mean`` (``phi_top`` the interval's Φ rows), so H[:, c] −= ½ H_ω Φ_ω,c there.
     """
     dim = p.shape[0]
     m = pairs.shape[0]
@@ -420,11 +440,18 @@ def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.
             hh[i, RATE + k] = 0.0
         hh[i, RATE + a] -= wmean[b]
         hh[i, RATE + b] -= wmean[a]
+        for k in range(NAV_DIM, dim):
+            hh[i, k] = 0.0
         for blk in range(len(offsets)):
             off = offsets[blk]
             if off >= 0:
                 for s in range(h_sensor.shape[1]):
                     hh[i, off + s] = h_sensor[i, s] * sens[blk, s]
+        for col in range(first_mean, dim):
+            val = 0.0
+            for k in range(3):
+                val += hh[i, RATE + k] * phi_top[RATE + k, col]
+            hh[i, col] -= 0.5 * val
         val = (means[6 + term] - means[12 + term] + means[18 + a] * means[18 + b]
                - wmean[a] * wmean[b] - p[RATE + a, RATE + b])
         for k in range(RATE, dim):
@@ -491,14 +518,15 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     The named tuples are read once here: the per-interval steps take arrays (every field read of a
     named tuple costs two reference-count updates, ≈ 20 % of the run time if done per interval).
     """
-    q, w, v, pos = nominal
+    q, w, v, pos, a_hat = nominal
     t, terms, ep, gravity = stretch
-    qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold = model
+    qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold, accel_axes = model
     out_p, out_v, out_q, out_w, out_sig = out
     cov_end, nis, accepted, nominal_end = log
     phi_store, x_pred, p_pred, x_post, p_post = smoother
     n_int = len(ep) - 1
     dim, m = p.shape[0], pairs.shape[0]
+    a0 = dim - len(accel_axes)  # first angular-acceleration state
     store = phi_store.shape[0] > 0
     # Per-interval quantities, allocated once per stretch.
     acc, w1, dj, means, q_mid = np.empty(3), np.empty(3), np.empty(3), np.empty(_N_MEANS), np.empty(4)
@@ -514,21 +542,22 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     acc += gravity
     for j in range(n_int):
         k0, k1 = ep[j], ep[j + 1]
-        mechanize_interval(t, terms, gravity, k0, k1, q, w, v, pos, acc, w1, dj, means, q_mid, out_q, out_p, out_v,
-                           out_w)
+        mechanize_interval(t, terms, gravity, k0, k1, q, w, a_hat, v, pos, acc, w1, dj, means, q_mid, out_q, out_p,
+                           out_v, out_w)
         correct_outputs(k0 + 1, k1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by x at the start
         _quat_matrix(q_mid, c_half)
         sensitivities(sens_map, w, dj, means, sens)
         t_len = t[k1] - t[k0]
-        transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, phi_top,
-                        qd, mcross)
+        transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, accel_axes,
+                        phi_top, qd, mcross)
         propagate_covariance(phi_top, qd, rw_var, t_len, x, p)
         if store:
             phi_store[j] = phi_top
             x_pred[j] = x
             p_pred[j] = p
         if m > 0:
-            centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, hh, nu, r_eff)
+            centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, phi_top, a0, hh,
+                                    nu, r_eff)
             _mean_rate_correction(t_len, fbar, qc, hh, mcross, r_eff, xi_cross, mc_eff)
             _rotate_blocks(c_half, mc_eff, cross, False)
             value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)
@@ -547,8 +576,11 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
         if store:
             x_post[j] = x
             p_post[j] = p
-        if j < n_int - 1:  # fold δω into the nominal rate
+        if j < n_int - 1:  # fold δω and δa into the nominal rate and angular acceleration
             for k in range(3):
                 w[k] -= x[RATE + k]
                 x[RATE + k] = 0.0
+            for ja in range(len(accel_axes)):
+                a_hat[accel_axes[ja]] -= x[a0 + ja]
+                x[a0 + ja] = 0.0
     return OK

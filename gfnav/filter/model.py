@@ -12,14 +12,21 @@ the tangent axes u1, u2 (u·a, a the specific force at the sensor, see
 subtracted, the axes tilted by (α̂, β̂) in the unmixing (:func:`compensation`).
 
 **Process model.**  The unmixed outputs u = [ω̇, f] of the compensated outputs drive
-the nominal: ω integrates ω̇ (components the array cannot sense follow a random walk),
-q, v, p integrate ω and f.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ, φ̇ = Ĉ δω,
-δω̇ = δ(ω̇), with δ[ω̇, f] = −U G δs + U n: U the unmixing matrix, G the sensitivities
-(:func:`sensitivity_blocks`), n the output noise.  Sensor errors follow random walks.
+the nominal: ω integrates ω̇, q, v, p integrate ω and f.  On a component c whose ω̇ the
+array cannot sense (paper10: x) the nominal rate integrates the estimate â_c of an
+angular-acceleration state instead; its error δa_c = â_c − a_c is a random walk
+(δȧ = n_j, PSD ``motion.unobserved_angular_jerk_psd``) and δω̇_c = δa_c + n_ω (small PSD
+``motion.unobserved_angular_accel_psd``), so the rate is predicted through a zero
+crossing instead of stalling at zero.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ,
+φ̇ = Ĉ δω, δω̇ = δ(ω̇) + Σ_c e_c δa_c, with δ[ω̇, f] = −U G δs + U n: U the unmixing
+matrix, G the sensitivities (:func:`sensitivity_blocks`), n the output noise.  Sensor
+errors follow random walks.
 
 **Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
-(those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G]
-(:func:`centripetal_jacobian`).
+(those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G, 0]
+(:func:`centripetal_jacobian`), seen through the interval-*mean* rate error, which carries
+half of the interval's drift of the rate error: H[:, c] −= ½ H_ω Φ_ω,c for the
+angular-acceleration states (Φ_ω,a = T e_c: the −(T/2) H_ω,c column).
 
 **Reset.**  Feeding the estimate back (p, v, ω and the sensor estimates subtracted,
 q ← exp(−φ̂) ⊗ q) maps the covariance with G = ∂e⁺/∂e (:func:`reset_jacobian`).
@@ -114,39 +121,48 @@ def term_noise(umix: np.ndarray, sigma: np.ndarray, h: float, unobserved_accel: 
     return cov, qc
 
 
-def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time F (12+M square) and noise input L (12+M, 6) of the error state.
+def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray,
+                           accel_axes: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time F (12+M+A square) and noise input L (12+M+A, 6) of the error state.
 
     ``c`` body→navigation matrix, ``f_body`` specific force (m/s²), ``bmat`` (6, M) = ∂[ω̇, f]/∂(−δs)
-    (:func:`sensitivity_blocks` of the [ω̇, f] unmixing rows).  The filter uses the closed-form
-    discretisation of this model; tests and the per-sample baseline of ``experiments/bench_ekf`` use it directly.
+    (:func:`sensitivity_blocks` of the [ω̇, f] unmixing rows), ``accel_axes`` the rate components of the
+    A angular-acceleration states (δω̇_c = δa_c; their own noise, the jerk, is not an input of L).  The
+    filter uses the closed-form discretisation of this model; tests and the per-sample baseline of
+    ``experiments/bench_ekf`` use it directly.
     """
-    m = bmat.shape[1]
+    m, n_a = bmat.shape[1], len(accel_axes)
     p, v, att, rate = ErrorState.position, ErrorState.velocity, ErrorState.attitude, ErrorState.rate
-    f = np.zeros((NAV_DIM + m, NAV_DIM + m))
+    dim = NAV_DIM + m + n_a
+    f = np.zeros((dim, dim))
     f[p, v] = np.eye(3)
     f[v, att] = -skew(c @ f_body)
     f[att, rate] = c
-    f[v, NAV_DIM:] = -c @ bmat[3:6]
-    f[rate, NAV_DIM:] = -bmat[0:3]
-    ell = np.zeros((NAV_DIM + m, 6))
+    f[v, NAV_DIM:NAV_DIM + m] = -c @ bmat[3:6]
+    f[rate, NAV_DIM:NAV_DIM + m] = -bmat[0:3]
+    for j, comp in enumerate(accel_axes):
+        f[RATE + comp, NAV_DIM + m + j] = 1.0
+    ell = np.zeros((dim, 6))
     ell[v, 3:6] = c
     ell[rate, 0:3] = np.eye(3)
     return f, ell
 
 
 def centripetal_jacobian(w: np.ndarray, pairs: np.ndarray, rows: np.ndarray, sens: np.ndarray,
-                         state: ErrorState) -> np.ndarray:
-    """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b.
+                         state: ErrorState, t_len: float) -> np.ndarray:
+    """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b over an interval.
 
-    ``w`` (3,) the nominal rate, ``pairs`` (m, 2) the components (a, b) of each product, ``rows``
-    (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of :data:`SENSOR_BLOCKS`.
+    ``w`` (3,) the nominal interval-mean rate, ``pairs`` (m, 2) the components (a, b) of each product,
+    ``rows`` (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of
+    :data:`SENSOR_BLOCKS`, ``t_len`` the interval (s).  The state holds δω at the interval's end; the
+    measurement sees its mean, δω − δa_c e_c T/2 for the angular-acceleration states.
     """
     h = np.zeros((len(pairs), state.dim))
     for i, (a, b) in enumerate(pairs):
         h[i, RATE + a] -= w[b]
         h[i, RATE + b] -= w[a]
     h[:, state.sensors] = -sensitivity_blocks(rows, sens, state)
+    h[:, state.angular_accel] = -0.5 * t_len * h[:, RATE + np.array(state.accel_axes, dtype=int)]
     return h
 
 

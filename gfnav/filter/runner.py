@@ -19,7 +19,7 @@ bias/misalignment/attitude combinations.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -67,8 +67,8 @@ class FilterResult:
     sigma: np.ndarray  # (T, 9): σ of δp, δv, φ (m, m/s, rad)
     state: ErrorState
     reset_t: np.ndarray  # (R,) times of the full resets
-    sensor_estimates: np.ndarray  # (R, dim − 12): sensor-error estimates after each reset, in state order
-    sensor_sigma: np.ndarray  # (R, dim − 12)
+    sensor_estimates: np.ndarray  # (R, N·B): sensor-error estimates after each reset, in state order
+    sensor_sigma: np.ndarray  # (R, N·B)
     innovations: list  # (t, code, dim, nis, accepted, ν (3), standardised ν (3))
     centripetal_nis: np.ndarray  # NIS of every centripetal update
     centripetal_dim: int
@@ -135,9 +135,10 @@ class _Stepper:
         self.prior_sensor = self.p[state.sensors, state.sensors].copy()
         self.x = np.zeros(dim)
         self.nominal = kernel.Nominal(np.array(init.attitude, float), np.array(init.angular_rate, float),
-                                      np.array(init.velocity, float), np.array(init.position, float))
+                                      np.array(init.velocity, float), np.array(init.position, float), np.zeros(3))
         self.gravity = np.asarray(init.gravity, float)
-        self.sensor_hat = np.zeros(dim - NAV_DIM)
+        self.sensor_hat = np.zeros(state.sensors.stop - NAV_DIM)
+        self.accel_axes = np.array(state.accel_axes, dtype=np.int64)
         self.gate = Gate(cfg.aiding_gate_probability)
         self.rw_var = cfg.random_walk_variance(state)
         self.rw_var[self.frozen[NAV_DIM:]] = 0.0  # states kept at their prior stay there
@@ -210,6 +211,7 @@ class _Stepper:
         nom.p[:] = nom.p - x[state.position]
         nom.v[:] = nom.v - x[state.velocity]
         nom.w[:] = nom.w - x[state.rate]
+        nom.a[self.accel_axes] -= x[state.angular_accel]
         nom.q[:] = quat_multiply(quat_from_rotvec(-x[state.attitude]), nom.q)
         self.sensor_hat = self.sensor_hat - x[state.sensors]
         self.p = g_reset @ self.p @ g_reset.T
@@ -240,7 +242,7 @@ class _Stepper:
         return kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
             np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
-            self.threshold)
+            self.threshold, self.accel_axes)
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
@@ -326,7 +328,7 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     y = np.asarray(y, dtype=float)
     n = y.shape[1]
     zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
-    state = cfg.error_state(n)
+    state = replace(cfg.error_state(n), accel_axes=tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3])))
     prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma})
     epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
     if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
