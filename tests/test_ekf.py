@@ -342,7 +342,8 @@ def test_unsensed_rate_through_a_near_zero_passage():
     from gfnav.filter.measurements import AidingSeries
     from gfnav.simulation import scenario_from_dict, simulate_outputs, simulate_truth, simulated_fixes
 
-    data = tomllib.loads(open("experiments/scenarios/manoeuvre_ned.toml", encoding="utf-8").read())
+    with open("experiments/scenarios/manoeuvre_ned.toml", "rb") as fh:
+        data = tomllib.load(fh)
     data["seed"], data["errors"]["random"]["seed"] = 43, 8
     sc = scenario_from_dict(data, "experiments/scenarios")
     start = simulate_truth(sc.motion, sc.init, 60.0, sc.sample_rate)

@@ -13,7 +13,7 @@ Every covariance interval j of a stretch between resets, in three steps:
 3. centripetal update — :func:`centripetal_measurement` (H, ν, R), the noise terms of the
    interval-mean rate and :func:`gfnav.filter.kalman.cholesky_update`;
 
-then the interval's last output and δω folded into ω.  The steps take arrays and are inlined
+then the interval's last output, δω folded into ω and δa into â.  The steps take arrays and are inlined
 (``inline="always"``): every array passed to a compiled call, or read from a named tuple,
 costs a reference count, which measured a few per cent per step at 10 samples an interval.
 
@@ -262,8 +262,8 @@ def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -
 
 @_inline
 def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0: int, k1: int, q: np.ndarray,
-                       w: np.ndarray, a_hat: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray, w1: np.ndarray,
-                       dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
+                       w: np.ndarray, a_hat: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray,
+                       w1: np.ndarray, dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
                        out_v: np.ndarray, out_w: np.ndarray) -> None:
     """The nominal over the samples k0+1 … k1 of one interval (see :class:`Stretch` for ``t``, ``terms``).
 
