@@ -263,8 +263,8 @@ def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -
 @_inline
 def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0: int, k1: int, q: np.ndarray,
                        w: np.ndarray, a_hat: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray,
-                       w1: np.ndarray, dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
-                       out_v: np.ndarray, out_w: np.ndarray) -> None:
+                       w1: np.ndarray, dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray,
+                       out_p: np.ndarray, out_v: np.ndarray, out_w: np.ndarray) -> None:
     """The nominal over the samples k0+1 … k1 of one interval (see :class:`Stretch` for ``t``, ``terms``).
 
     Advances q, v, p (in place; ``acc`` carries C f + g from sample to sample); the rate is
