@@ -23,6 +23,7 @@ from gfnav.filter.model import (
     QUADRATIC_PAIRS,
     centripetal_jacobian,
     continuous_error_model,
+    mean_rate_covariance,
     reset_jacobian,
     sensitivity_blocks,
     sensitivity_map,
@@ -117,11 +118,16 @@ def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, acc
     np.testing.assert_allclose(phi_top, phi_ref[:12], atol=1e-12)
     np.testing.assert_allclose(qd, q_ref[:12, :12], rtol=1e-8, atol=1e-16)
     hh, nu, r_eff = np.zeros((len(obs), state.dim)), np.empty(len(obs)), np.empty((len(obs), len(obs)))
-    kernel.centripetal_measurement(w, means, 10, rng.normal(size=state.dim) * 1e-3, np.eye(state.dim) * 1e-4, pairs,
+    p_cov = np.eye(state.dim) * 1e-4
+    kernel.centripetal_measurement(w, means, 10, rng.normal(size=state.dim) * 1e-3, p_cov, pairs,
                                    np.eye(len(obs)), np.ascontiguousarray(-umix[obs]), sens, state.offsets(), phi_top,
-                                   state.angular_accel.start, hh, nu, r_eff)
+                                   qc, big_t, hh, nu, r_eff)
     np.testing.assert_allclose(hh, centripetal_jacobian(w + means[18:21], pairs[:, :2], umix[obs], sens, state,
-                                                        big_t), atol=1e-15)
+                                                        phi_top[9:12]), atol=1e-15)
+    pw = mean_rate_covariance(p_cov[9:12, 9:12], qc[0:3, 0:3], big_t)
+    r_ref = np.eye(len(obs)) / 10 + np.array([[pw[a, c] * pw[b, d] + pw[a, d] * pw[b, c] for c, d, _ in pairs]
+                                              for a, b, _ in pairs])
+    np.testing.assert_allclose(r_eff, r_ref, rtol=1e-12)
 
 
 def test_filter_without_misalignment_states_equals_known_misalignments(rng):
@@ -360,3 +366,15 @@ def test_unsensed_rate_through_a_near_zero_passage():
     assert np.abs(err[:, 0:3]).max() < 5.0
     assert res.gate_counts["position"]["rejected"] == 0
     assert assess(res, cfg.health_limits()).status == "ok"
+
+
+def test_mean_rate_covariance_by_monte_carlo(rng):
+    """Cov(δω̄) = P_ωω − (2/3) Q T for δω̄ the interval mean of δω(s) = δω₀ + ∫₀ˢ n, n white with PSD Q,
+    and P_ωω the covariance of δω at the interval end (samples of the discretised random walk)."""
+    p0, q, t_len, steps, runs = 0.02, 0.5, 0.01, 50, 200_000
+    h = t_len / steps
+    path = rng.normal(0, np.sqrt(p0), (runs, 1)) + np.cumsum(rng.normal(0, np.sqrt(q * h), (runs, steps)), axis=1)
+    mean = path.mean(axis=1)
+    p_end = p0 + q * t_len
+    expected = mean_rate_covariance(np.array([[p_end]]), np.array([[q]]), t_len)[0, 0]
+    assert abs(np.var(mean) - expected) < 4 * expected * np.sqrt(2 / runs) + q * h / 2

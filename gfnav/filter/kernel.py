@@ -418,22 +418,26 @@ def propagate_covariance(phi_top: np.ndarray, qd: np.ndarray, rw_var: np.ndarray
 @_inline
 def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.ndarray, p: np.ndarray,
                             pairs: np.ndarray, r_w: np.ndarray, h_sensor: np.ndarray, sens: np.ndarray,
-                            offsets: np.ndarray, phi_top: np.ndarray, first_mean: int, hh: np.ndarray,
+                            offsets: np.ndarray, phi_top: np.ndarray, qc: np.ndarray, t_len: float, hh: np.ndarray,
                             nu: np.ndarray, r_eff: np.ndarray) -> None:
     """H ``hh`` (m, dim), innovation ``nu`` (m,) and noise ``r_eff`` (m, m) of the centripetal measurement.
 
     The measured interval mean of ωₐω_b (``pairs`` rows (a, b, term index), see :class:`StretchModel`)
     against its Gaussian expectation at the interval-mean rate ω + mean ΔJ (the ΔJ-only part moved to
     the data side); E[ωₐω_b] gains P_ab and the noise P_ac P_bd + P_ad P_bc (exact moments of a
-    quadratic), so the update stays sound as ω → 0.  H as in :func:`gfnav.filter.model.centripetal_jacobian`:
-    the interval-mean rate error carries half of the interval's drift Φ_ω,c δe_c of the states c ≥
-    ``first_mean`` (``phi_top`` the interval's Φ rows), so H[:, c] −= ½ H_ω Φ_ω,c there.
+    quadratic), so the update stays sound as ω → 0.  Those moments are of the interval-*mean* rate error
+    δω̄ = δω_end − ξ: Cov(δω̄) = P_ωω − (2/3) Q_ω̇ T (``qc`` the [ω̇, f] PSD, T = ``t_len``, see
+    :func:`gfnav.filter.model.mean_rate_covariance`).  H as in :func:`gfnav.filter.model.centripetal_jacobian`:
+    δω̄ carries half of the interval's drift Φ_ω,c δe_c of the non-navigation states (``phi_top`` the
+    interval's Φ rows), so H[:, c] −= ½ H_ω Φ_ω,c there.
     """
     dim = p.shape[0]
     m = pairs.shape[0]
-    wmean = np.empty(3)
+    wmean, pw = np.empty(3), np.empty((3, 3))
     for i in range(3):
         wmean[i] = w[i] + means[18 + i]
+        for k in range(3):
+            pw[i, k] = p[RATE + i, RATE + k] - 2.0 / 3.0 * qc[i, k] * t_len
     for i in range(m):
         a, b, term = pairs[i, 0], pairs[i, 1], pairs[i, 2]
         for k in range(3):
@@ -447,20 +451,19 @@ def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.
             if off >= 0:
                 for s in range(h_sensor.shape[1]):
                     hh[i, off + s] = h_sensor[i, s] * sens[blk, s]
-        for col in range(first_mean, dim):
+        for col in range(NAV_DIM, dim):
             val = 0.0
             for k in range(3):
                 val += hh[i, RATE + k] * phi_top[RATE + k, col]
             hh[i, col] -= 0.5 * val
         val = (means[6 + term] - means[12 + term] + means[18 + a] * means[18 + b]
-               - wmean[a] * wmean[b] - p[RATE + a, RATE + b])
+               - wmean[a] * wmean[b] - pw[a, b])
         for k in range(RATE, dim):
             val -= hh[i, k] * x[k]
         nu[i] = val
         for k in range(m):
             c, d = pairs[k, 0], pairs[k, 1]
-            r_eff[i, k] = (r_w[i, k] / count + p[RATE + a, RATE + c] * p[RATE + b, RATE + d]
-                           + p[RATE + a, RATE + d] * p[RATE + b, RATE + c])
+            r_eff[i, k] = r_w[i, k] / count + pw[a, c] * pw[b, d] + pw[a, d] * pw[b, c]
 
 
 @_jit
@@ -556,8 +559,8 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
             x_pred[j] = x
             p_pred[j] = p
         if m > 0:
-            centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, phi_top, a0, hh,
-                                    nu, r_eff)
+            centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, phi_top, qc,
+                                    t_len, hh, nu, r_eff)
             _mean_rate_correction(t_len, fbar, qc, hh, mcross, r_eff, xi_cross, mc_eff)
             _rotate_blocks(c_half, mc_eff, cross, False)
             value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)

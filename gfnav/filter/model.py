@@ -24,9 +24,11 @@ errors follow random walks.
 
 **Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
 (those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G, 0]
-(:func:`centripetal_jacobian`), seen through the interval-*mean* rate error, which carries
-half of the interval's drift of the rate error: H[:, c] −= ½ H_ω Φ_ω,c for the
-angular-acceleration states (Φ_ω,a = T e_c: the −(T/2) H_ω,c column).
+(:func:`centripetal_jacobian`), seen through the interval-*mean* rate error δω̄ = δω_end − ξ
+(ξ the rate noise's interval weighting), which carries half of the interval's drift of the
+rate error: H[:, c] −= ½ H_ω Φ_ω,c for every non-navigation state c (the angular-acceleration
+states: Φ_ω,a = T e_c, the −(T/2) H_ω,c column).  The Gaussian moment terms of the quadratic
+use Cov(δω̄) = P_ωω − (2/3) Q_ω̇ T (:func:`mean_rate_covariance`).
 
 **Reset.**  Feeding the estimate back (p, v, ω and the sensor estimates subtracted,
 q ← exp(−φ̂) ⊗ q) maps the covariance with G = ∂e⁺/∂e (:func:`reset_jacobian`).
@@ -51,6 +53,7 @@ __all__ = [
     "centripetal_jacobian",
     "compensation",
     "continuous_error_model",
+    "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
     "sensitivity_map",
@@ -149,21 +152,30 @@ def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray,
 
 
 def centripetal_jacobian(w: np.ndarray, pairs: np.ndarray, rows: np.ndarray, sens: np.ndarray,
-                         state: ErrorState, t_len: float) -> np.ndarray:
+                         state: ErrorState, phi_rate: np.ndarray) -> np.ndarray:
     """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b over an interval.
 
     ``w`` (3,) the nominal interval-mean rate, ``pairs`` (m, 2) the components (a, b) of each product,
     ``rows`` (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of
-    :data:`SENSOR_BLOCKS`, ``t_len`` the interval (s).  The state holds δω at the interval's end; the
-    measurement sees its mean, δω − δa_c e_c T/2 for the angular-acceleration states.
+    :data:`SENSOR_BLOCKS`, ``phi_rate`` (3, dim) the δω rows of the interval's Φ.  The state holds δω
+    at the interval's end; the measurement sees its mean, δω − ½ Φ_ω,c δe_c over the non-navigation states.
     """
     h = np.zeros((len(pairs), state.dim))
     for i, (a, b) in enumerate(pairs):
         h[i, RATE + a] -= w[b]
         h[i, RATE + b] -= w[a]
     h[:, state.sensors] = -sensitivity_blocks(rows, sens, state)
-    h[:, state.angular_accel] = -0.5 * t_len * h[:, RATE + np.array(state.accel_axes, dtype=int)]
+    h[:, NAV_DIM:] -= 0.5 * h[:, ErrorState.rate] @ phi_rate[:, NAV_DIM:]
     return h
+
+
+def mean_rate_covariance(p_rate: np.ndarray, qc_rate: np.ndarray, t_len: float) -> np.ndarray:
+    """Cov(δω̄) (3, 3) of the interval-mean rate error δω̄ = δω_end − ξ, ξ = ∫₀ᵀ n(s) s/T ds.
+
+    ``p_rate`` P_ωω at the interval end, ``qc_rate`` the PSD of the rate noise n (rad²/s³), ``t_len`` T (s):
+    P_ωω − E[δω ξᵀ] − E[ξ δωᵀ] + E[ξ ξᵀ] = P_ωω − 2 (Q T/2) + Q T/3 = P_ωω − (2/3) Q T.
+    """
+    return p_rate - 2.0 / 3.0 * qc_rate * t_len
 
 
 def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
