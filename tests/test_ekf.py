@@ -378,3 +378,22 @@ def test_mean_rate_covariance_by_monte_carlo(rng):
     p_end = p0 + q * t_len
     expected = mean_rate_covariance(np.array([[p_end]]), np.array([[q]]), t_len)[0, 0]
     assert abs(np.var(mean) - expected) < 4 * expected * np.sqrt(2 / runs) + q * h / 2
+
+
+def test_unsensed_leakage_restores_the_observable_terms(rng):
+    """Outputs along tilted axes (misalignments known exactly): unmixing them and removing the leak
+    L x_u of the unsensed terms (paper10: ω̇x, ω_y ω_z) gives back every observable term exactly."""
+    from gfnav.filter.model import compensation, unsensed_leakage
+
+    arr = builtin_array("paper10", 0.1)
+    solver, state = ArraySolver(arr), ErrorState(arr.n)
+    mis = rng.normal(0, 2e-3, (arr.n, 2))
+    estimates = state.pack_sensors({"bias": np.zeros(arr.n), "alpha": mis[:, 0], "beta": mis[:, 1]})
+    x12 = rng.normal(size=12)
+    y = design_matrix(arr.positions, misaligned_axes(arr.axes, mis)) @ x12
+    _offset, umix = compensation(solver, state, estimates, np.full(arr.n, 1e-3))
+    cols, leak = unsensed_leakage(solver, state, estimates, umix)
+    assert cols.tolist() == [0, 11]
+    terms = umix @ y - leak @ x12[cols]
+    np.testing.assert_allclose(terms[solver.observable], x12[solver.observable], atol=1e-12)
+    assert np.abs(leak[solver.observable]).max() > 1e-4  # the leak is not trivially zero

@@ -92,7 +92,9 @@ class StretchModel(NamedTuple):
     (a, b) of each product ωₐω_b and its index in [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃]; ``rw_var``
     (dim − 12,) random-walk variance rates of the sensor states (per s); ``active`` (dim,) False for
     consider states; ``threshold`` the NIS gate of the centripetal update; ``accel_axes`` (A,) int the rate
-    components with an angular-acceleration state (the last A states).
+    components with an angular-acceleration state (the last A states); ``leak`` (12, L) the leak into the
+    terms of the L unsensed products ωₐω_b, components ``leak_pairs`` (L, 2) int
+    (:func:`gfnav.filter.model.unsensed_leakage`), removed sample by sample with the nominal rate.
     """
 
     qc: np.ndarray
@@ -107,6 +109,8 @@ class StretchModel(NamedTuple):
     active: np.ndarray
     threshold: float
     accel_axes: np.ndarray
+    leak: np.ndarray
+    leak_pairs: np.ndarray
 
 
 class Outputs(NamedTuple):
@@ -261,16 +265,28 @@ def _rotate_blocks(c: np.ndarray, a: np.ndarray, out: np.ndarray, right: bool) -
 
 
 @_inline
+def _remove_leak(terms: np.ndarray, k: int, w: np.ndarray, leak: np.ndarray, leak_pairs: np.ndarray) -> None:
+    """terms[k] −= leak · [w_a w_b for each unsensed product (a, b)] (see :class:`StretchModel`)."""
+    for u in range(leak_pairs.shape[0]):
+        prod = w[leak_pairs[u, 0]] * w[leak_pairs[u, 1]]
+        for i in range(12):
+            terms[k, i] -= leak[i, u] * prod
+
+
+@_inline
 def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0: int, k1: int, q: np.ndarray,
                        w: np.ndarray, a_hat: np.ndarray, v: np.ndarray, pos: np.ndarray, acc: np.ndarray,
                        w1: np.ndarray, dj: np.ndarray, means: np.ndarray, q_mid: np.ndarray, out_q: np.ndarray,
-                       out_p: np.ndarray, out_v: np.ndarray, out_w: np.ndarray) -> None:
+                       out_p: np.ndarray, out_v: np.ndarray, out_w: np.ndarray, leak: np.ndarray,
+                       leak_pairs: np.ndarray) -> None:
     """The nominal over the samples k0+1 … k1 of one interval (see :class:`Stretch` for ``t``, ``terms``).
 
     Advances q, v, p (in place; ``acc`` carries C f + g from sample to sample); the rate is
     ω + ΔJ(τ), ``w`` (3,) its value at the interval start (unchanged), ΔJ the trapezoid integral of
     the measured ω̇ plus the constant ``a_hat`` (3,) of the unsensed components, and ``w1`` its value
-    at the interval end (the mean ω̇ in ``means`` includes ``a_hat``).  Writes the nominal of each sample to
+    at the interval end (the mean ω̇ in ``means`` includes ``a_hat``).  Each sample's terms first lose the
+    leak of the unsensed products (``leak``, ``leak_pairs``, see :class:`StretchModel`) at the rate of the
+    sample before.  Writes the nominal of each sample to
     ``out_*`` (corrected by :func:`correct_outputs`), the interval means (21,) of the terms (12), of
     ΔJ_a ΔJ_b (6, in [ω₁², …, ω₂ω₃] order) and of ΔJ (3) to ``means``, ΔJ at the end to ``dj`` and
     the mid-interval attitude to ``q_mid``.
@@ -284,6 +300,7 @@ def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0
         w1[i] = w[i]
     for k in range(k0 + 1, k1 + 1):
         h = t[k] - t[k - 1]
+        _remove_leak(terms, k, w1, leak, leak_pairs)
         for i in range(3):
             dj[i] += h * ((terms[k - 1, i] + terms[k, i]) / 2 + a_hat[i])
             w0[i] = w1[i]
@@ -523,7 +540,8 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     """
     q, w, v, pos, a_hat = nominal
     t, terms, ep, gravity = stretch
-    qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold, accel_axes = model
+    (qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold, accel_axes, leak,
+     leak_pairs) = model
     out_p, out_v, out_q, out_w, out_sig = out
     cov_end, nis, accepted, nominal_end = log
     phi_store, x_pred, p_pred, x_post, p_post = smoother
@@ -541,12 +559,13 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     fbar = means[3:6]  # the interval-mean specific force (a view, updated with ``means``)
     for i in range(PVA_DIM):
         sig_prev[i] = math.sqrt(p[i, i])
+    _remove_leak(terms, 0, w, leak, leak_pairs)
     rotate(q, terms[0, 3:6], acc)
     acc += gravity
     for j in range(n_int):
         k0, k1 = ep[j], ep[j + 1]
         mechanize_interval(t, terms, gravity, k0, k1, q, w, a_hat, v, pos, acc, w1, dj, means, q_mid, out_q, out_p,
-                           out_v, out_w)
+                           out_v, out_w, leak, leak_pairs)
         correct_outputs(k0 + 1, k1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by x at the start
         _quat_matrix(q_mid, c_half)
         sensitivities(sens_map, w, dj, means, sens)

@@ -30,6 +30,9 @@ rate error: H[:, c] −= ½ H_ω Φ_ω,c for every non-navigation state c (the a
 states: Φ_ω,a = T e_c, the −(T/2) H_ω,c column).  The Gaussian moment terms of the quadratic
 use Cov(δω̄) = P_ωω − (2/3) Q_ω̇ T (:func:`mean_rate_covariance`).
 
+**Leakage.**  The unsensed terms leak into the compensated terms through the estimated
+axes (:func:`unsensed_leakage`); the nominal subtracts the leak of its own â and ω̂_a ω̂_b.
+
 **Reset.**  Feeding the estimate back (p, v, ω and the sensor estimates subtracted,
 q ← exp(−φ̂) ⊗ q) maps the covariance with G = ∂e⁺/∂e (:func:`reset_jacobian`).
 
@@ -53,6 +56,7 @@ __all__ = [
     "centripetal_jacobian",
     "compensation",
     "continuous_error_model",
+    "estimated_axes",
     "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
@@ -60,6 +64,7 @@ __all__ = [
     "sensor_sensitivity",
     "term_noise",
     "true_sensor_errors",
+    "unsensed_leakage",
 ]
 
 #: Rate components (a, b) of the quadratic kinematic terms 6…11, [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃].
@@ -100,9 +105,26 @@ def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
     ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ.
     """
     est = state.unpack_sensors(estimates)
-    zero = np.zeros(state.n)
-    axes = misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
-    return est.get("bias", zero), solver.unmixing(axes, sigma)
+    return est.get("bias", np.zeros(state.n)), solver.unmixing(estimated_axes(solver, state, estimates), sigma)
+
+
+def estimated_axes(solver: ArraySolver, state: ErrorState, estimates: np.ndarray) -> np.ndarray:
+    """Sensitive axes (N, 3) tilted by the misalignment estimates (B·N,) in state order."""
+    est, zero = state.unpack_sensors(estimates), np.zeros(state.n)
+    return misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
+
+
+def unsensed_leakage(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
+                     umix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How the terms the layout cannot sense leak into the compensated terms: (indices (U,), L (12, U)).
+
+    Along the estimated (tilted) axes the outputs contain M_u(ŝ) x_u, the design-matrix columns of the
+    unsensed kinematic terms x_u (paper10: ω̇x and ω_y ω_z); the unmixing ``umix`` (12, N) passes
+    L = U(ŝ) M_u(ŝ) of them into the terms, which the nominal removes: terms −= L x̂_u (x̂_u from the
+    nominal: â for ω̇, ω̂_a ω̂_b for the products).
+    """
+    cols = np.flatnonzero(~solver.observable)
+    return cols, umix @ design_matrix(solver.array.positions, estimated_axes(solver, state, estimates))[:, cols]
 
 
 def true_sensor_errors(errors: SensorErrors, state: ErrorState) -> np.ndarray:

@@ -29,7 +29,14 @@ from gfnav.filter.config import FilterConfig
 from gfnav.filter.error_state import NAV_DIM, PVA_DIM, ErrorState
 from gfnav.filter.kalman import OK, DivergenceError, Gate, joseph_update
 from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measurement_model
-from gfnav.filter.model import QUADRATIC_PAIRS, compensation, reset_jacobian, sensitivity_map, term_noise
+from gfnav.filter.model import (
+    QUADRATIC_PAIRS,
+    compensation,
+    reset_jacobian,
+    sensitivity_map,
+    term_noise,
+    unsensed_leakage,
+)
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
@@ -234,15 +241,18 @@ class _Stepper:
         self.reset(0)
 
     # ---- a stretch between resets
-    def _stretch_model(self, umix: np.ndarray) -> kernel.StretchModel:
-        """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N)."""
+    def _stretch_model(self, umix: np.ndarray, leak: np.ndarray, cols: np.ndarray) -> kernel.StretchModel:
+        """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N) and the
+        leak (12, U) of the unsensed terms ``cols`` (:func:`gfnav.filter.model.unsensed_leakage`)."""
         obs = self.obs
+        products = cols >= 6
         cov_terms, qc = term_noise(umix, self.sigma_y, self.h, self.unobserved_accel,
                                    self.cfg.motion_unobserved_angular_accel_psd)
         return kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
             np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
-            self.threshold, self.accel_axes)
+            self.threshold, self.accel_axes, np.ascontiguousarray(leak[:, products]),
+            np.array([QUADRATIC_PAIRS[c - 6] for c in cols[products]], dtype=np.int64).reshape(-1, 2))
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
@@ -253,6 +263,9 @@ class _Stepper:
         n_int = len(ep) - 1
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
         terms = (self.y[s0:s1 + 1] - offset) @ umix.T
+        cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix)
+        accel = cols < 3
+        terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
         log = kernel.IntervalLog(np.empty((n_int, PVA_DIM, PVA_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
                                  np.empty((n_int, 13)))
         rows = n_int if self.store is not None else 0
@@ -262,7 +275,7 @@ class _Stepper:
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
         status = kernel.propagate_stretch(self.nominal, self.x, self.p,
                                           kernel.Stretch(self.t[ks], terms, ep, self.gravity),
-                                          self._stretch_model(umix), out, log, kept)
+                                          self._stretch_model(umix, leak, cols), out, log, kept)
         if status != OK:
             raise DivergenceError("centripetal innovation covariance not positive definite")
         if len(self.obs):
