@@ -14,14 +14,26 @@ estimates compensate the outputs: the bias is subtracted, the scale divided out
 in the unmixing (:func:`compensation`).
 
 **Process model.**  The unmixed outputs u = [ω̇, f] of the compensated outputs drive
-the nominal: ω integrates ω̇ (components the array cannot sense follow a random walk),
-q, v, p integrate ω and f.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ, φ̇ = Ĉ δω,
-δω̇ = δ(ω̇), with δ[ω̇, f] = −U G δs + U n: U the unmixing matrix, G the sensitivities
-(:func:`sensitivity_blocks`), n the output noise.  Sensor errors follow random walks.
+the nominal: ω integrates ω̇, q, v, p integrate ω and f.  On a component c whose ω̇ the
+array cannot sense (paper10: x) the nominal rate integrates the estimate â_c of an
+angular-acceleration state instead; its error δa_c = â_c − a_c is a random walk
+(δȧ = n_j, PSD ``motion.unobserved_angular_jerk_psd``) and δω̇_c = δa_c + n_ω (small PSD
+``motion.unobserved_angular_accel_psd``), so the rate is predicted through a zero
+crossing instead of stalling at zero.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ,
+φ̇ = Ĉ δω, δω̇ = δ(ω̇) + Σ_c e_c δa_c, with δ[ω̇, f] = −U G δs + U n: U the unmixing
+matrix, G the sensitivities (:func:`sensitivity_blocks`), n the output noise.  Sensor
+errors follow random walks.
 
 **Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
-(those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G]
-(:func:`centripetal_jacobian`).
+(those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G, 0]
+(:func:`centripetal_jacobian`), seen through the interval-*mean* rate error δω̄ = δω_end − ξ
+(ξ the rate noise's interval weighting), which carries half of the interval's drift of the
+rate error: H[:, c] −= ½ H_ω Φ_ω,c for every non-navigation state c (the angular-acceleration
+states: Φ_ω,a = T e_c, the −(T/2) H_ω,c column).  The Gaussian moment terms of the quadratic
+use Cov(δω̄) = P_ωω − (2/3) Q_ω̇ T (:func:`mean_rate_covariance`).
+
+**Leakage.**  The unsensed terms leak into the compensated terms through the estimated
+axes (:func:`unsensed_leakage`); the nominal subtracts the leak of its own â and ω̂_a ω̂_b.
 
 **Reset.**  Feeding the estimate back (p, v, ω and the sensor estimates subtracted,
 q ← exp(−φ̂) ⊗ q) maps the covariance with G = ∂e⁺/∂e (:func:`reset_jacobian`).
@@ -46,12 +58,15 @@ __all__ = [
     "centripetal_jacobian",
     "compensation",
     "continuous_error_model",
+    "estimated_axes",
+    "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
     "sensitivity_map",
     "sensor_sensitivity",
     "term_noise",
     "true_sensor_errors",
+    "unsensed_leakage",
 ]
 
 #: Rate components (a, b) of the quadratic kinematic terms 6…11, [ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃].
@@ -95,10 +110,31 @@ def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
     compensated outputs, whose noise σ is sigma/(1 + κ̂).
     """
     est = state.unpack_sensors(estimates)
-    zero = np.zeros(state.n)
-    axes = misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
-    gain = 1.0 + est.get("scale", zero)
-    return est.get("bias", zero), solver.unmixing(axes, sigma / gain) / gain
+    gain = 1.0 + est.get("scale", np.zeros(state.n))
+    axes = estimated_axes(solver, state, estimates)
+    return est.get("bias", np.zeros(state.n)), solver.unmixing(axes, sigma / gain) / gain
+
+
+def estimated_axes(solver: ArraySolver, state: ErrorState, estimates: np.ndarray) -> np.ndarray:
+    """Sensitive axes (N, 3) tilted by the misalignment estimates (B·N,) in state order."""
+    est, zero = state.unpack_sensors(estimates), np.zeros(state.n)
+    return misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
+
+
+def unsensed_leakage(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
+                     umix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How the terms the layout cannot sense leak into the compensated terms: (indices (U,), L (12, U)).
+
+    Along the estimated (tilted) axes the outputs contain (1 + κ̂) M_u(ŝ) x_u, the design-matrix columns of the
+    unsensed kinematic terms x_u (paper10: ω̇x and ω_y ω_z) scaled by the estimated gain; the unmixing ``umix``
+    (12, N) of :func:`compensation` (which divides the gain out) passes L = umix diag(1 + κ̂) M_u(ŝ) of them
+    into the terms, which the nominal removes: terms −= L x̂_u (x̂_u from the nominal: â for ω̇, ω̂_a ω̂_b for
+    the products).
+    """
+    gain = 1.0 + state.unpack_sensors(estimates).get("scale", np.zeros(state.n))
+    cols = np.flatnonzero(~solver.observable)
+    design = design_matrix(solver.array.positions, estimated_axes(solver, state, estimates))
+    return cols, (umix * gain) @ design[:, cols]
 
 
 def true_sensor_errors(errors: SensorErrors, state: ErrorState) -> np.ndarray:
@@ -120,40 +156,58 @@ def term_noise(umix: np.ndarray, sigma: np.ndarray, h: float, unobserved_accel: 
     return cov, qc
 
 
-def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time F (12+M square) and noise input L (12+M, 6) of the error state.
+def continuous_error_model(c: np.ndarray, f_body: np.ndarray, bmat: np.ndarray,
+                           accel_axes: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time F (12+M+A square) and noise input L (12+M+A, 6) of the error state.
 
     ``c`` body→navigation matrix, ``f_body`` specific force (m/s²), ``bmat`` (6, M) = ∂[ω̇, f]/∂(−δs)
-    (:func:`sensitivity_blocks` of the [ω̇, f] unmixing rows).  The filter uses the closed-form
-    discretisation of this model; tests and the per-sample baseline of ``experiments/bench_ekf`` use it directly.
+    (:func:`sensitivity_blocks` of the [ω̇, f] unmixing rows), ``accel_axes`` the rate components of the
+    A angular-acceleration states (δω̇_c = δa_c; their own noise, the jerk, is not an input of L).  The
+    filter uses the closed-form discretisation of this model; tests and the per-sample baseline of
+    ``experiments/bench_ekf`` use it directly.
     """
-    m = bmat.shape[1]
+    m, n_a = bmat.shape[1], len(accel_axes)
     p, v, att, rate = ErrorState.position, ErrorState.velocity, ErrorState.attitude, ErrorState.rate
-    f = np.zeros((NAV_DIM + m, NAV_DIM + m))
+    dim = NAV_DIM + m + n_a
+    f = np.zeros((dim, dim))
     f[p, v] = np.eye(3)
     f[v, att] = -skew(c @ f_body)
     f[att, rate] = c
-    f[v, NAV_DIM:] = -c @ bmat[3:6]
-    f[rate, NAV_DIM:] = -bmat[0:3]
-    ell = np.zeros((NAV_DIM + m, 6))
+    f[v, NAV_DIM:NAV_DIM + m] = -c @ bmat[3:6]
+    f[rate, NAV_DIM:NAV_DIM + m] = -bmat[0:3]
+    for j, comp in enumerate(accel_axes):
+        f[RATE + comp, NAV_DIM + m + j] = 1.0
+    ell = np.zeros((dim, 6))
     ell[v, 3:6] = c
     ell[rate, 0:3] = np.eye(3)
     return f, ell
 
 
 def centripetal_jacobian(w: np.ndarray, pairs: np.ndarray, rows: np.ndarray, sens: np.ndarray,
-                         state: ErrorState) -> np.ndarray:
-    """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b.
+                         state: ErrorState, phi_rate: np.ndarray) -> np.ndarray:
+    """H (m, dim) of the centripetal measurement of the m observed products ω_a ω_b over an interval.
 
-    ``w`` (3,) the nominal rate, ``pairs`` (m, 2) the components (a, b) of each product, ``rows``
-    (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of :data:`SENSOR_BLOCKS`.
+    ``w`` (3,) the nominal interval-mean rate, ``pairs`` (m, 2) the components (a, b) of each product,
+    ``rows`` (m, N) their unmixing rows, ``sens`` (K, N) the sensitivities of every block of
+    :data:`SENSOR_BLOCKS`, ``phi_rate`` (3, dim) the δω rows of the interval's Φ.  The state holds δω
+    at the interval's end; the measurement sees its mean, δω − ½ Φ_ω,c δe_c over the non-navigation states.
     """
     h = np.zeros((len(pairs), state.dim))
     for i, (a, b) in enumerate(pairs):
         h[i, RATE + a] -= w[b]
         h[i, RATE + b] -= w[a]
     h[:, state.sensors] = -sensitivity_blocks(rows, sens, state)
+    h[:, NAV_DIM:] -= 0.5 * h[:, ErrorState.rate] @ phi_rate[:, NAV_DIM:]
     return h
+
+
+def mean_rate_covariance(p_rate: np.ndarray, qc_rate: np.ndarray, t_len: float) -> np.ndarray:
+    """Cov(δω̄) (3, 3) of the interval-mean rate error δω̄ = δω_end − ξ, ξ = ∫₀ᵀ n(s) s/T ds.
+
+    ``p_rate`` P_ωω at the interval end, ``qc_rate`` the PSD of the rate noise n (rad²/s³), ``t_len`` T (s):
+    P_ωω − E[δω ξᵀ] − E[ξ δωᵀ] + E[ξ ξᵀ] = P_ωω − 2 (Q T/2) + Q T/3 = P_ωω − (2/3) Q T.
+    """
+    return p_rate - 2.0 / 3.0 * qc_rate * t_len
 
 
 def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
