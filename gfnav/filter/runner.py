@@ -10,10 +10,8 @@ updates (:func:`gfnav.filter.kalman.joseph_update`) and the **reset**: the whole
 is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates updated) and
 P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
-Sensor errors may follow random walks (``sensors.bias_random_walk``,
-``sensors.misalignment_random_walk``, ``sensors.scale_random_walk``); the bias one's default, 3·10⁻⁴ (m/s²)/√s, is also
-stabilising noise that keeps the EKF from over-trusting weakly observable
-bias/misalignment/attitude combinations.
+Sensor errors are random constants unless ``sensors.bias_random_walk``,
+``sensors.misalignment_random_walk`` or ``sensors.scale_random_walk`` is set.
 """
 
 from __future__ import annotations
