@@ -79,3 +79,18 @@ def attitude_reset_run(rng, duration: float = 2.0) -> AttitudeResetRun:
         patch.setattr(kernel, "propagate_stretch", spy)
         res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, init, cfg, [att], smooth=True)
     return AttitudeResetRun(sim, cfg, res, np.array(p_in), np.concatenate(phis), sigma)
+
+
+def write_log(d, name: str, duration: float, rng):
+    """A simulated log in folder d: accel.csv, truth.csv, init.toml and 1 Hz position fixes pos.csv.
+
+    Returns the array, the true errors, the simulation and the fixes."""
+    from gfnav import io
+
+    arr, errs, sim = simulated(name, duration, rng)
+    io.write_accel_csv(d / "accel.csv", arr, sim.truth.t, sim.outputs)
+    io.write_trajectory_csv(d / "truth.csv", sim.truth)
+    io.write_init_toml(d / "init.toml", sim.init)
+    fx = fixes(sim.truth, rng)
+    io.write_csv(d / "pos.csv", ("t", "px", "py", "pz", "sigma"), np.column_stack([fx.t, fx.values, fx.sigma]))
+    return arr, errs, sim, fx

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from ekf_data import fixes, simulated
+from ekf_data import write_log
 
 from gfnav import io
 from gfnav.cli import main
@@ -17,13 +17,8 @@ from gfnav.state import InitialState
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
     """A 40 s simulated paper10 log with 1 Hz position fixes (σ 1 m)."""
-    rng = np.random.default_rng(11)
-    arr, _errs, sim = simulated("paper10", 40.0, rng)
     d = tmp_path_factory.mktemp("log")
-    io.write_accel_csv(d / "accel.csv", arr, sim.truth.t, sim.outputs)
-    io.write_init_toml(d / "init.toml", sim.init)
-    fx = fixes(sim.truth, rng)
-    io.write_csv(d / "pos.csv", ("t", "px", "py", "pz", "sigma"), np.column_stack([fx.t, fx.values, fx.sigma]))
+    _arr, _errs, sim, fx = write_log(d, "paper10", 40.0, np.random.default_rng(11))
     jumped = fx.values + np.where(fx.t[:, None] > 25.0, [100.0, 0.0, 0.0], 0.0)
     io.write_csv(d / "pos_jump.csv", ("t", "px", "py", "pz", "sigma"), np.column_stack([fx.t, jumped, fx.sigma]))
     init = sim.init

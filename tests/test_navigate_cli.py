@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from ekf_data import fixes, simulated
+from ekf_data import write_log
 
 from gfnav import io
 from gfnav.cli import main
@@ -17,14 +17,8 @@ from gfnav.navigation import SIGMA_COLUMNS, sensor_error_columns
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
     """A 6 s simulated paper10 log with position fixes, truth and init files."""
-    rng = np.random.default_rng(7)
-    arr, errs, sim = simulated("paper10", 6.0, rng)
     d = tmp_path_factory.mktemp("log")
-    io.write_accel_csv(d / "accel.csv", arr, sim.truth.t, sim.outputs)
-    io.write_trajectory_csv(d / "truth.csv", sim.truth)
-    io.write_init_toml(d / "init.toml", sim.init)
-    fx = fixes(sim.truth, rng)
-    io.write_csv(d / "pos.csv", ("t", "px", "py", "pz", "sigma"), np.column_stack([fx.t, fx.values, fx.sigma]))
+    arr, errs, sim, _fx = write_log(d, "paper10", 6.0, np.random.default_rng(7))
     return d, arr, errs, sim
 
 
