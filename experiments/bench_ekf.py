@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START  # noqa: E402
 from gfnav.filter.config import load_filter_config  # noqa: E402
-from gfnav.filter.error_state import NAV_BLOCKS  # noqa: E402
+from gfnav.filter.error_state import NAV_BLOCKS, NAV_DIM  # noqa: E402
 from gfnav.filter.measurements import AidingSeries  # noqa: E402
 from gfnav.filter.model import (  # noqa: E402
     QUADRATIC_PAIRS,
@@ -80,7 +80,7 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     from filterpy.kalman import KalmanFilter
 
     n = arr.n
-    state = cfg.error_state(n)
+    state = result.state
     dim = state.dim
     h = float(np.median(np.diff(t)))
     sigma = np.full(n, cfg.sensors_noise_density / np.sqrt(h))
@@ -103,8 +103,9 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     h_pos = np.zeros((3, dim))
     h_pos[:, state.position] = -np.eye(3)
     eye = np.eye(dim)
-    sensor_idx = np.arange(dim)[state.sensors]
+    sensor_idx = np.arange(NAV_DIM, dim)  # sensor blocks, then the angular-acceleration states (their jerk)
     walk = cfg.random_walk_variance(state)
+    no_mean_rate = np.zeros((3, dim))  # the baseline treats the interval mean as the interval-end rate
     rates = result.trajectory.angular_rate
     mats = quat_to_matrix(result.trajectory.attitude)
     for k in range(1, len(t)):
@@ -112,14 +113,15 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
         x12 = np.concatenate([terms[k, 0:6], [w[0] ** 2, w[1] ** 2, w[2] ** 2, w[0] * w[1], w[0] * w[2],
                                               w[1] * w[2]]])
         sens = sensor_sensitivity(smap, x12)
-        f, ell = continuous_error_model(mats[k], terms[k, 3:6], sensitivity_blocks(umix[0:6], sens, state))
+        f, ell = continuous_error_model(mats[k], terms[k, 3:6], sensitivity_blocks(umix[0:6], sens, state),
+                                        state.accel_axes)
         fh = f * h
         kf.F = eye + fh + fh @ fh / 2
         kf.Q = ell @ qc @ ell.T * h
         kf.Q[sensor_idx, sensor_idx] += walk * h
         kf.predict()
         if k % step == 0:
-            hh = centripetal_jacobian(w, pairs, umix[obs_w], sens, state)
+            hh = centripetal_jacobian(w, pairs, umix[obs_w], sens, state, no_mean_rate)
             kf.dim_z = len(obs_w)
             kf.update(np.zeros((len(obs_w), 1)), R=cov[np.ix_(obs_w, obs_w)] / step, H=hh)
         if k in fix_at:
