@@ -37,8 +37,6 @@ run of about 10⁻³ or less):
 Example
 -------
 >>> import numpy as np
-
-from gfnav.filter.kalman import nis_band
 >>> from gfnav.filter.config import load_filter_config
 >>> lim = load_filter_config().health_limits()
 >>> t = np.arange(1.0, 61.0)
@@ -69,13 +67,6 @@ __all__ = [
     "rate_sign_check",
     "sigma_growth_check",
 ]
-
-def nis_band(n: int, dim: int, probability: float) -> tuple[float, float]:
-    """The χ² band of a mean NIS (:func:`gfnav.filter.kalman.nis_band`; imported on use: it loads numba)."""
-    from gfnav.filter.kalman import nis_band as band
-
-    return band(n, dim, probability)
-
 
 _ORDER = {"ok": 0, "warning": 1, "failed": 2}
 
@@ -148,6 +139,8 @@ def nis_check(kind: str, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, d
         return Check(name, "failed", None, [0.0, 0.0], f"{kind}: no update was accepted ({len(nis)} rejected): "
                      "check the set-up (gravity vector, initial state, array or --d, calibration)",
                      _first(t, ~accepted))
+    from gfnav.filter.kalman import nis_band  # imported on use: the Kalman module loads numba
+
     band = nis_band(len(ok), dim, lim.band_probability)
     mean = float(np.mean(ok))
     if mean > lim.nis_fail_ratio * dim:
@@ -180,6 +173,8 @@ def centripetal_check(t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim:
                      f"t = {edges[k]:.6g} s for {dim} degrees of freedom: the rate estimate lost the data (rate sign "
                      "or magnitude wrong, wrong array size --d, or a faulty sensor)", float(edges[k]))
     mean = float(np.mean(nis[accepted])) if accepted.any() else math.inf
+    from gfnav.filter.kalman import nis_band
+
     chi = nis_band(max(int(accepted.sum()), 1), dim, lim.band_probability)
     band = [min(chi[0], dim * (1 - lim.centripetal_tolerance)), max(chi[1], dim * (1 + lim.centripetal_tolerance))]
     if not band[0] <= mean <= band[1]:
