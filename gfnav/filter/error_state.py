@@ -83,6 +83,16 @@ _BY_NAME = {b.name: b for b in SENSOR_BLOCKS}
 ACCEL_BLOCK = ("angular_accel", "rad/s²", "angular-acceleration error δa", "da")
 
 
+def _describe(name: str) -> tuple[str, str]:
+    """(unit, label) of a navigation, per-sensor or motion block."""
+    nav = {block: (unit, label) for block, _o, unit, label, _c in NAV_BLOCKS}
+    if name in nav:
+        return nav[name]
+    if name == ACCEL_BLOCK[0]:
+        return ACCEL_BLOCK[1], ACCEL_BLOCK[2]
+    return _BY_NAME[name].unit, _BY_NAME[name].label
+
+
 @dataclass(frozen=True)
 class ErrorState:
     """Layout of the error state for ``n`` sensors and the per-sensor blocks a run estimates.
@@ -161,18 +171,12 @@ class ErrorState:
     @staticmethod
     def unit(name: str) -> str:
         """Unit of a navigation, per-sensor or motion block."""
-        for nav_name, _o, unit, _l, _c in NAV_BLOCKS:
-            if nav_name == name:
-                return unit
-        return ACCEL_BLOCK[1] if name == ACCEL_BLOCK[0] else _BY_NAME[name].unit
+        return _describe(name)[0]
 
     @staticmethod
     def label(name: str) -> str:
         """Readable label of a navigation, per-sensor or motion block."""
-        for nav_name, _o, _u, label, _c in NAV_BLOCKS:
-            if nav_name == name:
-                return label
-        return ACCEL_BLOCK[2] if name == ACCEL_BLOCK[0] else _BY_NAME[name].label
+        return _describe(name)[1]
 
     @staticmethod
     def setting(name: str) -> str:
