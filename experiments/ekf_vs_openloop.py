@@ -63,7 +63,8 @@ class Setup:
     release: float
 
 
-def _fixes(truth, rng, t_end: float) -> AidingSeries:
+def position_fixes(truth, rng, t_end: float) -> AidingSeries:
+    """Position fixes at 1 Hz from 1 s to ``t_end`` on the sample grid, σ = FIX_SIGMA (m) per axis."""
     tf = np.arange(1.0, t_end + 1e-9, 1.0)
     idx = np.round(tf * RATE).astype(int)
     return AidingSeries("position", tf, truth.position[idx] + rng.normal(0.0, FIX_SIGMA, (len(tf), 3)),
@@ -86,7 +87,7 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
                                             noise_density=np.full(n, NOISE_DENSITY))
     y, _ = simulate_outputs(arr, errs, truth, RATE, rng)
     t = truth.t
-    fixes = _fixes(truth, rng, setup.duration)
+    fixes = position_fixes(truth, rng, setup.duration)
     solver = ArraySolver(arr)
     open_loop = navigate_open_loop(solver, t, y, init)
     res = run_filter(solver, t, y, init, cfg, [fixes], smooth=True)

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from gfnav.experiments.ekf_vs_openloop import BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, RATE, _fixes
+from gfnav.experiments.ekf_vs_openloop import BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, RATE, position_fixes
 from gfnav.experiments.manoeuvres import MANOEUVRE, START
 from gfnav.filter.config import load_filter_config
 from gfnav.filter.report import navigation_errors
@@ -37,7 +37,8 @@ def run_pair(name: str, d: float, seed: int, duration: float) -> np.ndarray:
             bias=rng.normal(0, BIAS_SIGMA, n), misalignment=rng.normal(0, MIS_SIGMA, (n, 2)),
             noise_density=np.full(n, NOISE_DENSITY), scale=sd * np.random.default_rng(5000 + seed).normal(size=n))
         sim = simulate(arr, errs, MANOEUVRE, START, duration, RATE, rng)
-        res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, [_fixes(sim.truth, rng, duration)])
+        fixes = [position_fixes(sim.truth, rng, duration)]
+        res = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, fixes)
         err = navigation_errors(res.trajectory, sim.truth.slice(0, len(res.trajectory.t)))
         scale = res.state.unpack_sensors(res.sensor_estimates[-1]).get("scale")
         kerr = np.sqrt(np.mean((scale - errs.scale) ** 2)) / sd if sd and scale is not None else np.nan

@@ -70,16 +70,18 @@ BLOCK = 0.01
 LLR_THRESHOLD = 25.0
 #: Probability of the χ² tests of ``rest`` and ``zero``.
 TEST_PROBABILITY = 0.999
-_NORMAL_QUANTILE = 3.090232306167813  # Φ⁻¹(TEST_PROBABILITY)
-#: χ²₃(TEST_PROBABILITY): the ``zero`` test's threshold.
-ZERO_THRESHOLD = 16.27
 _SIGNS = np.array([[a, b, c] for a in (1, -1) for b in (1, -1) for c in (1, -1)], dtype=float)
 
 
 def _chi2_quantile(dof: int) -> float:
-    """χ²_dof quantile at :data:`TEST_PROBABILITY` (Wilson–Hilferty: within 0.5 % for dof ≥ 12)."""
-    a = 2.0 / (9.0 * dof)
-    return dof * (1.0 - a + _NORMAL_QUANTILE * math.sqrt(a)) ** 3
+    """χ²_dof quantile at :data:`TEST_PROBABILITY` (scipy's inverse survival function, as the gate's)."""
+    from scipy.special import chdtri
+
+    return float(chdtri(dof, 1.0 - TEST_PROBABILITY))
+
+
+#: χ²₃(TEST_PROBABILITY) = 16.27: the ``zero`` test's threshold.
+ZERO_THRESHOLD = _chi2_quantile(3)
 
 
 @dataclass(frozen=True)
