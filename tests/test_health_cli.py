@@ -65,6 +65,8 @@ def test_jumped_fixes_are_rejected_then_recovered(logged, tmp_path, capsys):
     verdict = health(tmp_path)
     assert verdict["status"] == "warning" and verdict["consecutive_gated_position"] == "warning"
     assert "recovered" in capsys.readouterr().err
+    recoveries = json.loads((tmp_path / "summary.json").read_text())["recoveries"]
+    assert [r["kind"] for r in recoveries] == ["position"] and 25.0 < recoveries[0]["t"] < 29.0
     pos = io.read_trajectory_csv(tmp_path / "ekf.csv").position
     truth_jump = np.loadtxt(logged / "pos_jump.csv", delimiter=",", skiprows=1)[-1, 1]
     assert abs(pos[-1, 0] - truth_jump) < 5.0  # the filter follows the aiding again after the recovery
