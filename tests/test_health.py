@@ -144,3 +144,14 @@ def test_verdict_is_the_worst_check_and_serialises_to_json():
     assert data["status"] == "failed" and data["checks"][1] == {"name": "b", "status": "warning", "value": [1.0],
                                                                "limit": [0.0, 2.0], "message": "hm", "t": 3.0}
     assert Health(()).status == "ok"
+
+
+@pytest.mark.parametrize("key", ["aiding.gate_probability", "health.band_probability"])
+def test_a_probability_above_one_is_bad_input(tmp_path, key):
+    from gfnav.exceptions import InputError
+
+    section, name = key.split(".")
+    path = tmp_path / "filter.toml"
+    path.write_text(f"[{section}]\n{name} = 2.0\n")
+    with pytest.raises(InputError, match=f"{key}: must be a probability"):
+        load_filter_config(str(path))

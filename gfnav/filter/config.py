@@ -14,12 +14,15 @@ from importlib import resources
 import numpy as np
 
 from gfnav import validation as check
+from gfnav.exceptions import InputError
 from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.health import HealthLimits
 
 __all__ = ["FilterConfig", "load_filter_config"]
 
 #: Settings that must be strictly positive (the others are non-negative or booleans).
+#: Settings that are probabilities (at most 1; a gate probability of 1 disables the gate).
+_PROBABILITIES = ("aiding_gate_probability", "health_band_probability")
 _POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_zupt_interval",
              "sensors_noise_density", "aiding_position_sigma", "aiding_velocity_sigma", "aiding_attitude_sigma",
              "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma", "aiding_gate_probability",
@@ -125,6 +128,8 @@ def _settings(data: dict, source: str) -> dict:
             name, where = f"{section}_{key}", f"{section}.{key}"
             values[name] = (check.boolean(value, where, source) if kinds[name] == "bool" else
                             check.number(value, where, source, nonnegative=True, positive=name in _POSITIVE))
+            if name in _PROBABILITIES and values[name] > 1.0:
+                raise InputError("must be a probability, at most 1", source=source, where=where)
     return values
 
 
