@@ -124,7 +124,7 @@ class Outputs(NamedTuple):
 
 
 class IntervalLog(NamedTuple):
-    """Per interval: P[:9, :9] at its end (J, 9, 9), centripetal NIS (J,), gate decision (J,), and the
+    """Per interval: P[:12, :12] of [δp, δv, φ, δω] at its end (J, 12, 12), centripetal NIS (J,), gate decision (J,), and the
     nominal [p, v, q, ω] at its end before δω is folded in (J, 13)."""
 
     cov_end: np.ndarray
@@ -589,7 +589,8 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
             accepted[j] = value <= threshold
         for i in range(PVA_DIM):
             sig_prev[i] = math.sqrt(p[i, i])
-            for k in range(PVA_DIM):
+        for i in range(NAV_DIM):
+            for k in range(NAV_DIM):
                 cov_end[j, i, k] = p[i, k]
         correct_outputs(k1, k1 + 1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by the updated x
         for i in range(3):

@@ -81,7 +81,7 @@ class FilterResult:
     prior_sensor_cov: np.ndarray
     final_cov: np.ndarray
     epoch_index: np.ndarray  # (K,) sample index of each covariance epoch
-    epoch_cov: np.ndarray  # (K, 9, 9) covariance of [δp, δv, φ] at the epochs, matching the output there
+    epoch_cov: np.ndarray  # (K, 12, 12) covariance of [δp, δv, φ, δω] at the epochs, matching the output there
     smoother: dict | None = None
     extra: dict = field(default_factory=dict)
     log: FilterLog | None = None
@@ -226,7 +226,7 @@ class _Stepper:
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
         self.out.sigma[k] = np.sqrt(np.diag(self.p)[:PVA_DIM])
-        self.epoch_cov.append(self.p[None, :PVA_DIM, :PVA_DIM].copy())
+        self.epoch_cov.append(self.p[None, :NAV_DIM, :NAV_DIM].copy())
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
@@ -264,7 +264,7 @@ class _Stepper:
         cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix)
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
-        log = kernel.IntervalLog(np.empty((n_int, PVA_DIM, PVA_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
+        log = kernel.IntervalLog(np.empty((n_int, NAV_DIM, NAV_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
                                  np.empty((n_int, 13)))
         rows = n_int if self.store is not None else 0
         kept = kernel.SmootherLog(np.empty((rows, NAV_DIM, dim)), np.empty((rows, dim)), np.empty((rows, dim, dim)),
