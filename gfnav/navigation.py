@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         solver = ArraySolver(array)
 
     # ---- compute
-    init, rate_cov = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
+    init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
     openloop = navigate_open_loop(solver, t, y, init)
     out = Path(args.out)
@@ -154,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         smoothed, smoothed_sigma = smooth_result(result)
     summary = filter_summary(result, array.ids)
     summary["calibration"] = args.calibration
+    summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
+        "source": "init file", "rate": np.asarray(init.angular_rate).tolist(), "sigma": [cfg.initial_rate_sigma] * 3}
     summary["health"] = health.as_dict()
     if truth is not None:
         runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}

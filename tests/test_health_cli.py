@@ -11,6 +11,8 @@ from ekf_data import write_log
 
 from gfnav import io
 from gfnav.cli import main
+from gfnav.geometry import builtin_array
+from gfnav.sensor_model import tangent_basis
 from gfnav.state import InitialState
 
 
@@ -58,6 +60,23 @@ def test_wrong_array_size_fails(logged, tmp_path, capsys):
     verdict = health(tmp_path)
     assert verdict["nis_centripetal"] == "failed" and verdict["status"] == "failed"
     assert "--d" in capsys.readouterr().err
+
+
+def test_calibration_of_another_sensor_set_fails(logged, tmp_path, capsys):
+    """A cal.json of the same array and ids, but of other sensors (their own biases and axes, tight σ)."""
+    arr, other = builtin_array("paper10", 0.1), np.random.default_rng(99)
+    u1, u2 = tangent_basis(arr.axes)
+    tilt = other.normal(0, 1.5e-3, (arr.n, 2))
+    axes = arr.axes + tilt[:, :1] * u1 + tilt[:, 1:] * u2
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    bias = other.normal(0, 0.03, arr.n)
+    sensors = {sid: {"bias": float(bias[k]), "bias_sigma": 1e-3, "scale": 0.0, "scale_sigma": 2e-4,
+                     "axis": axes[k].tolist(), "axis_sigma": 2e-4} for k, sid in enumerate(arr.ids)}
+    (tmp_path / "cal.json").write_text(json.dumps({"sensors": sensors}))
+    assert navigate(logged, tmp_path / "out", "init.toml", "pos.csv", "--calibration", str(tmp_path / "cal.json")) == 3
+    verdict = health(tmp_path / "out")
+    assert verdict["status"] == "failed" and verdict["nis_centripetal"] == "failed"
+    assert "calibration file of other sensors" in capsys.readouterr().err
 
 
 def test_jumped_fixes_are_rejected_then_recovered(logged, tmp_path, capsys):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -109,3 +110,17 @@ def test_rest_threshold_is_the_chi2_quantile():
     for dof in (15, 18, 24, 36, 60):  # 3(p + 1) for the windows 0.5 … 8 s
         assert _chi2_quantile(dof) == pytest.approx(chdtri(dof, 1 - TEST_PROBABILITY), rel=5e-3)
     assert abs(ZERO_THRESHOLD - chdtri(3, 1 - TEST_PROBABILITY)) < 0.01
+
+
+def test_summary_records_the_rate_found_in_the_data(tmp_path):
+    from ekf_data import write_log as write_aided_log
+
+    _arr, _errs, sim, _fx = write_aided_log(tmp_path, "paper10", 8.0, np.random.default_rng(5))
+    io.write_init_toml(tmp_path / "init.toml", replace(sim.init, angular_rate=None))
+    out = tmp_path / "out"
+    assert main(["navigate", "--array", "paper10", "--accel", str(tmp_path / "accel.csv"), "--init",
+                 str(tmp_path / "init.toml"), "--position", str(tmp_path / "pos.csv"), "--out", str(out)]) == 0
+    entry = json.loads((out / "summary.json").read_text())["initial_rate"]
+    assert entry["source"] == "data" and entry["status"] == "decided" and entry["llr"] >= LLR_THRESHOLD
+    z = (np.array(entry["rate"]) - sim.truth.angular_rate[0]) / np.array(entry["sigma"])
+    assert np.all(np.abs(z) < 4.0), z

@@ -96,6 +96,12 @@ class InitialRate:
     llr: float  # sign log-likelihood ratio of ``window``'s fit
     degree: int  # Legendre degree p of that fit
 
+    def as_dict(self) -> dict:
+        """The summary.json entry: status, rate and σ (rad/s), the windows (s) and the sign's LLR."""
+        return {"source": "data", "status": self.status, "rate": self.rate.tolist(),
+                "sigma": np.sqrt(np.diag(self.cov)).tolist(), "window_s": self.window,
+                "sign_window_s": None if math.isnan(self.sign_window) else self.sign_window, "llr": self.llr}
+
     def line(self) -> str:
         """One line for the user."""
         sigma = np.sqrt(np.diag(self.cov))
@@ -365,18 +371,19 @@ def initial_rate_from_data(solver: ArraySolver, t: np.ndarray, y: np.ndarray, cf
 
 def with_initial_rate(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                       bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
-                      source: str | None = None) -> tuple[InitialState, np.ndarray | None]:
-    """``init`` with a known rate, and the rate's prior covariance for the filter (None: ``initial.rate_sigma``).
+                      source: str | None = None) -> tuple[InitialState, np.ndarray | None, InitialRate | None]:
+    """``init`` with a known rate, the rate's prior covariance for the filter (None: ``initial.rate_sigma``) and
+    the estimate (None when ``init`` gave the rate).
 
     A given rate is kept; a missing one (None) is estimated (:func:`initial_rate_from_data`, one
     progress line and one result line on stderr); ``undecided`` is an InputError at ``source``
     (the init file), key ``angular_rate``.
     """
     if init.angular_rate is not None:
-        return init, None
+        return init, None, None
     step(f"estimating the initial rate from the first {min(max(WINDOWS + (REFINE_WINDOW,)), t[-1] - t[0]):g} s")
     found = initial_rate_from_data(solver, t, y, cfg, bias_sigma, misalignment_sigma)
     if found.status == "undecided":
         raise InputError(found.line(), source=source, where="angular_rate")
     step(found.line())
-    return replace(init, angular_rate=found.rate), found.cov
+    return replace(init, angular_rate=found.rate), found.cov, found

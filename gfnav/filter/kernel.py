@@ -124,8 +124,8 @@ class Outputs(NamedTuple):
 
 
 class IntervalLog(NamedTuple):
-    """Per interval: P[:12, :12] of [δp, δv, φ, δω] at its end (J, 12, 12), centripetal NIS (J,), gate decision (J,), and the
-    nominal [p, v, q, ω] at its end before δω is folded in (J, 13)."""
+    """Per interval: P[:12, :12] of [δp, δv, φ, δω] at its end (J, 12, 12), centripetal NIS (J,), gate decision
+    (J,), and the nominal [p, v, q, ω] at its end before δω is folded in (J, 13)."""
 
     cov_end: np.ndarray
     nis: np.ndarray

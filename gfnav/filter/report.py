@@ -86,7 +86,7 @@ def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
                      for key, value in ((b, est[b][k]), (f"{b}_sigma", sig[b][k]))} for k, sid in enumerate(ids)}
     eig = np.linalg.eigvalsh(result.final_cov)
     return {"innovations": stats, "gated_outliers": {k: v["rejected"] for k, v in result.gate_counts.items()},
-            "unused_aiding_outside_time_span": result.extra.get("unused_aiding", 0),
+            "unused_aiding_outside_time_span": result.log.unused_aiding,
             "recoveries": [{"t": float(t), "kind": kind, "nis": float(nis)} for t, kind, nis in result.log.recoveries],
             "final_sensor_errors": sensors, "observability": observability_report(result, ids),
             "covariance": {"min_eigenvalue": float(eig[0]), "max_eigenvalue": float(eig[-1])}}

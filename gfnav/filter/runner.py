@@ -17,7 +17,7 @@ Sensor errors are random constants unless ``sensors.bias_random_walk``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,9 +50,10 @@ SMOOTHER_MEMORY_LIMIT = 4 * 2**30
 
 @dataclass(frozen=True)
 class FilterLog:
-    """What the health checks read besides the innovations: centripetal update times (K,) and gate decisions,
-    position σ (m) before each aiding update, recoveries (t, kind, NIS), per interval the measured and predicted
-    observed products ωₐω_b (K, m) with the measurement noise σ (K, m), and the divergence (t, reason) or None."""
+    """What the health checks and the summary read besides the innovations: centripetal update times (K,) and gate
+    decisions, position σ (m) before each aiding update, recoveries (t, kind, NIS), per interval the measured and
+    predicted observed products ωₐω_b (K, m) with the measurement noise σ (K, m), the divergence (t, reason) or
+    None, and the number of aiding values outside the log's time span (not used)."""
 
     centripetal_t: np.ndarray
     centripetal_accepted: np.ndarray
@@ -62,6 +63,7 @@ class FilterLog:
     products_predicted: np.ndarray
     products_sigma: np.ndarray
     diverged: dict | None
+    unused_aiding: int
 
 
 @dataclass
@@ -82,9 +84,8 @@ class FilterResult:
     final_cov: np.ndarray
     epoch_index: np.ndarray  # (K,) sample index of each covariance epoch
     epoch_cov: np.ndarray  # (K, 12, 12) covariance of [δp, δv, φ, δω] at the epochs, matching the output there
-    smoother: dict | None = None
-    extra: dict = field(default_factory=dict)
-    log: FilterLog | None = None
+    smoother: dict | None
+    log: FilterLog
 
 
 def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):
@@ -372,6 +373,5 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
                         state, np.array(run.reset_t), np.array(run.sens_hist), np.array(run.sens_sig),
                         run.innovations, np.array(run.cnis), len(run.obs), run.gate.counts, run.prior_sensor, run.p,
                         epochs[epochs < last], np.concatenate(run.epoch_cov)[:int(np.sum(epochs < last))], run.store,
-                        {"unused_aiding": unused},
                         FilterLog(np.array(run.c_t), np.array(run.c_accepted, dtype=bool), np.array(run.update_sigma_p),
-                                  run.recoveries, *products, diverged))
+                                  run.recoveries, *products, diverged, unused))
