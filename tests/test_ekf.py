@@ -22,6 +22,7 @@ from gfnav.filter.kalman import cholesky_update, joseph_update
 from gfnav.filter.kernel import interval_blocks
 from gfnav.filter.model import (
     QUADRATIC_PAIRS,
+    attitude_mean_drift,
     centripetal_jacobian,
     continuous_error_model,
     mean_rate_covariance,
@@ -510,3 +511,28 @@ def test_unsensed_leakage_restores_the_observable_terms(rng):
     terms = umix @ y - leak @ x12[cols]
     np.testing.assert_allclose(terms[solver.observable], x12[solver.observable], atol=1e-12)
     assert np.abs(leak[solver.observable]).max() > 1e-4  # the leak is not trivially zero
+
+
+def test_attitude_mean_drift_by_monte_carlo_and_in_the_kernel(rng):
+    """E[Ĉf − exp(−[φ]×) Ĉf] over φ ~ N(0, P), with exact rotations (Rodrigues; ±φ pairs cancel the odd orders), is
+    the model's second-order mean to O(φ⁴), and the kernel computes the same."""
+    a = rng.normal(0, 0.02, (3, 3))
+    p_att = a @ a.T + 1e-4 * np.eye(3)  # σ of 20–40 mrad, correlated
+    c = quat_to_matrix(quat_from_rotvec(rng.normal(0, 1, 3)))
+    f_body = np.array([0.8, -0.5, -9.7])
+    cf = c @ f_body
+    phi = rng.multivariate_normal(np.zeros(3), p_att, 200_000)
+    theta = np.linalg.norm(phi, axis=1)[:, None]
+    # exp(−[φ]×) Ĉf averaged over ±φ: Ĉf + (1 − cos θ)/θ² φ × (φ × Ĉf).
+    second = (1 - np.cos(theta)) / theta**2 * np.cross(phi, np.cross(phi, cf))
+    exact = -second.mean(axis=0)
+    expected = attitude_mean_drift(p_att, c, f_body)
+    tol = 5 * second.std(axis=0) / np.sqrt(len(phi)) + np.trace(p_att) / 12 * np.abs(expected)
+    assert np.all(np.abs(exact - expected) < tol), (exact, expected, tol)
+    assert np.all(tol < 0.05 * np.linalg.norm(expected))  # the test resolves the term
+    drift = np.empty(3)
+    p = np.zeros((12, 12))
+    p[6:9, 6:9] = p_att
+    kernel.attitude_mean_drift(p, c, f_body, drift)
+    assert np.allclose(drift, expected, rtol=1e-12, atol=1e-15)
+    assert expected @ cf > 0  # Ĉf − E[Cf] along Ĉf: the truth's mean specific force is shorter

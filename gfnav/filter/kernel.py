@@ -10,6 +10,8 @@ Every covariance interval j of a stretch between resets, in three steps:
    :func:`transition_rows` (Φ's top rows and Q_d from the body-frame blocks of
    :func:`interval_blocks`, rotated to the navigation frame) and :func:`propagate_covariance`
    (x and P in blocks, Φ = [[Φ_nn, Φ_ns], [0, I]]: P_ss gets just the sensor random walks);
+   x's velocity and position gain the second-order mean of the attitude error
+   (:func:`attitude_mean_drift`, with P at the interval's start);
 3. centripetal update — :func:`centripetal_measurement` (H, ν, R), the noise terms of the
    interval-mean rate and :func:`gfnav.filter.kalman.cholesky_update`;
 
@@ -40,7 +42,8 @@ from gfnav.filter.error_state import ATT, NAV_DIM, POS, PVA_DIM, RATE, VEL
 from gfnav.filter.kalman import OK, cholesky_update
 from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
-__all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "centripetal_measurement",
+__all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "attitude_mean_drift",
+           "centripetal_measurement",
            "correct_outputs", "interval_blocks", "mechanize_interval", "propagate_covariance", "propagate_stretch",
            "sensitivities", "transition_rows"]
 
@@ -406,6 +409,19 @@ def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndar
 
 
 @_inline
+def attitude_mean_drift(p: np.ndarray, c: np.ndarray, fbar: np.ndarray, drift: np.ndarray) -> None:
+    """``drift`` (3,) m/s² ← −½ (P_φφ − tr(P_φφ) I) C f̄, the second-order mean of the velocity error rate
+    (:func:`gfnav.filter.model.attitude_mean_drift`)."""
+    cf = np.dot(c, fbar)
+    trace = p[ATT, ATT] + p[ATT + 1, ATT + 1] + p[ATT + 2, ATT + 2]
+    for i in range(3):
+        val = -trace * cf[i]
+        for k in range(3):
+            val += p[ATT + i, ATT + k] * cf[k]
+        drift[i] = -0.5 * val
+
+
+@_inline
 def propagate_covariance(phi_top: np.ndarray, qd: np.ndarray, rw_var: np.ndarray, t_len: float, x: np.ndarray,
                          p: np.ndarray) -> None:
     """x ← Φ x, P ← Φ P Φᵀ + Q_d in place, in blocks: Φ = [[Φ_top], [0, I]], so P_ss gains only the
@@ -555,7 +571,7 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     phi_top, qd, mcross = np.zeros((NAV_DIM, dim)), np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, m))
     hh, nu, r_eff = np.zeros((m, dim)), np.empty(m), np.empty((m, m))
     xi_cross, mc_eff, cross = np.empty((NAV_DIM, 3)), np.empty((NAV_DIM, m)), np.empty((NAV_DIM, m))
-    sig_prev = np.empty(PVA_DIM)
+    sig_prev, drift = np.empty(PVA_DIM), np.empty(3)
     fbar = means[3:6]  # the interval-mean specific force (a view, updated with ``means``)
     for i in range(PVA_DIM):
         sig_prev[i] = math.sqrt(p[i, i])
@@ -572,7 +588,11 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
         t_len = t[k1] - t[k0]
         transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, accel_axes,
                         phi_top, qd, mcross)
+        attitude_mean_drift(p, c_half, fbar, drift)  # at the interval's start
         propagate_covariance(phi_top, qd, rw_var, t_len, x, p)
+        for i in range(3):
+            x[VEL + i] += drift[i] * t_len
+            x[POS + i] += 0.5 * drift[i] * t_len * t_len
         if store:
             phi_store[j] = phi_top
             x_pred[j] = x

@@ -22,7 +22,8 @@ angular-acceleration state instead; its error δa_c = â_c − a_c is a random w
 crossing instead of stalling at zero.  Linearised: δṗ = δv, δv̇ = Ĉ δf − [Ĉf̂]× φ,
 φ̇ = Ĉ δω, δω̇ = δ(ω̇) + Σ_c e_c δa_c, with δ[ω̇, f] = −U G δs + U n: U the unmixing
 matrix, G the sensitivities (:func:`sensitivity_blocks`), n the output noise.  Sensor
-errors follow random walks.
+errors follow random walks.  The velocity error's mean gains the second-order term of the attitude
+error, −½ (P_φφ − tr(P_φφ) I) Ĉf (:func:`attitude_mean_drift`; about ½ g σ²_tilt along gravity).
 
 **Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
 (those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G, 0]
@@ -55,6 +56,7 @@ from gfnav.solvers import ArraySolver
 
 __all__ = [
     "QUADRATIC_PAIRS",
+    "attitude_mean_drift",
     "centripetal_jacobian",
     "compensation",
     "continuous_error_model",
@@ -208,6 +210,19 @@ def mean_rate_covariance(p_rate: np.ndarray, qc_rate: np.ndarray, t_len: float) 
     P_ωω − E[δω ξᵀ] − E[ξ δωᵀ] + E[ξ ξᵀ] = P_ωω − 2 (Q T/2) + Q T/3 = P_ωω − (2/3) Q T.
     """
     return p_rate - 2.0 / 3.0 * qc_rate * t_len
+
+
+def attitude_mean_drift(p_att: np.ndarray, c: np.ndarray, f_body: np.ndarray) -> np.ndarray:
+    """The mean (3,) m/s² (navigation frame) that the attitude error adds to the velocity error rate at second order.
+
+    Given the data the truth is C = exp(−[φ]×) Ĉ with φ ~ N(0, P_φφ), so
+    ė_v = Ĉf − exp(−[φ]×) Ĉf = [φ]× Ĉf − ½ [φ]×² Ĉf + O(φ³); with E[[φ]×²] = P_φφ − tr(P_φφ) I the mean is
+    −½ (P_φφ − tr(P_φφ) I) Ĉf: the rotated specific force the truth integrates is on average shorter than Ĉf
+    by ½ tr(P_⊥)|f|, P_⊥ the attitude covariance across f (for f ≈ −g, ½ g (σ²_φN + σ²_φE) along gravity).
+    ``p_att`` P_φφ (3, 3) rad², ``c`` Ĉ body→navigation, ``f_body`` f̂ (3,) m/s².
+    """
+    cf = c @ f_body
+    return -0.5 * (p_att @ cf - np.trace(p_att) * cf)
 
 
 def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
