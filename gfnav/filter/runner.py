@@ -123,8 +123,9 @@ class _Stepper:
     """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs."""
 
     def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
-                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool):
+                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool, propagator=None):
         self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
+        self.propagate = kernel.propagate_stretch if propagator is None else propagator
         n, dim = state.n, state.dim
         self.h = float(np.median(np.diff(t)))
         self.sigma_y = np.full(n, cfg.sensors_noise_density / math.sqrt(self.h))
@@ -271,7 +272,7 @@ class _Stepper:
                                   np.empty((rows, dim)), np.empty((rows, dim, dim)))
         ks = slice(s0, s1 + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
-        status = kernel.propagate_stretch(self.nominal, self.x, self.p,
+        status = self.propagate(self.nominal, self.x, self.p,
                                           kernel.Stretch(self.t[ks], terms, ep, self.gravity),
                                           self._stretch_model(umix, leak, cols), out, log, kept)
         if status != OK:
@@ -326,7 +327,7 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
                bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
                scale_sigma: np.ndarray | None = None, smooth: bool = False, progress=None,
-               rate_cov: np.ndarray | None = None) -> FilterResult:
+               rate_cov: np.ndarray | None = None, propagator=None) -> FilterResult:
     """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
 
     ``solver`` is the open loop's :class:`~gfnav.solvers.ArraySolver`: its array (possibly
@@ -337,7 +338,9 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     configuration estimates the scale factors, ``sensors.scale_sigma`` > 0).  With ``smooth`` the quantities the
     RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called per stretch.
     ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
-    (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).
+    (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).  ``propagator`` replaces
+    :func:`gfnav.filter.kernel.propagate_stretch` (same signature), e.g. by the plain numpy reference or the
+    truth-linearised oracle of :mod:`gfnav.filter.reference`.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -351,7 +354,7 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
-    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth)
+    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth, propagator)
     if rate_cov is not None:
         run.p[state.rate, state.rate] = rate_cov
     starts = np.concatenate([[0], ends[:-1]])
