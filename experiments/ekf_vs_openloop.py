@@ -115,7 +115,8 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     }
 
 
-def _rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
+def rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
+    """√(mean of the squared 3-D norms) of e (..., 3), over all axes or ``axis``."""
     return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
 
 
@@ -153,11 +154,11 @@ def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
     rmse = {}
     for name in ("open", "ekf", "smooth"):
         e = stack[f"err_{name}"]
-        rmse[name] = {"position_m": float(_rms_norm(e[..., 0:3])),
+        rmse[name] = {"position_m": float(rms_norm(e[..., 0:3])),
                       "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(e[..., 0:3] ** 2, axis=(0, 1)))],
-                      "velocity_mps": float(_rms_norm(e[..., 3:6])),
-                      "attitude_rad": float(_rms_norm(e[..., 6:9])),
-                      "position_at_end_m": float(_rms_norm(e[:, -1, 0:3]))}
+                      "velocity_mps": float(rms_norm(e[..., 3:6])),
+                      "attitude_rad": float(rms_norm(e[..., 6:9])),
+                      "position_at_end_m": float(rms_norm(e[:, -1, 0:3]))}
     res["rmse"] = rmse
     res["position_rmse_ratio_open_over_ekf_at_end"] = rmse["open"]["position_at_end_m"] / rmse["ekf"][
         "position_at_end_m"]
@@ -176,15 +177,15 @@ def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
                                    "rms_error": float(np.sqrt(np.mean(err[name] ** 2))),
                                    "mean_sigma": float(np.mean(sig[name])), "prior_sigma": cfg.sensor_sigma(name)}
                             for name in state.blocks}
-    rel_ekf = _rms_norm(stack["release_ekf"][:, -1, 0:3])
-    rel_open = _rms_norm(stack["release_open"][:, -1, 0:3])
+    rel_ekf = rms_norm(stack["release_ekf"][:, -1, 0:3])
+    rel_open = rms_norm(stack["release_open"][:, -1, 0:3])
     res["release"] = {"window_s": setup.duration - setup.release,
                       "ekf_position_error_growth_m": float(rel_ekf),
-                      "ekf_position_error_at_end_m": float(_rms_norm(stack["release_ekf_abs"][:, -1, 0:3])),
+                      "ekf_position_error_at_end_m": float(rms_norm(stack["release_ekf_abs"][:, -1, 0:3])),
                       "openloop_from_truth_position_error_m": float(rel_open),
                       "ratio_ekf_over_openloop": float(rel_ekf / rel_open),
-                      "ekf_attitude_error_growth_rad": float(_rms_norm(stack["release_ekf"][:, -1, 6:9])),
-                      "openloop_attitude_error_rad": float(_rms_norm(stack["release_open"][:, -1, 6:9]))}
+                      "ekf_attitude_error_growth_rad": float(rms_norm(stack["release_ekf"][:, -1, 6:9])),
+                      "openloop_attitude_error_rad": float(rms_norm(stack["release_open"][:, -1, 6:9]))}
     statuses = list(stack["health"])
     problems = [name for row in stack["health_problems"] for name in str(row).split(",") if name]
     res["health"] = {"runs": {s: statuses.count(s) for s in ("ok", "warning", "failed")},
@@ -215,7 +216,7 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup, suff
     for b, (ax, block) in enumerate(zip(axes[0], blocks)):
         s, unit = slice(3 * b, 3 * b + 3), UNITS[block]
         for name, label in (("open", "open loop"), ("ekf", "EKF"), ("smooth", "smoother")):
-            ax.semilogy(t, unit.factor * _rms_norm(stack[f"err_{name}"][..., s], axis=0), color=COLORS[label],
+            ax.semilogy(t, unit.factor * rms_norm(stack[f"err_{name}"][..., s], axis=0), color=COLORS[label],
                         label=f"{label} RMSE", nonpositive="mask")
         ax.semilogy(t, unit.factor * np.sqrt(np.mean(np.sum(stack["sigma_ekf"][..., s] ** 2, axis=-1), axis=0)),
                     color=COLORS["sigma"], ls="--", label="EKF's own σ (RMS over runs, 3-D)", nonpositive="mask")
@@ -239,9 +240,9 @@ def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup, suff
                            f"({what})")
     ax = axes[0, 0]
     tr = t[: stack["release_open"].shape[1]]
-    ax.semilogy(tr, _rms_norm(stack["release_open"][..., 0:3], axis=0), color=COLORS["open loop"],
+    ax.semilogy(tr, rms_norm(stack["release_open"][..., 0:3], axis=0), color=COLORS["open loop"],
                 label="open loop from the true state, uncorrected sensors", nonpositive="mask")
-    ax.semilogy(tr, _rms_norm(stack["release_ekf"][..., 0:3], axis=0), color=COLORS["EKF"],
+    ax.semilogy(tr, rms_norm(stack["release_ekf"][..., 0:3], axis=0), color=COLORS["EKF"],
                 label="EKF without fixes (its sensor-error estimates)", nonpositive="mask")
     ax.set(title="RMS over the runs of the growth since the release", xlabel=UNITS["time"].axis("time since release"),
            ylabel=UNITS["position"].axis("position error growth"))

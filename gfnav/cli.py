@@ -20,6 +20,7 @@ EXPERIMENTS = {
     "paper-section6": "gfnav.experiments.paper_section6",
     "ekf-vs-openloop": "gfnav.experiments.ekf_vs_openloop",
     "calibration-montecarlo": "gfnav.experiments.calibration_montecarlo",
+    "oracle": "gfnav.experiments.oracle",
 }
 
 
