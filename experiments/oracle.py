@@ -11,26 +11,21 @@ estimate (:class:`~gfnav.filter.reference.ReferencePropagator`, equal to the ker
 truth-linearised oracle.  Reported per lever arm (``results.json`` → ``lever_arms`` → ``"0.2"``, ``"0.1"``):
 position, velocity and attitude RMSE (3-D norm) and RMS σ (3-D, over runs and time) of each, the ratios
 EKF/oracle, the largest EKF − reference difference, and whether the issue's criterion (both ratios of position
-within 10 %) holds.  Figure ``oracle.png``.  ``fast``: 3 runs of 10 s.  BLAS threads are limited to one before
-numpy is imported (the reference's small matrix exponentials are slower with threads); run it as
-``OPENBLAS_NUM_THREADS=1 gfnav experiment oracle`` when numpy is already imported.
+within 10 %) holds.  Figure ``oracle.png``.  ``fast``: 3 runs of 10 s.  Run it as
+``OPENBLAS_NUM_THREADS=1 gfnav experiment oracle --out DIR``: the reference's small matrix exponentials are
+several times slower with BLAS threads (measured 36 µs against 670 µs for a 24 × 24 expm on 2 cores).
 """
 
 from __future__ import annotations
 
-import os
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import math  # noqa: E402
-import time  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from gfnav.experiments.ekf_vs_openloop import (  # noqa: E402
+from gfnav.experiments.ekf_vs_openloop import (
     BIAS_SIGMA,
     LEVER_ARMS,
     MIS_SIGMA,
@@ -39,17 +34,17 @@ from gfnav.experiments.ekf_vs_openloop import (  # noqa: E402
     position_fixes,
     rms_norm,
 )
-from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START  # noqa: E402
-from gfnav.filter.config import load_filter_config  # noqa: E402
-from gfnav.filter.reference import Linearisation, ReferencePropagator  # noqa: E402
-from gfnav.filter.report import navigation_errors  # noqa: E402
-from gfnav.filter.runner import run_filter  # noqa: E402
-from gfnav.geometry import builtin_array  # noqa: E402
-from gfnav.io import write_json  # noqa: E402
-from gfnav.progress import progress, step  # noqa: E402
-from gfnav.sensor_model import SensorErrors  # noqa: E402
-from gfnav.simulation import simulate_outputs, simulate_truth  # noqa: E402
-from gfnav.solvers import ArraySolver  # noqa: E402
+from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
+from gfnav.filter.config import load_filter_config
+from gfnav.filter.reference import Linearisation, ReferencePropagator
+from gfnav.filter.report import navigation_errors
+from gfnav.filter.runner import run_filter
+from gfnav.geometry import builtin_array
+from gfnav.io import write_json
+from gfnav.progress import progress, step
+from gfnav.sensor_model import SensorErrors
+from gfnav.simulation import simulate_outputs, simulate_truth
+from gfnav.solvers import ArraySolver
 
 #: The filters compared: the EKF (compiled kernel), the numpy reference at its estimate, the truth-linearised one.
 FILTERS = ("ekf", "reference", "oracle")
