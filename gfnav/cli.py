@@ -21,6 +21,7 @@ EXPERIMENTS = {
     "ekf-vs-openloop": "gfnav.experiments.ekf_vs_openloop",
     "calibration-montecarlo": "gfnav.experiments.calibration_montecarlo",
     "consistency": "gfnav.experiments.consistency",
+    "oracle": "gfnav.experiments.oracle",
 }
 
 
