@@ -10,7 +10,8 @@ model of :mod:`gfnav.filter.model` and scipy: per covariance interval
 * Φ = expm(F T) of :func:`~gfnav.filter.model.continuous_error_model` with F held at the interval's
   linearisation point (mid-interval attitude, interval-mean specific force, the sensitivities at the
   interval-mean [ω̇, f] and the mean of the end rates); Q_d of the navigation block by Van Loan's method,
-  the sensor and angular-acceleration random walks added to their diagonal (rate × T);
+  the sensor and angular-acceleration random walks added to their diagonal (rate × T); x's velocity and
+  position gain the second-order mean of the attitude error over the interval (P_φφ at its start);
 * the centripetal update of the interval means of the observed products ωₐω_b with
   :func:`~gfnav.filter.model.centripetal_jacobian`, the Gaussian moments of the quadratic at
   Cov(δω̄) (:func:`~gfnav.filter.model.mean_rate_covariance`), the noise cross-covariance of the
@@ -29,7 +30,9 @@ sensor columns and of H at the true sensor errors.  The nominal, the predicted m
 the compensated terms (formed with the estimated unmixing) stay the filter's own; resets as usual.  The
 second-order mean of the centripetal measurement then changes sign: with ω̂ = ω + δω,
 z − h(ω̂) = H(ω) δω − δωₐ δω_b, so the prediction gains +P_ab where at the estimate it gains −P_ab
-(z − h(ω̂) = H(ω̂) δω + δωₐ δω_b).
+(z − h(ω̂) = H(ω̂) δω + δωₐ δω_b).  So does the second-order mean of the velocity error rate
+(:func:`~gfnav.filter.model.attitude_mean_drift`): expanded about the truth, exp([φ]×) Cf − Cf has the mean
++½ (P_φφ − tr(P_φφ) I) Cf, about the estimate Ĉf − exp(−[φ]×) Ĉf has −½ (P_φφ − tr(P_φφ) I) Ĉf.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from gfnav.filter.error_state import NAV_DIM, PVA_DIM, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.kalman import NOT_POSITIVE_DEFINITE, OK, DivergenceError, joseph_update
 from gfnav.filter.kernel import IntervalLog, Nominal, Outputs, SmootherLog, Stretch, StretchModel
 from gfnav.filter.model import (
+    attitude_mean_drift,
     centripetal_jacobian,
     compensation,
     continuous_error_model,
@@ -148,7 +152,11 @@ class ReferencePropagator:
             _correct(out, slice(k0 + 1, k1), x, sigma)  # by x at the interval's start
             point = self._point(k0, k1, first, stretch, model, nominal.a, rates, q_mid)
             t_len = stretch.t[k1] - stretch.t[k0]
+            drift = attitude_mean_drift(p[state.attitude, state.attitude], point.c, point.f)  # P at the start
             phi, sens, integral, weighted = self._propagate(x, p, point, model, state, t_len)
+            drift *= 1.0 if self.linearisation is None else -1.0  # the oracle's expansion is about the truth
+            x[state.velocity] += drift * t_len
+            x[state.position] += 0.5 * drift * t_len**2
             if len(smoother.phi):
                 smoother.phi[j], smoother.x_pred[j], smoother.p_pred[j] = phi[:NAV_DIM], x, p
             if len(model.pairs):
