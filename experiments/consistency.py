@@ -13,7 +13,10 @@ position, velocity, attitude and rate (3 dof each, covariance epochs after the f
 band of the mean of ``runs`` χ²₃ values and the fraction of epochs inside it; the RMS over runs and sensors
 of the final sensor-error estimation error over the filter's σ per block; position RMSE; the health
 verdicts, and the *silent failures*: runs whose time-mean NEES of some block exceeds ``health.nis_fail_ratio``
-× 3 (σ too small by √3 or more) while their health says ok.  Figures ``anees_<array>_d<d>.png`` (motions in
+× 3 (σ too small by √3 or more) while their health says ok.  ``criterion_for_a_consistent_filter``: how often
+the 90 %-of-epochs criterion fails for a filter that is consistent by construction
+(:func:`consistent_filter_fractions`; the ANEES of nearby epochs are strongly correlated, so the fraction
+varies from campaign to campaign whatever the number of runs).  Figures ``anees_<array>_d<d>.png`` (motions in
 rows, blocks in columns).
 
 ``fast``: 6 runs of 20 s of the manoeuvre on paper10 d = 0.2 m only.
@@ -161,6 +164,31 @@ def _case(arr, motion_name: str, setup: Setup, seed: int) -> dict:
     }
 
 
+def consistent_filter_fractions(runs: int, duration: float, campaigns: int, rng: np.random.Generator) -> np.ndarray:
+    """What the 90 %-of-epochs criterion asks of a filter that is consistent by construction: per campaign (C,),
+    the fraction of 10 ms epochs (after 1 s) whose ANEES over ``runs`` runs lies in the 95 % band, for the exact
+    Kalman filter of a linear model with this experiment's time structure (per axis position, velocity and a
+    constant accelerometer bias of σ 0.03 m/s², white acceleration noise of PSD 2·10⁻⁴ m²/s³, a position fix of
+    σ 1 m every second; three independent axes give the 3 degrees of freedom)."""
+    dt, every = 0.01, 100
+    steps, n = int(round(duration / dt)), campaigns * runs * 3
+    trans = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    q = 2e-4 * np.array([[dt**3 / 3, dt**2 / 2, 0.0], [dt**2 / 2, dt, 0.0], [0.0, 0.0, 0.0]])
+    noise = np.linalg.cholesky(q + 1e-18 * np.eye(3))
+    p = np.diag([0.01**2, 0.01**2, 0.03**2])
+    x, x_hat = np.sqrt(np.diag(p))[:, None] * rng.normal(size=(3, n)), np.zeros((3, n))
+    anees = np.empty((steps, campaigns))
+    for k in range(steps):
+        x, x_hat, p = trans @ x + noise @ rng.normal(size=(3, n)), trans @ x_hat, trans @ p @ trans.T + q
+        if (k + 1) % every == 0:
+            gain = p[:, 0] / (p[0, 0] + 1.0)
+            x_hat += np.outer(gain, x[0] + rng.normal(size=n) - x_hat[0])
+            p = p - np.outer(gain, p[0])
+        anees[k] = (((x_hat[0] - x[0]) ** 2) / p[0, 0]).reshape(campaigns, runs, 3).sum(axis=2).mean(axis=1)
+    lo, hi = nis_band(runs, 3)
+    return np.mean((anees[every:] >= lo) & (anees[every:] <= hi), axis=0)
+
+
 def acceptance(case: dict) -> bool:
     """Issue 9's 'told the truth' criterion: every block's time-mean ANEES inside the 95 % band with ≥ 90 % of the
     epochs inside, and the RMS of each final sensor error over σ in [0.85, 1.2]."""
@@ -191,6 +219,15 @@ def run(out_dir: Path, fast: bool = False) -> dict:
             res["cases"][key] = case
             step(_summary_line(case))
         _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, case["band_95"], setup)
+    fractions = consistent_filter_fractions(setup.runs, setup.duration, 40 if fast else 400,
+                                            np.random.default_rng(20261222))
+    res["criterion_for_a_consistent_filter"] = {
+        "campaigns": len(fractions), "mean_fraction_of_epochs_inside": float(fractions.mean()),
+        "fraction_10th_percentile": float(np.percentile(fractions, 10)),
+        "probability_below_0.9": float(np.mean(fractions < 0.9))}
+    step("consistency: a consistent linear filter of the same time structure has {:.0f} % of its epochs inside on "
+         "average and fewer than 90 % in {:.0f} % of campaigns".format(
+             100 * fractions.mean(), 100 * res["criterion_for_a_consistent_filter"]["probability_below_0.9"]))
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
     step(f"consistency: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
