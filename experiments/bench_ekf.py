@@ -1,7 +1,7 @@
 """Benchmark of the aided EKF: 1 h of 1 kHz ``paper10`` data with 1 Hz position fixes, on one core.
 
 ``python -m gfnav.experiments.bench_ekf [--minutes 60] [--repeats 3] [--baseline-seconds 60]
-[--covariance-interval S] [--filter FILE] [--out DIR]``
+[--covariance-interval S] [--filter FILE] [--out DIR] [--block-costs]``
 
 Prints samples/s of the whole filter (nominal propagation, covariance every
 ``covariance_interval``, centripetal and position updates, resets, per-sample
@@ -11,6 +11,12 @@ every sample (and updates with ``KalmanFilter.update``), run on a shorter
 slice of the same data in the same process and extrapolated by samples/s.
 The difference in results (final σ of the two on the slice) is printed.
 BLAS threads are limited to one before numpy is imported.
+
+``--block-costs`` instead times the filter with each set of per-sensor blocks the configuration can switch
+(:data:`BLOCK_SETS`), the repeats interleaved, and prints samples/s and the time against the default set.
+The bias and misalignment blocks cannot be removed by configuration (``sensors.estimate_misalignment = false``
+keeps the misalignment states as consider states, ``bias_sigma = 0`` keeps the bias states with a zero prior);
+only the scale block can (``sensors.scale_sigma = 0``).
 """
 
 from __future__ import annotations
@@ -46,6 +52,12 @@ from gfnav.simulation import simulate  # noqa: E402
 from gfnav.solvers import ArraySolver  # noqa: E402
 
 RATE = 1000.0
+#: Block sets of ``--block-costs``: (label, filter settings changed from the loaded configuration).
+BLOCK_SETS = (
+    ("bias + misalignment + scale (default)", {}),
+    ("bias + misalignment", {"sensors_scale_sigma": 0.0}),
+    ("bias + misalignment as consider states", {"sensors_scale_sigma": 0.0, "sensors_estimate_misalignment": False}),
+)
 
 
 def make_data(minutes: float, rng: np.random.Generator):
@@ -130,6 +142,27 @@ def baseline(arr, t, y, fixes, cfg, result) -> np.ndarray:
     return kf.P
 
 
+def block_costs(solver, t, y, init, cfg, fixes, repeats: int) -> list[dict]:
+    """samples/s of the filter for each of :data:`BLOCK_SETS` (median of ``repeats``, interleaved)."""
+    from dataclasses import replace
+
+    configs = [replace(cfg, **changes) for _label, changes in BLOCK_SETS]
+    times = [[] for _ in configs]
+    dims = [0] * len(configs)
+    for _ in range(repeats):
+        for i, c in enumerate(configs):
+            t1 = time.perf_counter()
+            dims[i] = run_filter(solver, t, y, init, c, [fixes]).state.dim
+            times[i].append(time.perf_counter() - t1)
+    medians = [float(np.median(ts)) for ts in times]
+    rows = [{"blocks": label, "dim": dims[i], "median_s": medians[i], "samples_per_s": len(t) / medians[i],
+             "time_vs_default": medians[i] / medians[0]} for i, (label, _c) in enumerate(BLOCK_SETS)]
+    for r in rows:
+        print(f"{r['blocks']:42s} dim {r['dim']:3d}: median {r['median_s']:.2f} s of {repeats} -> "
+              f"{r['samples_per_s']:.3g} samples/s, time x{r['time_vs_default']:.3f} of the default")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=60.0)
@@ -138,6 +171,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--covariance-interval", type=float, help="override numerics.covariance_interval, s")
     p.add_argument("--filter", help="filter TOML (e.g. sensors.scale_sigma = 0: without the scale states)")
     p.add_argument("--out", help="directory for bench_ekf.json")
+    p.add_argument("--block-costs", action="store_true",
+                   help="time each configurable set of per-sensor blocks instead (no baseline)")
     args = p.parse_args(argv)
     cfg = load_filter_config(args.filter)
     if args.covariance_interval:
@@ -150,6 +185,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"data: {len(t)} samples ({t[-1] - t[0]:.0f} s at {RATE:g} Hz), {len(fixes.t)} position fixes, "
           f"simulated in {time.perf_counter() - t0:.1f} s")
     solver = ArraySolver(arr)
+    if args.block_costs:
+        rows = block_costs(solver, t, y, init, cfg, fixes, args.repeats)
+        out = {"samples": len(t), "repeats": args.repeats, "block_costs": rows}
+        if args.out:
+            from gfnav.io import write_json
+
+            write_json(Path(args.out) / "bench_ekf_blocks.json", out)
+        return out
     times = []
     for _ in range(args.repeats):
         t1 = time.perf_counter()

@@ -27,6 +27,7 @@ __all__ = [
     "SensorArray",
     "array_from_dict",
     "builtin_array",
+    "cross",
     "design_matrix",
     "identifiable_terms",
     "kinematic_vector",
@@ -90,13 +91,20 @@ class SensorArray:
         return SensorArray(self.name, self.ids, self.positions, axes, self.scale_length)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (..., 3), the same floating-point operations as ``np.cross`` without its
+    per-call overhead (≈ 25 µs, which the filter pays twice per stretch)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
 def design_matrix(positions: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Design matrix (..., N, 12) of sensors at ``positions`` with ``axes`` (see module doc)."""
     r = np.asarray(positions, dtype=float)
     s = np.asarray(axes, dtype=float)
     r, s = np.broadcast_arrays(r, s)
     m = np.empty(r.shape[:-1] + (12,))
-    m[..., 0:3] = np.cross(r, s)
+    m[..., 0:3] = cross(r, s)
     m[..., 3:6] = s
     sr = np.sum(s * r, axis=-1)
     for i in range(3):

@@ -32,7 +32,7 @@ import numpy as np
 
 from gfnav import validation as check
 from gfnav.exceptions import InputError
-from gfnav.geometry import SensorArray, design_matrix
+from gfnav.geometry import SensorArray, cross, design_matrix
 
 __all__ = [
     "SensorErrors",
@@ -86,7 +86,7 @@ def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e = np.eye(3)[pick]
     u1 = e - np.sum(e * axes, axis=-1, keepdims=True) * axes
     u1 /= np.linalg.norm(u1, axis=-1, keepdims=True)
-    return u1, np.cross(axes, u1)
+    return u1, cross(axes, u1)
 
 
 def misaligned_axes(axes: np.ndarray, misalignment: np.ndarray) -> np.ndarray:

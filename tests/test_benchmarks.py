@@ -17,3 +17,12 @@ def test_ekf_benchmark_runs_and_agrees_with_the_filterpy_baseline(capsys):
 def test_openloop_benchmark_runs(capsys):
     bench_openloop.main(["--samples", "5000", "--repeats", "1", "--loop-samples", "500"])
     assert "samples/s" in capsys.readouterr().out
+
+
+def test_ekf_block_costs_time_each_configurable_block_set(capsys):
+    out = bench_ekf.main(["--minutes", "0.05", "--repeats", "1", "--block-costs"])
+    rows = out["block_costs"]
+    # paper10: 12 + 10 per block + δa(ω̇x); the consider misalignments stay in the state.
+    assert [r["dim"] for r in rows] == [53, 43, 43]
+    assert all(r["samples_per_s"] > 0 for r in rows) and rows[0]["time_vs_default"] == 1.0
+    assert "samples/s" in capsys.readouterr().out

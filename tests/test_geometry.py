@@ -11,6 +11,7 @@ from gfnav.geometry import (
     SensorArray,
     array_from_dict,
     builtin_array,
+    cross,
     design_matrix,
     identifiable_terms,
     kinematic_vector,
@@ -39,6 +40,13 @@ def test_design_matrix_matches_vector_formula(rng):
         rn = np.linalg.norm(r, axis=1)  # relative to the size of the terms being summed
         scale = np.linalg.norm(f) + np.linalg.norm(dw) * rn + np.linalg.norm(w) ** 2 * rn
         assert np.all(np.abs(got - want) <= 1e-12 * scale)
+
+
+def test_cross_is_numpys_cross_bit_for_bit(rng):
+    a, b = rng.standard_normal((50, 3)), rng.standard_normal((50, 3))
+    assert np.array_equal(cross(a, b), np.cross(a, b))
+    assert np.array_equal(cross(a[0], b), np.cross(a[0], b))  # broadcast
+    assert np.array_equal(cross(np.eye(3)[0], np.eye(3)[1]), [0.0, 0.0, 1.0])  # x × y = z
 
 
 def test_kinematic_vector_layout():

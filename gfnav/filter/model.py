@@ -103,17 +103,18 @@ def sensitivity_blocks(rows: np.ndarray, sens: np.ndarray, state: ErrorState) ->
     return np.concatenate([rows * by_name[b] for b in state.blocks], axis=1)
 
 
-def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
-                 sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray, sigma: np.ndarray,
+                 axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Output offset (N,) and unmixing (12, N) of the compensated outputs: terms = (y − offset) Uᵀ.
 
-    ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ.
+    ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ,
+    ``axes`` their :func:`estimated_axes` when already at hand (computed here otherwise).
     The unmixing includes the scale compensation: U = U_axes · diag(1/(1 + κ̂)), and U_axes weighs the
     compensated outputs, whose noise σ is sigma/(1 + κ̂).
     """
     est = state.unpack_sensors(estimates)
     gain = 1.0 + est.get("scale", np.zeros(state.n))
-    axes = estimated_axes(solver, state, estimates)
+    axes = estimated_axes(solver, state, estimates) if axes is None else axes
     return est.get("bias", np.zeros(state.n)), solver.unmixing(axes, sigma / gain) / gain
 
 
@@ -123,19 +124,20 @@ def estimated_axes(solver: ArraySolver, state: ErrorState, estimates: np.ndarray
     return misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
 
 
-def unsensed_leakage(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
-                     umix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def unsensed_leakage(solver: ArraySolver, state: ErrorState, estimates: np.ndarray, umix: np.ndarray,
+                     axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How the terms the layout cannot sense leak into the compensated terms: (indices (U,), L (12, U)).
 
     Along the estimated (tilted) axes the outputs contain (1 + κ̂) M_u(ŝ) x_u, the design-matrix columns of the
     unsensed kinematic terms x_u (paper10: ω̇x and ω_y ω_z) scaled by the estimated gain; the unmixing ``umix``
     (12, N) of :func:`compensation` (which divides the gain out) passes L = umix diag(1 + κ̂) M_u(ŝ) of them
     into the terms, which the nominal removes: terms −= L x̂_u (x̂_u from the nominal: â for ω̇, ω̂_a ω̂_b for
-    the products).
+    the products).  ``axes`` as in :func:`compensation`.
     """
     gain = 1.0 + state.unpack_sensors(estimates).get("scale", np.zeros(state.n))
     cols = np.flatnonzero(~solver.observable)
-    design = design_matrix(solver.array.positions, estimated_axes(solver, state, estimates))
+    axes = estimated_axes(solver, state, estimates) if axes is None else axes
+    design = design_matrix(solver.array.positions, axes)
     return cols, (umix * gain) @ design[:, cols]
 
 

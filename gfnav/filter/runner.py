@@ -30,12 +30,13 @@ from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measur
 from gfnav.filter.model import (
     QUADRATIC_PAIRS,
     compensation,
+    estimated_axes,
     reset_jacobian,
     sensitivity_map,
     term_noise,
     unsensed_leakage,
 )
-from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
+from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
 
@@ -153,6 +154,9 @@ class _Stepper:
         self.threshold = self.gate.threshold(m) if m else np.inf
         self.recover_after = max(int(cfg.aiding_recover_after), 1)
         self.pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in self.obs], dtype=np.int64).reshape(-1, 3)
+        unsensed = np.flatnonzero(~observable)  # the terms of unsensed_leakage; its products leak in the kernel
+        self.leak_pairs = np.array([QUADRATIC_PAIRS[c - 6] for c in unsensed[unsensed >= 6]],
+                                   dtype=np.int64).reshape(-1, 2)
         # Logs.
         n_s = len(t)
         self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
@@ -177,7 +181,7 @@ class _Stepper:
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
         """The aiding updates at sample k, with the body specific force ``f_body`` there."""
         nom = self.nominal
-        f_nav = quat_rotate(nom.q, f_body)
+        f_nav = rotate_components(nom.q, f_body)  # C f (3,): quat_rotate without its axis moves
         for kind, value, sig, dt in self.updates.get(k, ()):
             r, hn, rr = measurement_model(kind, value, sig, NavPoint(nom.p, nom.v, nom.q, nom.w, f_nav, self.gravity,
                                                                      dt))
@@ -250,19 +254,20 @@ class _Stepper:
         return kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
             np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
-            self.threshold, self.accel_axes, np.ascontiguousarray(leak[:, products]),
-            np.array([QUADRATIC_PAIRS[c - 6] for c in cols[products]], dtype=np.int64).reshape(-1, 2))
+            self.threshold, self.accel_axes, np.ascontiguousarray(leak[:, products]), self.leak_pairs)
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
         """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
         dim = self.state.dim
         if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
             raise DivergenceError("the error state or its covariance is not finite")
-        ep = epochs[(epochs >= s0) & (epochs <= s1)] - s0  # local epochs, ep[0] = 0, ep[-1] = s1 − s0
+        # local epochs, ep[0] = 0, ep[-1] = s1 − s0 (searched: a mask over every epoch of 1 h took ≈ 1 ms a stretch)
+        ep = epochs[np.searchsorted(epochs, s0):np.searchsorted(epochs, s1, side="right")] - s0
         n_int = len(ep) - 1
-        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
+        axes = estimated_axes(self.solver, self.state, self.sensor_hat)
+        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, axes)
         terms = (self.y[s0:s1 + 1] - offset) @ umix.T
-        cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix)
+        cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix, axes)
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
         log = kernel.IntervalLog(np.empty((n_int, NAV_DIM, NAV_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
