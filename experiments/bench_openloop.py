@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # before numpy is imported: one core
+from gfnav.blas import one_thread_by_default
+
+one_thread_by_default()  # before numpy is imported: one core
 
 import argparse  # noqa: E402
 import math  # noqa: E402

@@ -11,10 +11,9 @@ BLAS is limited to one thread.  The figures are quoted in the module doc of
 
 from __future__ import annotations
 
-import os
+from gfnav.blas import one_thread_by_default
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_thread_by_default()  # before numpy is imported: one core
 
 import argparse  # noqa: E402
 import subprocess  # noqa: E402

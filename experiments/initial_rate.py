@@ -18,10 +18,9 @@ BLAS threads are limited to one before numpy is imported.
 
 from __future__ import annotations
 
-import os
+from gfnav.blas import one_thread_by_default
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_thread_by_default()
 
 import argparse  # noqa: E402
 from collections import Counter  # noqa: E402

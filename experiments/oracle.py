@@ -11,9 +11,8 @@ estimate (:class:`~gfnav.filter.reference.ReferencePropagator`, equal to the ker
 truth-linearised oracle.  Reported per lever arm (``results.json`` → ``lever_arms`` → ``"0.2"``, ``"0.1"``):
 position, velocity and attitude RMSE (3-D norm) and RMS σ (3-D, over runs and time) of each, the ratios
 EKF/oracle, the largest EKF − reference difference, and whether the issue's criterion (both ratios of position
-within 10 %) holds.  Figure ``oracle.png``.  ``fast``: 3 runs of 10 s.  Run it as
-``OPENBLAS_NUM_THREADS=1 gfnav experiment oracle --out DIR``: the reference's small matrix exponentials are
-several times slower with BLAS threads (measured 36 µs against 670 µs for a 24 × 24 expm on 2 cores).
+within 10 %) holds.  Figure ``oracle.png``.  ``fast``: 3 runs of 10 s.  The command line keeps BLAS on one
+thread (:mod:`gfnav.blas`): the reference's small matrix exponentials are many times slower with BLAS threads.
 """
 
 from __future__ import annotations

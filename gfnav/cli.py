@@ -2,18 +2,23 @@
 
 Bad input ends with one line ``gfnav: error: FILE: WHERE: what is wrong`` on
 standard error and exit code 2; nothing is written then.
+BLAS runs on one thread unless the environment says otherwise (:mod:`gfnav.blas`, before numpy loads).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import sys
-from pathlib import Path
+from gfnav.blas import one_thread_by_default
 
-from gfnav import navigation
-from gfnav.calibration import command, schedule
-from gfnav.exceptions import InputError
+one_thread_by_default()
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from gfnav import navigation  # noqa: E402
+from gfnav.calibration import command, schedule  # noqa: E402
+from gfnav.exceptions import InputError  # noqa: E402
 
 #: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
 EXPERIMENTS = {

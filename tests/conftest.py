@@ -8,11 +8,16 @@ is written out here, not taken from :mod:`gfnav.rotation`.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 
-import numpy as np
-import pytest
+from gfnav.blas import one_thread_by_default
+
+one_thread_by_default()  # as the command line
+
+from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 VectorField = Callable[[np.ndarray], np.ndarray]  # times (T,) → values (T, 3)
 
