@@ -19,6 +19,10 @@ the 90 %-of-epochs criterion fails for a filter that is consistent by constructi
 varies from campaign to campaign whatever the number of runs).  Figures ``anees_<array>_d<d>.png`` (motions in
 rows, blocks in columns).
 
+Then the slow motion once more with the statistics of a calibrated array (:data:`CALIBRATED`, priors and
+draws alike) on :data:`CALIBRATED_ARRAYS` (``"<array> d=<d> slow calibrated"``, figure
+``anees_slow_calibrated.png``).
+
 ``fast``: 6 runs of 20 s of the manoeuvre on paper10 d = 0.2 m only.
 """
 
@@ -63,6 +67,11 @@ MOTIONS = {
         nav_acceleration=MANOEUVRE.nav_acceleration),
 }
 BLOCKS = ("position", "velocity", "attitude", "rate")
+#: The statistics of a calibrated array (bias m/s², misalignment rad, scale), priors and draws alike: the slow
+#: motion once more with them (with the shipped, uncalibrated statistics it is beyond the filter).
+CALIBRATED = {"sensors_bias_sigma": 1e-3, "sensors_misalignment_sigma": 1e-4, "sensors_scale_sigma": 1e-4}
+#: The arrays of that extra case.
+CALIBRATED_ARRAYS = (("paper10", 0.2), ("triad12", 0.1))
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,7 @@ class Setup:
     duration: float
     arrays: tuple
     motions: tuple
+    calibrated: tuple = ()  # arrays of the slow motion with CALIBRATED statistics
 
 
 def _mean_square_derivative(motion: HarmonicMotion, order: int, axes: tuple[int, ...]) -> float:
@@ -126,11 +136,12 @@ def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: 
             "position_sq": np.sum(navigation_errors(res.trajectory, truth)[:, 0:3] ** 2, axis=1)}
 
 
-def _case(arr, motion_name: str, setup: Setup, seed: int) -> dict:
+def _case(arr, motion_name: str, setup: Setup, seed: int, sensors: dict | None = None) -> dict:
+    """One case: ``sensors`` (FilterConfig fields) replaces the shipped sensor statistics, priors and draws alike."""
     motion = MOTIONS[motion_name]
     solver = ArraySolver(arr)
     unsensed = tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3]))
-    cfg = replace(load_filter_config(), **motion_class_settings(motion, unsensed))
+    cfg = replace(load_filter_config(), **motion_class_settings(motion, unsensed), **(sensors or {}))
     truth = simulate_truth(motion, START, setup.duration, RATE)
     rng = np.random.default_rng(seed)
     runs = [_one_run(arr, truth, cfg, rng, setup.duration)
@@ -201,7 +212,7 @@ def acceptance(case: dict) -> bool:
 def run(out_dir: Path, fast: bool = False) -> dict:
     """Run the campaign; writes results.json and one ANEES figure per array; returns the results."""
     setup = (Setup(6, 20.0, (("paper10", 0.2),), ("manoeuvre",)) if fast else
-             Setup(30, 60.0, ARRAYS, tuple(MOTIONS)))
+             Setup(30, 60.0, ARRAYS, tuple(MOTIONS), CALIBRATED_ARRAYS))
     start = time.monotonic()
     out_dir = Path(out_dir)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "sample_rate_hz": RATE,
@@ -219,6 +230,18 @@ def run(out_dir: Path, fast: bool = False) -> dict:
             res["cases"][key] = case
             step(_summary_line(case))
         _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, case["band_95"], setup)
+    series = {}
+    for a, (name, d) in enumerate(setup.calibrated):
+        key = f"{name} d={d:g} slow calibrated"
+        step(f"consistency: {key} (bias σ {CALIBRATED['sensors_bias_sigma']:g} m/s², misalignment σ "
+             f"{CALIBRATED['sensors_misalignment_sigma']:g} rad, scale σ {CALIBRATED['sensors_scale_sigma']:g})")
+        case = _case(builtin_array(name, d), "slow", setup, 20262221 + a, CALIBRATED)
+        series[f"{name} d = {d:g} m, slow"] = case.pop("_series")
+        case["accepted"] = acceptance(case)
+        res["cases"][key] = case
+        step(_summary_line(case))
+    if series:
+        _figure(out_dir / "anees_slow_calibrated.png", "calibrated sensors", series, case["band_95"], setup)
     fractions = consistent_filter_fractions(setup.runs, setup.duration, 40 if fast else 400,
                                             np.random.default_rng(20261222))
     res["criterion_for_a_consistent_filter"] = {
