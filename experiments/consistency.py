@@ -5,19 +5,20 @@ configuration *is* the simulation's error statistics: the shipped filter file, w
 distributions the sensor errors are drawn from (bias σ 0.03 m/s², misalignment σ 1.5 mrad per angle,
 scale-factor σ 10⁻³, noise 5·10⁻⁴ (m/s²)/√Hz, no random walk: the simulated sensors have none), the initial
 state drawn from the filter's initial prior around the truth, and the PSD of the angular-acceleration states
-from the motion class by the documented rule q_j = τ_c·E[ω̈²] (:func:`jerk_psd`).  1 kHz, position fixes
+from the motion class by the documented rule q_j = τ_c·E[ω̈²] (:func:`motion_class_settings`).  1 kHz, position fixes
 at 1 Hz with σ 1 m, NED gravity.
 
 Reported per case (``results.json`` → ``cases`` → ``"<array> d=<d> <motion>"``): the ANEES over time of
 position, velocity, attitude and rate (3 dof each, covariance epochs after the first second) with the 95 %
-band of the mean of ``runs`` χ²₃ values and the fraction of epochs inside it; the RMS over runs and sensors
-of the final sensor-error estimation error over the filter's σ per block; position RMSE; the health
-verdicts, and the *silent failures*: runs whose time-mean NEES of some block exceeds ``health.nis_fail_ratio``
-× 3 (σ too small by √3 or more) while their health says ok.  ``criterion_for_a_consistent_filter``: how often
-the 90 %-of-epochs criterion fails for a filter that is consistent by construction
-(:func:`consistent_filter_fractions`; the ANEES of nearby epochs are strongly correlated, so the fraction
-varies from campaign to campaign whatever the number of runs).  Figures ``anees_<array>_d<d>.png`` (motions in
-rows, blocks in columns).
+band of the mean of ``runs`` χ²₃ values and the fraction of epochs inside it; the RMS of error/σ per
+navigation axis of position and velocity (where an excess sits: the vertical channel is the best determined
+one); the RMS over runs and sensors of the final sensor-error estimation error over the filter's σ per block;
+position RMSE; the health verdicts, and the *silent failures*: runs whose time-mean NEES of some block
+exceeds ``health.nis_fail_ratio`` × 3 (σ too small by √3 or more) while their health says ok.
+``criterion_for_a_consistent_filter``: how often the 90 %-of-epochs criterion fails for a filter that is
+consistent by construction (:func:`consistent_filter_fractions`; the ANEES of nearby epochs are strongly
+correlated, so the fraction varies from campaign to campaign whatever the number of runs).  Figures
+``anees_<array>_d<d>.png`` (motions in rows, blocks in columns).
 
 Then the slow motion once more with the statistics of a calibrated array (:data:`CALIBRATED`, priors and
 draws alike) on :data:`CALIBRATED_ARRAYS` (``"<array> d=<d> slow calibrated"``, figure
@@ -130,7 +131,9 @@ def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: 
     nees = np.stack([np.einsum("ki,ki->k", err[:, s], np.linalg.solve(res.epoch_cov[:, s, s], err[:, s][..., None])
                                [..., 0]) for s in (slice(3 * b, 3 * b + 3) for b in range(4))], axis=1)
     health = assess(res, cfg.health_limits())
-    return {"nees": nees, "epoch_t": truth.t[k], "health": health.status,
+    use = truth.t[k] >= 1.0
+    z_sq = err[use, 0:6] ** 2 / np.einsum("kii->ki", res.epoch_cov[use, 0:6, 0:6])  # per axis (error/σ)²
+    return {"nees": nees, "epoch_t": truth.t[k], "health": health.status, "axis_z_sq": z_sq.mean(axis=0),
             "problems": ",".join(c.name for c in health.problems()),
             "sensor_norm": (res.sensor_estimates[-1] - true_sensor_errors(errs, res.state)) / res.sensor_sigma[-1],
             "position_sq": np.sum(navigation_errors(res.trajectory, truth)[:, 0:3] ** 2, axis=1)}
@@ -165,6 +168,9 @@ def _case(arr, motion_name: str, setup: Setup, seed: int, sensors: dict | None =
         "band_95": band,
         "sensor_error_over_sigma_rms": {b: float(np.sqrt(np.mean(norm[b] ** 2))) for b in state.blocks},
         "position_rmse_m": float(np.sqrt(np.mean(stack["position_sq"]))),
+        "error_over_sigma_rms_per_axis": {  # navigation axes (N, E, D in NED): where an excess sits
+            block: np.sqrt(stack["axis_z_sq"][:, 3 * b:3 * b + 3].mean(axis=0)).round(3).tolist()
+            for b, block in enumerate(("position", "velocity"))},
         "health": {s: statuses.count(s) for s in ("ok", "warning", "failed")},
         "checks_not_ok": {p: problems.count(p) for p in sorted(set(problems))},
         "runs_overconfident": int(overconfident.sum()),
