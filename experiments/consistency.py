@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gfnav.experiments.ekf_vs_openloop import RATE, position_fixes
+from gfnav.experiments.ekf_vs_openloop import RATE, block_nees, position_fixes
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.health import assess
@@ -128,8 +128,7 @@ def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: 
     k = res.epoch_index
     err = navigation_errors(res.trajectory, truth)
     err = np.column_stack([err, res.trajectory.angular_rate - truth.angular_rate])[k]
-    nees = np.stack([np.einsum("ki,ki->k", err[:, s], np.linalg.solve(res.epoch_cov[:, s, s], err[:, s][..., None])
-                               [..., 0]) for s in (slice(3 * b, 3 * b + 3) for b in range(4))], axis=1)
+    nees = block_nees(err, res.epoch_cov)
     health = assess(res, cfg.health_limits())
     use = truth.t[k] >= 1.0
     z_sq = err[use, 0:6] ** 2 / np.einsum("kii->ki", res.epoch_cov[use, 0:6, 0:6])  # per axis (error/σ)²

@@ -71,13 +71,12 @@ def position_fixes(truth, rng, t_end: float) -> AidingSeries:
                         np.full(len(tf), FIX_SIGMA))
 
 
-def _nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """NEES (K, 3) of the position, velocity and attitude blocks."""
-    out = np.empty((len(err), 3))
-    for b in range(3):
-        s = slice(3 * b, 3 * b + 3)
-        out[:, b] = np.einsum("ki,ki->k", err[:, s], np.linalg.solve(cov[:, s, s], err[:, s][..., None])[..., 0])
-    return out
+def block_nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """NEES (K, B) of each 3-component block of the errors ``err`` (K, 3B) under the covariances ``cov`` (K, ≥3B, ≥3B)
+    (the epoch covariances: position, velocity, attitude, rate)."""
+    blocks = [slice(3 * b, 3 * b + 3) for b in range(err.shape[1] // 3)]
+    return np.stack([np.einsum("ki,ki->k", err[:, s], np.linalg.solve(cov[:, s, s], err[:, s][..., None])[..., 0])
+                     for s in blocks], axis=1)
 
 
 def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
@@ -106,7 +105,7 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
         "health": health.status, "health_problems": ",".join(c.name for c in health.problems()),
         "err_open": navigation_errors(open_loop, truth), "err_ekf": err_ekf,
         "err_smooth": navigation_errors(smoothed, truth), "sigma_ekf": res.sigma, "sigma_smooth": smoothed_sigma,
-        "nees": _nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
+        "nees": block_nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
         "sensor_norm": (res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1],
         "sensor_err": res.sensor_estimates[-1] - true_s, "sensor_sigma": res.sensor_sigma[-1],
         "release_ekf": rel_e[k50:] - rel_e[k50], "release_open": navigation_errors(ol50, truth.slice(k50)),
