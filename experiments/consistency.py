@@ -222,31 +222,20 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     out_dir = Path(out_dir)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "sample_rate_hz": RATE,
                            "fix_rate_hz": 1.0, "correlation_time_s": CORRELATION_TIME,
-                           "filter": "shipped defaults; motion.unobserved_angular_jerk_psd from the motion class"},
+                           "filter": "shipped defaults (the slow calibrated cases: CALIBRATED sensor statistics); "
+                                     "paper10's angular-acceleration states from the motion class",
+                           "calibrated": CALIBRATED},
                  "cases": {}}
+    band = nis_band(setup.runs, 3)
     for a, (name, d) in enumerate(setup.arrays):
-        series = {}
-        for m, motion in enumerate(setup.motions):
-            key = f"{name} d={d:g} {motion}"
-            step(f"consistency: {key}")
-            case = _case(builtin_array(name, d), motion, setup, 20261221 + 100 * a + m)
-            series[motion] = case.pop("_series")
-            case["accepted"] = acceptance(case)
-            res["cases"][key] = case
-            step(_summary_line(case))
-        _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, case["band_95"], setup)
-    series = {}
-    for a, (name, d) in enumerate(setup.calibrated):
-        key = f"{name} d={d:g} slow calibrated"
-        step(f"consistency: {key} (bias σ {CALIBRATED['sensors_bias_sigma']:g} m/s², misalignment σ "
-             f"{CALIBRATED['sensors_misalignment_sigma']:g} rad, scale σ {CALIBRATED['sensors_scale_sigma']:g})")
-        case = _case(builtin_array(name, d), "slow", setup, 20262221 + a, CALIBRATED)
-        series[f"{name} d = {d:g} m, slow"] = case.pop("_series")
-        case["accepted"] = acceptance(case)
-        res["cases"][key] = case
-        step(_summary_line(case))
+        series = {motion: _run_case(res, f"{name} d={d:g} {motion}", builtin_array(name, d), motion, setup,
+                                    20261221 + 100 * a + m) for m, motion in enumerate(setup.motions)}
+        _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, band, setup)
+    series = {f"{name} d = {d:g} m, slow": _run_case(res, f"{name} d={d:g} slow calibrated", builtin_array(name, d),
+                                                      "slow", setup, 20262221 + a, CALIBRATED)
+              for a, (name, d) in enumerate(setup.calibrated)}
     if series:
-        _figure(out_dir / "anees_slow_calibrated.png", "calibrated sensors", series, case["band_95"], setup)
+        _figure(out_dir / "anees_slow_calibrated.png", "calibrated sensors", series, band, setup)
     fractions = consistent_filter_fractions(setup.runs, setup.duration, 40 if fast else 400,
                                             np.random.default_rng(20261222))
     res["criterion_for_a_consistent_filter"] = {
@@ -260,6 +249,17 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     write_json(out_dir / "results.json", res)
     step(f"consistency: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
+
+
+def _run_case(res: dict, key: str, arr, motion: str, setup: Setup, seed: int, sensors: dict | None = None) -> tuple:
+    """Run one case into ``res["cases"][key]`` (with its acceptance), say so; returns its ANEES series (t, (K, 4))."""
+    step(f"consistency: {key}")
+    case = _case(arr, motion, setup, seed, sensors)
+    series = case.pop("_series")
+    case["accepted"] = acceptance(case)
+    res["cases"][key] = case
+    step(_summary_line(case))
+    return series
 
 
 def _summary_line(case: dict) -> str:

@@ -172,8 +172,7 @@ def centripetal_check(t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim:
                      f"centripetal rate measurement: mean NIS {means.max():.3g} over {lim.window:g} s windows from "
                      f"t = {edges[k]:.6g} s for {dim} degrees of freedom: the rate estimate lost the data (rate sign "
                      "or magnitude wrong, wrong array size --d, a calibration file of other sensors, or a faulty "
-                     "sensor)",
-                     float(edges[k]))
+                     "sensor)", float(edges[k]))
     mean = float(np.mean(nis[accepted])) if accepted.any() else math.inf
     from gfnav.filter.kalman import nis_band
 

@@ -43,9 +43,8 @@ from gfnav.filter.kalman import OK, cholesky_update
 from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
 __all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "attitude_mean_drift",
-           "centripetal_measurement",
-           "correct_outputs", "interval_blocks", "mechanize_interval", "propagate_covariance", "propagate_stretch",
-           "sensitivities", "transition_rows"]
+           "centripetal_measurement", "correct_outputs", "interval_blocks", "mechanize_interval",
+           "propagate_covariance", "propagate_stretch", "sensitivities", "transition_rows"]
 
 _jit = numba.njit(cache=True, nogil=True)
 _inline = numba.njit(cache=True, nogil=True, inline="always")
