@@ -27,6 +27,7 @@ EXPERIMENTS = {
     "calibration-montecarlo": "gfnav.experiments.calibration_montecarlo",
     "consistency": "gfnav.experiments.consistency",
     "oracle": "gfnav.experiments.oracle",
+    "faults": "gfnav.experiments.faults",
 }
 
 
@@ -55,6 +56,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from gfnav import io
+    from gfnav.faults import inject_fault
     from gfnav.motion import TableSchedule
     from gfnav.progress import step
     from gfnav.sensor_model import errors_to_dict
@@ -67,8 +69,12 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
                    scenario.sample_rate, np.random.default_rng(seed))
     if sim.saturated.any():
         step(f"warning: {int(sim.saturated.sum())} outputs saturated")
+    outputs = sim.outputs
+    for fault in scenario.faults:
+        outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
+        step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
     out = Path(args.out)
-    io.write_accel_csv(out / "accel.csv", sim.array, sim.truth.t, sim.outputs)
+    io.write_accel_csv(out / "accel.csv", sim.array, sim.truth.t, outputs)
     io.write_trajectory_csv(out / "truth.csv", sim.truth)
     io.write_init_toml(out / "init.toml", sim.init)
     if isinstance(scenario.motion, TableSchedule):

@@ -1,10 +1,13 @@
 """The ``gfnav navigate`` command: logged array outputs → open-loop and, with aiding, filtered navigation.
 
 Every input is read and checked before anything is written; bad input is an
-InputError (exit 2, one line).  Outputs in ``--out DIR``: ``openloop.csv``
-always; with any aiding ``ekf.csv``, ``sensor_errors.csv``,
-``innovations.csv``, ``summary.json`` and PNG plots; ``smoothed.csv`` with
-``--smooth``.
+InputError (exit 2, one line).  The outputs are screened for sensor faults first
+(:func:`gfnav.filter.runner.screen`, one ``gfnav: warning:`` line per fault): the open
+loop and the filter see them with spikes replaced; the filter also handles steps, stuck
+outputs and saturation (the open loop cannot drop a sensor of a square array).
+Outputs in ``--out DIR``: ``openloop.csv`` always; with any aiding ``ekf.csv``,
+``sensor_errors.csv``, ``innovations.csv``, ``summary.json`` and PNG plots;
+``smoothed.csv`` with ``--smooth``.
 """
 
 from __future__ import annotations
@@ -91,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav import io
     from gfnav.filter.config import load_filter_config
     from gfnav.filter.initial_rate import with_initial_rate
+    from gfnav.filter.runner import screen
     from gfnav.progress import Progress, step
     from gfnav.solvers import ArraySolver
     from gfnav.strapdown import navigate_open_loop
@@ -130,6 +134,11 @@ def run(args: argparse.Namespace) -> int:
         solver = ArraySolver(array)
 
     # ---- compute
+    screening = screen(t, y, array.ids, cfg)
+    y = screening.outputs
+    for f in screening.faults:
+        print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
+              f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
     init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
     openloop = navigate_open_loop(solver, t, y, init)
@@ -144,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
 
     step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
     result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
-                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov)
+                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov,
+                        screening=screening)
     health = assess(result, cfg.health_limits())
     smoothed = None
     if args.smooth and result.smoother is not None:
@@ -177,13 +187,15 @@ def run(args: argparse.Namespace) -> int:
     io.write_json(out / "summary.json", summary)
     plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
     plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                       result.state, array.ids)
+                       result.state, array.ids, faults=screening.faults)
     if truth is not None:
         plot_errors(out / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
                     result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
     step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
          f"innovations.csv, summary.json and plots to {out}")
     for check in health.problems():
+        if check.name == "faults":  # one line per fault above
+            continue
         print(f"gfnav: warning: {check.name} ({check.status}): {check.message}", file=sys.stderr)
     if health.status == "failed":
         print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates and "

@@ -19,6 +19,7 @@ import numpy as np
 
 from gfnav import validation as check
 from gfnav.exceptions import InputError
+from gfnav.faults import FAULT_KINDS, Fault
 from gfnav.geometry import SensorArray, kinematic_vector
 from gfnav.io import load_array, read_toml
 from gfnav.motion import ConstantMotion, Harmonic, HarmonicMotion, Segment, TableSchedule
@@ -26,8 +27,9 @@ from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_normalize
 from gfnav.sensor_model import SensorErrors, errors_from_dict, sensor_outputs
 from gfnav.state import InitialState, Kinematics
 
-__all__ = ["AIDING_KINDS", "Scenario", "Simulation", "motion_from_dict", "read_scenario", "scenario_from_dict",
-           "segment_from_dict", "simulate", "simulate_outputs", "simulate_truth", "simulated_fixes"]
+__all__ = ["AIDING_KINDS", "Scenario", "Simulation", "fault_from_dict", "motion_from_dict", "read_scenario",
+           "scenario_from_dict", "segment_from_dict", "simulate", "simulate_outputs", "simulate_truth",
+           "simulated_fixes"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,7 @@ class Scenario:
     sample_rate: float
     seed: int | None
     aiding: dict[str, tuple[float, float]] = field(default_factory=dict)  # kind → (rate Hz, σ)
+    faults: tuple[Fault, ...] = ()  # injected into the outputs (gfnav.faults.inject_fault)
 
 
 def simulate_truth(motion, init: InitialState, duration: float, sample_rate: float) -> Kinematics:
@@ -141,7 +144,7 @@ def segment_from_dict(entry: object, where: str) -> Segment:
 def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     """Parse a scenario document; relative paths are taken from ``base_dir``."""
     check.known_keys(data, sorted(("duration", "sample_rate", "seed", "gravity", "array", "initial", "motion",
-                                   "errors", "aiding")))
+                                   "errors", "aiding", "faults")))
     arr = data.get("array", {"name": "paper10"})
     if isinstance(arr, str):
         arr = {"name": arr}
@@ -188,8 +191,25 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
         check.known_keys(table, ("rate", "sigma"), where)
         fixes[kind] = (check.get(table, "rate", check.number, where, positive=True),
                        check.get(table, "sigma", check.number, where, positive=True))
+    faults = check.get(data, "faults", check.tables, default=[], what="an array of [[faults]] tables")
     return Scenario(array, errors, motion, init, check.get(data, "duration", check.number, positive=True),
-                    check.get(data, "sample_rate", check.number, positive=True), seed, fixes)
+                    check.get(data, "sample_rate", check.number, positive=True), seed, fixes,
+                    tuple(fault_from_dict(entry, f"faults[{k}]", array) for k, entry in enumerate(faults)))
+
+
+def fault_from_dict(entry: dict, where: str, array: SensorArray) -> Fault:
+    """One ``[[faults]]`` entry of a scenario: ``sensor`` (id), ``kind`` (:data:`gfnav.faults.FAULT_KINDS`),
+    ``t`` (onset, s) and ``size`` (a step's or a spike's m/s², saturation's range m/s²; not for stuck)."""
+    check.known_keys(entry, ("sensor", "kind", "t", "size"), where)
+    sensor = check.get(entry, "sensor", check.string, where)
+    if sensor not in array.ids:
+        raise InputError(f"unknown sensor {sensor!r}; the array's ids are {', '.join(array.ids)}",
+                         where=f"{where}.sensor")
+    kind = check.get(entry, "kind", check.string, where)
+    if kind not in FAULT_KINDS:
+        raise InputError(f"unknown fault kind {kind!r}; known: {', '.join(FAULT_KINDS)}", where=f"{where}.kind")
+    size = check.get(entry, "size", check.number, where, default=0.0, positive=kind == "saturation")
+    return Fault(sensor, kind, check.get(entry, "t", check.number, where), size=size)
 
 
 #: Aiding kinds a scenario can simulate, with their CSV value columns.

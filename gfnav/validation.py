@@ -42,6 +42,7 @@ __all__ = [
     "numbers",
     "string",
     "table",
+    "tables",
     "unit_quaternion",
     "unit_quaternion_rows",
     "vector",
@@ -128,6 +129,13 @@ def string(value: object, where: str, source: str | None = None) -> str:
 def table(value: object, where: str, source: str | None = None, what: str = "a table") -> dict:
     """A TOML table (JSON object); the message says ``must be <what>``."""
     if not isinstance(value, dict):
+        raise InputError(f"must be {what}", source=source, where=where)
+    return value
+
+
+def tables(value: object, where: str, source: str | None = None, what: str = "an array of tables") -> list[dict]:
+    """A TOML array of tables (``[[name]]``, a JSON list of objects); the message says ``must be <what>``."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
         raise InputError(f"must be {what}", source=source, where=where)
     return value
 

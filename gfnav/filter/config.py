@@ -26,7 +26,8 @@ _PROBABILITIES = ("aiding_gate_probability", "health_band_probability")
 _POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_zupt_interval",
              "sensors_noise_density", "aiding_position_sigma", "aiding_velocity_sigma", "aiding_attitude_sigma",
              "aiding_zupt_velocity_sigma", "aiding_zupt_rate_sigma", "aiding_gate_probability",
-             "aiding_recover_after", "health_band_probability", "health_window")
+             "aiding_recover_after", "health_band_probability", "health_window", "faults_false_alarm_rate",
+             "faults_stuck_window")
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class FilterConfig:
     sensors_estimate_misalignment: bool
     sensors_scale_sigma: float
     sensors_scale_random_walk: float
+    sensors_range: float
     motion_unobserved_angular_accel_psd: float
     motion_unobserved_angular_jerk_psd: float
     initial_position_sigma: float
@@ -60,6 +62,9 @@ class FilterConfig:
     numerics_covariance_interval: float
     numerics_reset_interval: float
     numerics_centripetal: bool
+    faults_screen: bool
+    faults_false_alarm_rate: float
+    faults_stuck_window: float
     health_band_probability: float
     health_nis_fail_ratio: float
     health_centripetal_tolerance: float

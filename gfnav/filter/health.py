@@ -29,6 +29,8 @@ run of about 10⁻³ or less):
   accepted one: growth without bound while fixes are rejected.  Above ``sigma_growth`` failed.
 * ``attitude_sigma`` — largest attitude σ: beyond ``attitude_warning`` rad the small-angle error
   model loses accuracy (warning), beyond ``attitude_failure`` rad it is no longer valid (failed).
+* ``faults`` — the sensor faults the outputs showed (:mod:`gfnav.faults`): none ok; every one handled
+  (excluded, bias re-estimated, flagged) warning; one not handled failed.  ``value`` is their number.
 * ``rate_sign`` — share of covariance intervals after ``settle_time`` in which an observed rate
   product ωᵢωⱼ and the filter's ω̂ᵢω̂ⱼ are both significant (> 3σ of the measurement) and of
   opposite sign: the filter holds a rate of the wrong sign.  Above ``sign_warning`` warning,
@@ -62,6 +64,7 @@ __all__ = [
     "centripetal_check",
     "consecutive_gated_check",
     "divergence_check",
+    "fault_check",
     "gated_fraction_check",
     "nis_check",
     "rate_sign_check",
@@ -312,13 +315,30 @@ def divergence_check(diverged: dict | None) -> Check:
                  diverged["t"])
 
 
+def fault_check(faults: list) -> Check:
+    """``faults``: the sensor faults (:class:`gfnav.faults.Fault`) of the run, by kind and sensor."""
+    if not faults:
+        return Check("faults", "ok", 0, 0, "no sensor fault found in the outputs")
+    kinds: dict[str, set] = {}
+    for f in faults:
+        kinds.setdefault(f.kind, set()).add(f.sensor)
+    text = "; ".join(f"{kind}: {', '.join(sorted(ids))}" for kind, ids in kinds.items())
+    unhandled = [f for f in faults if not f.handled]
+    first = min(f.t_detect if f.t_detect is not None else f.t_onset for f in (unhandled or faults))
+    if unhandled:
+        return Check("faults", "failed", len(faults), 0, f"{len(unhandled)} of {len(faults)} sensor faults not "
+                     f"handled ({text})", first)
+    return Check("faults", "warning", len(faults), 0, f"{len(faults)} sensor fault(s) found and handled ({text})",
+                 first)
+
+
 def assess(result, lim: HealthLimits) -> Health:
     """The verdict of a filter run (:class:`gfnav.filter.runner.FilterResult`) under the limits ``lim``."""
     from gfnav.filter.measurements import KIND_CODES
 
     names = {code: kind for kind, code in KIND_CODES.items()}
     log = result.log
-    checks = [divergence_check(log.diverged)]
+    checks = [divergence_check(log.diverged), fault_check(log.faults)]
     rows = result.innovations
     t_all = np.array([r[0] for r in rows])
     ok_all = np.array([bool(r[4]) for r in rows], dtype=bool)

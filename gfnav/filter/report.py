@@ -1,7 +1,8 @@
 """Reports of a filter run: innovation/NIS statistics, observability of the sensor errors, navigation errors.
 
 * :func:`filter_summary` — the ``summary.json`` of ``gfnav navigate``: NIS per kind with its 95 % band
-  (:func:`gfnav.filter.kalman.nis_band`), gate counts, final sensor errors with σ, observability;
+  (:func:`gfnav.filter.kalman.nis_band`), gate counts, recoveries, sensor faults, final sensor errors with σ,
+  observability;
 * :func:`observability_report` — eigen-analysis of the final sensor-error covariance in prior-σ units;
 * :func:`navigation_errors` — estimate minus truth of position, velocity and attitude.
 """
@@ -88,5 +89,6 @@ def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
     return {"innovations": stats, "gated_outliers": {k: v["rejected"] for k, v in result.gate_counts.items()},
             "unused_aiding_outside_time_span": result.log.unused_aiding,
             "recoveries": [{"t": float(t), "kind": kind, "nis": float(nis)} for t, kind, nis in result.log.recoveries],
+            "faults": [f.as_dict() for f in result.log.faults],
             "final_sensor_errors": sensors, "observability": observability_report(result, ids),
             "covariance": {"min_eigenvalue": float(eig[0]), "max_eigenvalue": float(eig[-1])}}

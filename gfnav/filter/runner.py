@@ -12,6 +12,11 @@ P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
 Sensor errors are random constants unless ``sensors.bias_random_walk``,
 ``sensors.misalignment_random_walk`` or ``sensors.scale_random_walk`` is set.
+
+**Faults** found by :func:`gfnav.faults.screen_outputs` (``screening``) act at stretch ends placed at
+their samples: a step moves the sensor's bias estimate by the jump and adds its variance to P (the bias
+re-estimated); an excluded sensor's bias follows a random walk of the exclusion's PSD over the stretches
+inside the exclusion, so the filter takes what that sensor no longer measures from its other states.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gfnav.exceptions import InputError
+from gfnav.faults import Screening, screen_outputs
 from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig
 from gfnav.filter.error_state import NAV_DIM, PVA_DIM, ErrorState
@@ -40,7 +46,7 @@ from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
 
-__all__ = ["RECOVERY_BLOCK", "SMOOTHER_MEMORY_LIMIT", "FilterLog", "FilterResult", "run_filter"]
+__all__ = ["RECOVERY_BLOCK", "SMOOTHER_MEMORY_LIMIT", "FilterLog", "FilterResult", "run_filter", "screen"]
 
 #: The error-state block an aiding kind measures: re-opened when that aiding is rejected too often.
 RECOVERY_BLOCK = {"position": "position", "velocity": "velocity", "attitude": "attitude", "zero_velocity": "velocity",
@@ -54,7 +60,8 @@ class FilterLog:
     """What the health checks and the summary read besides the innovations: centripetal update times (K,) and gate
     decisions, position σ (m) before each aiding update, recoveries (t, kind, NIS), per interval the measured and
     predicted observed products ωₐω_b (K, m) with the measurement noise σ (K, m), the divergence (t, reason) or
-    None, and the number of aiding values outside the log's time span (not used)."""
+    None, the number of aiding values outside the log's time span (not used), and the sensor faults
+    (:class:`gfnav.faults.Fault`) the run handled."""
 
     centripetal_t: np.ndarray
     centripetal_accepted: np.ndarray
@@ -65,6 +72,7 @@ class FilterLog:
     products_sigma: np.ndarray
     diverged: dict | None
     unused_aiding: int
+    faults: list
 
 
 @dataclass
@@ -89,8 +97,13 @@ class FilterResult:
     log: FilterLog
 
 
-def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray):
-    """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample."""
+def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray,
+                    screening: Screening | None = None):
+    """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample.  With a
+    ``screening``, every sample where a fault's action starts or stops ends a stretch, and inside an exclusion
+    every sample is an epoch and each covariance interval's step ends a stretch (the
+    excluded sensor's error moves as fast as its output: its estimate is fed back into the compensation often,
+    keeping the nominal close and the error state small)."""
     n = len(t)
     h = float(np.median(np.diff(t))) if n > 1 else 1.0
     updates: dict[int, list] = {}
@@ -116,8 +129,13 @@ def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries]
     step = max(1, int(round(cfg.numerics_covariance_interval / h)))
     reset = max(step, int(round(cfg.numerics_reset_interval / h)))
     ends = np.union1d(np.arange(reset, n - 1, reset), [k for k in updates if k > 0])
+    if screening is not None:
+        ends = np.union1d(ends, [k for k in screening.action_samples() if 0 < k < n - 1])
+    dense = [np.arange(ex.start, min(ex.stop, n)) for ex in (screening.exclusions if screening else ())]
+    for ex in (screening.exclusions if screening else ()):
+        ends = np.union1d(ends, np.arange(ex.start, min(ex.stop, n - 1), step))
     ends = np.union1d(ends, [n - 1]).astype(int)
-    epochs = np.union1d(np.arange(0, n, step), ends).astype(int)
+    epochs = np.union1d(np.arange(0, n, step), np.concatenate([ends, *dense])).astype(int)
     return epochs, ends, updates, unused
 
 
@@ -125,8 +143,10 @@ class _Stepper:
     """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs."""
 
     def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
-                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool, propagator=None):
+                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool, propagator=None,
+                 screening: Screening | None = None):
         self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
+        self.screening = screening
         self.propagate = kernel.propagate_stretch if propagator is None else propagator
         n, dim = state.n, state.dim
         self.h = float(np.median(np.diff(t)))
@@ -139,6 +159,7 @@ class _Stepper:
         for block in cfg.frozen_blocks():
             if state.has(block):
                 self.frozen[state.block(block)] = True
+        self.frozen_now = self.frozen  # this stretch's (an exclusion freezes more, see _exclusions)
         self.p = np.diag(prior_sigma**2)
         self.prior_sensor = self.p[state.sensors, state.sensors].copy()
         self.x = np.zeros(dim)
@@ -190,7 +211,7 @@ class _Stepper:
             hh[:, :NAV_DIM] = hn
             nu = r - hh @ self.x
             self.update_sigma_p.append(math.sqrt(np.trace(self.p[self.state.position, self.state.position])))
-            self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen,
+            self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen_now,
                                                          gate=(self.gate, kind))
             self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
             if not ok and self.streak[kind] % self.recover_after == 0:
@@ -204,7 +225,7 @@ class _Stepper:
         scale = np.ones(self.state.dim)
         scale[block] = math.sqrt(max(nis / len(nu), 1.0))
         self.p = self.p * np.outer(scale, scale)
-        self.x, self.p, *_ = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen)
+        self.x, self.p, *_ = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen_now)
         self.recoveries.append((t, kind, nis))
 
     def record_epoch(self) -> None:
@@ -245,16 +266,45 @@ class _Stepper:
         self.reset(0)
 
     # ---- a stretch between resets
-    def _stretch_model(self, umix: np.ndarray, leak: np.ndarray, cols: np.ndarray) -> kernel.StretchModel:
-        """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N) and the
-        leak (12, U) of the unsensed terms ``cols`` (:func:`gfnav.filter.model.unsensed_leakage`)."""
+    def _jumps(self, k: int) -> None:
+        """Re-open the bias of every sensor with a step at sample k: its estimate moves by the jump, P gains
+        the jump's variance (after the reset at k)."""
+        bias = self.state.offset("bias")
+        for jump in (self.screening.jumps if self.screening is not None else ()):
+            if jump.sample == k:
+                self.sensor_hat[bias - NAV_DIM + jump.sensor] += jump.size
+                self.p[bias + jump.sensor, bias + jump.sensor] += jump.variance
+
+    def _exclusions(self, s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The random-walk variance rates (dim − 12,) and the frozen mask (dim,) over the stretch s0…s1: the
+        configured ones, but for every sensor excluded there its bias follows the exclusion's random walk and its
+        other errors (misalignment, scale) are frozen: an output that no longer follows the motion says nothing
+        about how it would."""
+        exclusions = self.screening.exclusions if self.screening is not None else ()
+        inside = [ex for ex in exclusions if ex.start <= s0 and s1 <= ex.stop]
+        if not inside:
+            return self.rw_var, self.frozen
+        rw, frozen, state = self.rw_var.copy(), self.frozen.copy(), self.state
+        for ex in inside:
+            for block in state.blocks:
+                frozen[state.offset(block) + ex.sensor] = block != "bias"
+            bias = state.offset("bias") + ex.sensor
+            rw[bias - NAV_DIM] = max(rw[bias - NAV_DIM], ex.psd)
+            rw[frozen[NAV_DIM:]] = 0.0
+        return rw, frozen
+
+    def _stretch_model(self, umix: np.ndarray, leak: np.ndarray, cols: np.ndarray, rw_var: np.ndarray
+                       ) -> kernel.StretchModel:
+        """The kernel's :class:`~gfnav.filter.kernel.StretchModel` for the unmixing ``umix`` (12, N), the
+        leak (12, U) of the unsensed terms ``cols`` (:func:`gfnav.filter.model.unsensed_leakage`), the
+        random-walk variance rates ``rw_var`` and the stretch's frozen states."""
         obs = self.obs
         products = cols >= 6
         cov_terms, qc = term_noise(umix, self.sigma_y, self.h, self.unobserved_accel,
                                    self.cfg.motion_unobserved_angular_accel_psd)
         return kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
-            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
+            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, rw_var, ~self.frozen_now,
             self.threshold, self.accel_axes, np.ascontiguousarray(leak[:, products]), self.leak_pairs)
 
     def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
@@ -265,6 +315,7 @@ class _Stepper:
         # local epochs, ep[0] = 0, ep[-1] = s1 − s0 (searched: a mask over every epoch of 1 h took ≈ 1 ms a stretch)
         ep = epochs[np.searchsorted(epochs, s0):np.searchsorted(epochs, s1, side="right")] - s0
         n_int = len(ep) - 1
+        rw_var, self.frozen_now = self._exclusions(s0, s1)
         axes = estimated_axes(self.solver, self.state, self.sensor_hat)
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, axes)
         terms = (self.y[s0:s1 + 1] - offset) @ umix.T
@@ -280,7 +331,7 @@ class _Stepper:
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
         status = self.propagate(self.nominal, self.x, self.p,
                                           kernel.Stretch(self.t[ks], terms, ep, self.gravity),
-                                          self._stretch_model(umix, leak, cols), out, log, kept)
+                                          self._stretch_model(umix, leak, cols, rw_var), out, log, kept)
         if status != OK:
             raise DivergenceError("centripetal innovation covariance not positive definite")
         if len(self.obs):
@@ -297,6 +348,7 @@ class _Stepper:
         self.aiding_updates(s1, terms[-1, 3:6])
         self.record_epoch()
         self.reset(s1)
+        self._jumps(s1)
         nom = self.nominal
         self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
 
@@ -329,11 +381,21 @@ class _Stepper:
                 store["nominal"].append([nm[0:3], nm[3:6], nm[6:10], nm[10:13]])
 
 
+def screen(t: np.ndarray, y: np.ndarray, ids: tuple[str, ...], cfg: FilterConfig) -> Screening:
+    """The outputs y (T, N) screened for sensor faults with the configuration's noise, range and ``[faults]``
+    settings (:func:`gfnav.faults.screen_outputs`); nothing found when ``faults.screen`` is false."""
+    if not cfg.faults_screen or len(t) < 2:
+        return Screening(np.asarray(y, dtype=float))
+    sigma = np.full(y.shape[1], cfg.sensors_noise_density / math.sqrt(float(np.median(np.diff(t)))))
+    return screen_outputs(t, y, sigma, ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window)
+
+
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
                bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
                scale_sigma: np.ndarray | None = None, smooth: bool = False, progress=None,
-               rate_cov: np.ndarray | None = None, propagator=None) -> FilterResult:
+               rate_cov: np.ndarray | None = None, propagator=None, screening: Screening | None = None
+               ) -> FilterResult:
     """Run the closed-loop error-state EKF over outputs y (T, N) at times t (T,) from ``init``.
 
     ``solver`` is the open loop's :class:`~gfnav.solvers.ArraySolver`: its array (possibly
@@ -346,7 +408,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
     (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).  ``propagator`` replaces
     :func:`gfnav.filter.kernel.propagate_stretch` (same signature), e.g. by the plain numpy reference or the
-    truth-linearised oracle of :mod:`gfnav.filter.reference`.
+    truth-linearised oracle of :mod:`gfnav.filter.reference`.  ``screening`` (:func:`gfnav.faults.screen_outputs`
+    of ``y``) gives the sensor faults to handle; ``y`` should then be its ``outputs`` (spikes replaced).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -355,12 +418,12 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     state = replace(cfg.error_state(n), accel_axes=tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3])))
     prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma,
                                           "scale": scale_sigma})
-    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts)
+    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts, screening)
     if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
         need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
-    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth, propagator)
+    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth, propagator, screening)
     if rate_cov is not None:
         run.p[state.rate, state.rate] = rate_cov
     starts = np.concatenate([[0], ends[:-1]])
@@ -382,4 +445,5 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
                         run.innovations, np.array(run.cnis), len(run.obs), run.gate.counts, run.prior_sensor, run.p,
                         epochs[epochs < last], np.concatenate(run.epoch_cov)[:int(np.sum(epochs < last))], run.store,
                         FilterLog(np.array(run.c_t), np.array(run.c_accepted, dtype=bool), np.array(run.update_sigma_p),
-                                  run.recoveries, *products, diverged, unused))
+                                  run.recoveries, *products, diverged, unused,
+                                  list(screening.faults) if screening is not None else []))

@@ -38,6 +38,7 @@ COLORS = {
     "sigma": "tab:purple",  # a filter's own uncertainty (σ) next to its actual error
     "sensors": "tab:gray",  # one thin line per sensor where the sensors are not told apart
     "reference": "black",  # bounds, expected values, reference distributions (dashed)
+    "fault": "tab:orange",  # a sensor fault: its onset over time, its sensor in per-sensor panels
 }
 
 

@@ -82,14 +82,25 @@ def plot_errors(path: Path, truth: Trajectory, ekf: Trajectory, sigma: np.ndarra
     save_figure(fig, path)
 
 
+def _mark_faults(hist, final, faults, ids: tuple[str, ...]) -> None:
+    """Dashed lines at the onsets of ``faults`` (over time) and shaded bars at their sensors (per sensor)."""
+    seen = set()
+    for f in faults:
+        label = f"fault onset ({f.kind}, {f.sensor})" if (f.kind, f.sensor) not in seen else None
+        seen.add((f.kind, f.sensor))
+        hist.axvline(f.t_onset, color=COLORS["fault"], ls="--", lw=0.9, label=label)
+        final.axvspan(ids.index(f.sensor) - 0.4, ids.index(f.sensor) + 0.4, color=COLORS["fault"], alpha=0.15, lw=0)
+
+
 def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: np.ndarray, state: ErrorState,
-                       ids: tuple[str, ...], true_values: np.ndarray | None = None) -> None:
+                       ids: tuple[str, ...], true_values: np.ndarray | None = None, faults=()) -> None:
     """Sensor-error estimates of the EKF, one row per estimated block of ``state``.
 
     ``estimates``, ``sigma``: (R, N·B) at the reset times ``t`` (s), in the state order of ``state``
     (SI units); ``true_values``: (N·B,) or None.  Left: over time, each sensor's error/σ against the
     ±3 band when the truth is given, else each sensor's 3σ; right: every sensor's final estimate
-    ±3σ (and its true value), so the figure reads the same for 10 or 24 sensors.
+    ±3σ (and its true value), so the figure reads the same for 10 or 24 sensors.  ``faults``
+    (:class:`gfnav.faults.Fault`) are marked at their onsets on the left and at their sensors on the right.
     """
     est, sig = state.unpack_sensors(estimates), state.unpack_sensors(sigma)
     true = state.unpack_sensors(true_values) if true_values is not None else None
@@ -113,6 +124,7 @@ def plot_sensor_errors(path: Path, t: np.ndarray, estimates: np.ndarray, sigma: 
         if true is not None:
             final.plot(x, true[block] * unit.factor, "x", color=COLORS["truth"], ms=6, label="true value")
         final.set(title=f"{text} at t = {t[-1]:g} s, per sensor", ylabel=unit.axis(text))
+        _mark_faults(hist, final, faults, ids)
     hist.set_xlabel(UNITS["time"].axis())
     final.set_xlabel("sensor")
     final.set_xticks(x, ids, rotation=90 if state.n > 12 else 0)

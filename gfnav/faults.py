@@ -1,0 +1,239 @@
+"""Single-sensor faults at the output level: what a fault is, how one is injected, and the screening of outputs.
+
+A **fault** (:class:`Fault`) is one sensor's output going wrong from ``t_onset``: a *step* (a bias jump),
+*stuck* (the output holds a value), a *spike* (one outlying sample) or *saturation* (outputs at or beyond
+the sensor's range).  :func:`inject_fault` puts one into simulated outputs (the truth side; the simulator's
+``saturation`` is the truth side of a range).  :func:`screen_outputs` finds them per sensor, from that
+sensor's own samples, before any solver sees the outputs: at a high sample rate the motion changes an
+output by far less than its noise from one sample to the next, so a jump, a lost noise or an outlier
+shows in the sensor's own series and names the sensor at once (no redundancy is needed, which the square
+arrays paper10 and triad12 do not have).
+
+**Tests** (σ = the configured white-noise σ per sample, h the sample step; the thresholds follow from
+``faults.false_alarm_rate``, false alarms per hour of log, shared equally by the stuck, spike and step
+tests and spread over every test one of them makes, so a fault-free log of an hour raises a false alarm
+with about that probability when the noise is as configured):
+
+* *stuck* — in windows of ``faults.stuck_window`` s, the W independent differences dⱼ = y₂ⱼ₊₁ − y₂ⱼ of
+  a working sensor have Σdⱼ²/(2σ²) ≥ χ²_W (the motion only adds); a window below the lower χ²_W quantile
+  shows less noise than the sensor has: stuck (or ``noise_density`` overstated by more than the ratio of
+  that quantile to W, about 2× in variance at the defaults).  Onset: the first sample equal to its
+  predecessor in the run of unchanged outputs that reaches the window, else the window's start.
+* *spike* — the sample's distance from the mean of its neighbours, zᵢ = (yᵢ − (yᵢ₋₁ + yᵢ₊₁)/2)/(σ√1.5),
+  above the two-sided normal quantile, larger than both neighbours' |z| (a spike shifts theirs by half),
+  and the neighbours consistent with each other (|yᵢ₊₁ − yᵢ₋₁| below the same quantile of σ√2; a step
+  fails this).  Valid while the motion's curvature ÿh²/2 is well below σ (at 1 kHz by orders of magnitude).
+* *step* — after the spikes are replaced, a jump yᵢ − yᵢ₋₁ less the local trend (the mean of the 20
+  neighbouring differences) above the two-sided normal quantile of σ√2: steps larger than about 7σ√2
+  (0.15 m/s² at the defaults); the size is that jump.  Valid while the motion's change per sample ẏh
+  stays below σ away from its local trend.
+* *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
+
+Actions: a spike is replaced by the mean of its neighbours (``"flagged"``); a step re-opens the sensor's
+bias (:class:`BiasJump`: the estimate moves by the jump, its variance grows by 4σ², twice the jump's noise
+variance; ``"bias re-estimated"``); a stuck output from its onset to the end, and a saturated span, are
+*excluded* (:class:`Exclusion`): the filter lets that sensor's error follow a random walk as fast as its
+output moves (:func:`exclusion_psd`) and updates at every sample there, so what the sensor no longer
+measures is taken, sample by sample, from the rate state and the other sensors.  (The error of a stuck
+output, y_stuck − y(t), changes smoothly at about the rate the body turns gravity across the axis, |ω| g;
+a random walk follows such a ramp to about one increment, and the lag drives the rate errors: measured on
+the 60 s manoeuvre, a stuck m8 of ``paper10`` gave position RMSE 33 m with 10 ms intervals, 3.9 m with
+2 ms and 1.2 m with every sample, against 0.97 m without the fault.)
+
+Example
+-------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> t = np.arange(20000) / 1000.0
+>>> y = rng.normal(0.0, 0.016, (20000, 3))
+>>> y = inject_fault(t, y, Fault("s2", "stuck", 12.0), ("s1", "s2", "s3"))
+>>> found = screen_outputs(t, y, np.full(3, 0.016), ("s1", "s2", "s3"), 0.1)
+>>> [(f.sensor, f.kind, f.t_onset, round(f.t_detect, 1)) for f in found.faults]
+[('s2', 'stuck', 12.0, 12.2)]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+__all__ = ["DETECTORS", "FAULT_KINDS", "BiasJump", "Exclusion", "Fault", "Screening", "exclusion_psd", "inject_fault",
+           "screen_outputs", "test_probability"]
+
+#: The fault kinds, in the order of ``summary.json → faults[].kind``.
+FAULT_KINDS = ("step", "stuck", "spike", "saturation")
+#: The tests that share the false-alarm rate (saturation is not a statistical test).
+DETECTORS = ("step", "stuck", "spike")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault of one sensor: id, kind (:data:`FAULT_KINDS`), onset and detection times (s), size (a step's
+    m/s², a spike's, a stuck output's held value), the action taken (``"excluded"``, ``"bias re-estimated"``,
+    ``"flagged"``; empty when only injected) and whether it was handled."""
+
+    sensor: str
+    kind: str
+    t_onset: float
+    t_detect: float | None = None
+    size: float = 0.0
+    action: str = ""
+    handled: bool = True
+
+    def as_dict(self) -> dict:
+        """The ``summary.json → faults`` entry."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """Sensor ``sensor`` (index) not measuring from sample ``start`` to ``stop`` (exclusive): its error follows a
+    random walk of PSD ``psd`` (m/s²)²/s there, and the filter updates at every sample."""
+
+    sensor: int
+    start: int
+    stop: int
+    psd: float
+
+
+@dataclass(frozen=True)
+class BiasJump:
+    """Sensor ``sensor`` (index) jumps at sample ``sample`` by ``size`` m/s², known to a variance ``variance``."""
+
+    sensor: int
+    sample: int
+    size: float
+    variance: float
+
+
+@dataclass
+class Screening:
+    """What :func:`screen_outputs` found: the outputs with spikes replaced, the faults, and what the filter does
+    about them (bias jumps, exclusions)."""
+
+    outputs: np.ndarray
+    faults: list[Fault] = field(default_factory=list)
+    jumps: list[BiasJump] = field(default_factory=list)
+    exclusions: list[Exclusion] = field(default_factory=list)
+
+    def action_samples(self) -> list[int]:
+        """The samples where the filter must end a stretch: every jump, every exclusion's start and stop."""
+        return sorted({j.sample for j in self.jumps} | {e.start for e in self.exclusions}
+                      | {e.stop for e in self.exclusions})
+
+
+def inject_fault(t: np.ndarray, y: np.ndarray, fault: Fault, ids: tuple[str, ...]) -> np.ndarray:
+    """A copy of outputs y (T, N) with ``fault`` in sensor ``fault.sensor`` from ``fault.t_onset`` (s).
+
+    step: + ``size`` (m/s²) from the onset; stuck: the last value before the onset held; spike: + ``size`` at
+    the sample nearest the onset; saturation: clipped to ± ``size`` (the range, m/s²) from the onset.
+    """
+    out = np.array(y, dtype=float)
+    k, i0 = ids.index(fault.sensor), int(np.searchsorted(t, fault.t_onset))
+    if fault.kind == "step":
+        out[i0:, k] += fault.size
+    elif fault.kind == "stuck":
+        out[i0:, k] = out[max(i0 - 1, 0), k]
+    elif fault.kind == "spike":
+        out[i0, k] += fault.size
+    elif fault.kind == "saturation":
+        out[i0:, k] = np.clip(out[i0:, k], -fault.size, fault.size)
+    else:
+        raise ValueError(f"unknown fault kind {fault.kind!r}; known: {FAULT_KINDS}")
+    return out
+
+
+def test_probability(false_alarm_rate: float, tests_per_second: float) -> float:
+    """False-alarm probability of one test: one detector's share of ``false_alarm_rate`` (per hour) spread over
+    ``tests_per_second`` tests (over sensors and time)."""
+    return false_alarm_rate / len(DETECTORS) / 3600.0 / tests_per_second
+
+
+def exclusion_psd(y: np.ndarray, h: float, sigma: float, base: float = 0.01) -> float:
+    """PSD (m/s²)²/s of the random walk an excluded sensor's error follows, from its outputs y (T,) before the
+    exclusion at step h (s) with noise σ per sample: ẏ²_max h, so that the walk's increment over one sample is
+    as large as the output's fastest change (ẏ_max the largest difference of the output's means over ``base`` s,
+    divided by ``base``; at least their noise σ√(2/n)).
+
+    The largest rate and not the RMS one: the error of a stuck output is a ramp, not a walk, and where it runs
+    faster than the walk's increments for a while the filter loses it (measured, ``paper10`` m8 stuck on the
+    60 s manoeuvre: with the RMS rate's PSD, 0.059, position RMSE 3.1 m and mean centripetal NIS 108; with
+    1.03× it, 1.18 m and 5.8; with 5× to 50× it, 1.16–1.17 m and 4.2–4.7 for 5 degrees of freedom).
+    """
+    n = max(1, int(round(base / h)))
+    means = y[: len(y) // n * n].reshape(-1, n).mean(axis=1)
+    change = float(np.max(np.abs(np.diff(means)))) if len(means) >= 2 else 0.0
+    rate = max(change, sigma * math.sqrt(2.0 / n)) / (n * h)  # m/s³
+    return rate**2 * h
+
+
+def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...], false_alarm_rate: float,
+                   output_range: float = 0.0, stuck_window: float = 0.2) -> Screening:
+    """Stuck outputs, spikes and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
+
+    ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s.
+    An exclusion's PSD comes from the 5 s of outputs before it (:func:`exclusion_psd`).
+    """
+    from scipy.special import chdtri, ndtri
+
+    t, y = np.asarray(t, float), np.array(y, dtype=float)
+    n_s, n = y.shape
+    h = float(np.median(np.diff(t))) if n_s > 1 else 1.0
+    found = Screening(y)
+    # spikes
+    if n_s >= 3:
+        z = np.zeros((n_s, n))
+        z[1:-1] = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) / (sigma * math.sqrt(1.5))
+        limit = -ndtri(0.5 * test_probability(false_alarm_rate, n / h))
+        a = np.abs(z)
+        peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
+        peak[1:-1] &= np.abs(y[2:] - y[:-2]) < limit * sigma * math.sqrt(2.0)
+        for i, k in zip(*np.nonzero(peak)):
+            size = float(y[i, k] - 0.5 * (y[i - 1, k] + y[i + 1, k]))
+            found.outputs[i, k] = 0.5 * (y[i - 1, k] + y[i + 1, k])
+            found.faults.append(Fault(ids[k], "spike", float(t[i]), float(t[i + 1]), size, "flagged"))
+    # steps
+    if n_s >= 22:
+        clean = found.outputs
+        jump = np.diff(clean, axis=0)  # jump[i − 1] = y[i] − y[i − 1]
+        padded = np.pad(clean, ((10, 10), (0, 0)), mode="edge")
+        trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
+        z = (jump - trend) / (sigma * math.sqrt(2.0))
+        limit = -ndtri(0.5 * test_probability(false_alarm_rate, n / h))
+        for j, k in zip(*np.nonzero(np.abs(z) > limit)):
+            size = float(jump[j, k] - trend[j, k])
+            found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
+                                      "bias re-estimated"))
+            found.jumps.append(BiasJump(int(k), int(j + 1), size, 4.0 * sigma[k] ** 2))
+    # stuck
+    pairs = max(2, int(round(stuck_window / h / 2)))
+    windows = n_s // (2 * pairs)
+    if windows:
+        d = y[1:2 * pairs * windows:2] - y[0:2 * pairs * windows:2]
+        energy = (d.reshape(windows, pairs, n) ** 2).sum(axis=1) / (2.0 * sigma**2)
+        low = chdtri(pairs, 1.0 - test_probability(false_alarm_rate, n / (2 * pairs * h)))
+        for k in range(n):
+            hit = np.flatnonzero(energy[:, k] < low)
+            if len(hit):
+                w = int(hit[0])
+                start = w * 2 * pairs
+                same = np.flatnonzero(y[1:start + 1, k] != y[:start, k])
+                onset = int(same[-1]) + 2 if start and len(same) and y[start, k] == y[start - 1, k] else start
+                found.faults.append(Fault(ids[k], "stuck", float(t[onset]), float(t[start + 2 * pairs - 1]),
+                                          float(y[start, k]), "excluded"))
+                psd = exclusion_psd(y[max(0, onset - int(5.0 / h)):onset, k], h, sigma[k])
+                found.exclusions.append(Exclusion(k, onset, n_s, psd))
+    # saturation
+    if output_range > 0:
+        for k in range(n):
+            flag = np.abs(y[:, k]) >= output_range
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], flag.astype(np.int8), [0]])))
+            for i0, i1 in zip(edges[0::2], edges[1::2]):
+                found.faults.append(Fault(ids[k], "saturation", float(t[i0]), float(t[i0]),
+                                          float(y[i0, k]), "excluded"))
+                psd = exclusion_psd(y[max(0, i0 - int(5.0 / h)):i0, k], h, sigma[k])
+                found.exclusions.append(Exclusion(k, int(i0), int(i1), psd))
+    found.faults.sort(key=lambda f: (f.t_onset, f.sensor))
+    return found
