@@ -2,7 +2,7 @@
 
 Layout::
 
-    {"format": "gfnav-calibration 1", "array": NAME,
+    {"format": "gfnav-calibration 2", "array": NAME, "d": m (built-in arrays), "layout_sha256": HEX,
      "sensors": {ID: {"bias": m/s², "bias_sigma": m/s², "scale": 1, "scale_sigma": 1,
                       "axis": [x, y, z], "axis_sigma": rad,
                       "position": [x, y, z], "position_sigma": [m, m, m]}, ...},
@@ -15,6 +15,12 @@ optional.  A σ of ``null`` means the parameter was not estimated (its prior
 value is written); it reads as NaN.  The output model is
 y = (1 + scale)·axis·a + bias, so ``correct(y) = (y − bias)/(1 + scale)``.
 
+The file names the array it was made for: ``array`` (its name), ``d`` (the
+sensor distance of a built-in array, m) and ``layout_sha256`` (a hash of the
+nominal ids, positions and axes, :func:`layout_hash`); reading checks them, and
+the ``format``, against the array, and refuses calibrated axes that cannot
+observe what the nominal layout observes (a degenerate layout).
+
 Navigate with the calibrated array through
 ``ArraySolver(calibrated, nominal=array)`` (see :class:`gfnav.solvers.ArraySolver`:
 a calibrated layout is a perturbed one, whose nominally unobservable terms leak).
@@ -22,6 +28,7 @@ a calibrated layout is a perturbed one, whose nominally unobservable terms leak)
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -32,19 +39,23 @@ import numpy as np
 
 from gfnav import validation as check
 from gfnav.exceptions import InputError
-from gfnav.geometry import SensorArray
+from gfnav.geometry import BUILTIN_ARRAYS, KINEMATIC_TERMS, SensorArray, design_matrix, identifiable_terms
 from gfnav.io import atomic_write
 
 __all__ = [
     "FORMAT",
     "Calibration",
     "apply_calibration",
+    "array_identity",
+    "layout_hash",
     "read_calibration",
     "write_calibration",
 ]
 
-FORMAT = "gfnav-calibration 1"
+FORMAT = "gfnav-calibration 2"
+_OLD_FORMATS = ("gfnav-calibration 1",)
 _UNIT_TOL = 1e-6
+_D_TOL = 1e-9  # relative: a built-in array's d must match to this
 
 
 @dataclass(frozen=True)
@@ -67,8 +78,26 @@ def _sigma_out(value: float) -> float | None:
     return None if math.isnan(value) else float(value)
 
 
-def write_calibration(path: str | Path, cal: Calibration) -> None:
-    """Write ``cal.json`` atomically (``cal.extra`` goes beside ``sensors``)."""
+def layout_hash(array: SensorArray) -> str:
+    """SHA-256 (hex) of the nominal layout: ids, positions (m) and axes, rounded to 12 significant digits."""
+    text = json.dumps([list(array.ids), [f"{v:.12g}" for v in array.positions.ravel()],
+                       [f"{v:.12g}" for v in array.axes.ravel()]])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def array_identity(array: SensorArray) -> dict:
+    """The keys of cal.json that name the array: format, array, d (built-in arrays) and layout_sha256."""
+    identity: dict = {"format": FORMAT, "array": array.name}
+    if array.name in BUILTIN_ARRAYS:
+        identity["d"] = float(array.scale_length)
+    identity["layout_sha256"] = layout_hash(array)
+    return identity
+
+
+def write_calibration(path: str | Path, cal: Calibration, array: SensorArray) -> None:
+    """Write ``cal.json`` for ``array`` atomically (``cal.extra`` goes beside ``sensors``)."""
+    if tuple(cal.ids) != tuple(array.ids):
+        raise ValueError(f"the calibration is for sensors {', '.join(cal.ids)}, not array {array.name}")
     sensors = {}
     for k, sid in enumerate(cal.ids):
         entry = {"bias": float(cal.bias[k]), "bias_sigma": _sigma_out(cal.bias_sigma[k]),
@@ -78,7 +107,8 @@ def write_calibration(path: str | Path, cal: Calibration) -> None:
             entry["position"] = [float(v) for v in cal.position[k]]
             entry["position_sigma"] = [_sigma_out(v) for v in cal.position_sigma[k]]
         sensors[sid] = entry
-    doc = {"format": FORMAT, **{k: v for k, v in cal.extra.items() if k not in ("format", "sensors")},
+    identity = array_identity(array)
+    doc = {**identity, **{k: v for k, v in cal.extra.items() if k not in identity and k != "sensors"},
            "sensors": sensors}
     with atomic_write(path) as handle:
         json.dump(doc, handle, indent=1, allow_nan=False)
@@ -101,9 +131,41 @@ def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
         raise exc.located(source=path) from None
 
 
+def _check_identity(doc: dict, array: SensorArray) -> None:
+    """The file's format, array name, d and layout hash against ``array`` (InputError naming the key)."""
+    fmt = check.get(doc, "format", check.string)
+    if fmt in _OLD_FORMATS:
+        raise InputError(f"{fmt!r} files do not name the array layout they were made for, and their σ of "
+                         "parameters confounded with fixed ones can be too small: recalibrate with this gfnav "
+                         f"(writes {FORMAT!r})", where="format")
+    if fmt != FORMAT:
+        raise InputError(f"unknown format {fmt!r} (expected {FORMAT!r})", where="format")
+    name = check.get(doc, "array", check.string)
+    if name != array.name:
+        raise InputError(f"the calibration is for array {name!r}, not {array.name!r}", where="array")
+    if array.name in BUILTIN_ARRAYS:
+        d = check.get(doc, "d", check.number, positive=True)
+        if abs(d - array.scale_length) > _D_TOL * array.scale_length:
+            raise InputError(f"the calibration is for d = {d:g} m, not {array.scale_length:g} m (--d)", where="d")
+    if check.get(doc, "layout_sha256", check.string) != layout_hash(array):
+        raise InputError(f"the calibration is for another layout of array {array.name!r} (sensor positions or "
+                         "axes differ)", where="layout_sha256")
+
+
+def _check_observes(array: SensorArray, positions: np.ndarray, axes: np.ndarray) -> None:
+    """The calibrated layout must observe every kinematic term the nominal layout observes."""
+    nominal = identifiable_terms(design_matrix(array.positions, array.axes))
+    calibrated = identifiable_terms(design_matrix(positions, axes))
+    lost = [KINEMATIC_TERMS[j] for j in np.flatnonzero(nominal & ~calibrated)]
+    if lost:
+        raise InputError(f"the calibrated axes and positions make a degenerate layout: it cannot observe "
+                         f"{', '.join(lost)}, which array {array.name} observes", where="sensors")
+
+
 def _from_doc(doc: object, array: SensorArray) -> Calibration:
     if not isinstance(doc, dict) or not isinstance(doc.get("sensors"), dict):
         raise InputError("expected an object with a 'sensors' object", where="sensors")
+    _check_identity(doc, array)
     sensors = doc["sensors"]
     unknown = [sid for sid in sensors if sid not in array.ids]
     if unknown:
@@ -117,6 +179,7 @@ def _from_doc(doc: object, array: SensorArray) -> Calibration:
     rows = [_sensor_row(sensors[sid], f"sensors.{sid}", any(with_position)) for sid in array.ids]
     cols = list(zip(*rows))
     pos = (np.array(cols[6]), np.array(cols[7])) if any(with_position) else (None, None)
+    _check_observes(array, array.positions if pos[0] is None else pos[0], np.array(cols[4]))
     extra = {k: v for k, v in doc.items() if k != "sensors"}
     return Calibration(tuple(array.ids), np.array(cols[0]), np.array(cols[1]), np.array(cols[2]),
                        np.array(cols[3]), np.array(cols[4]), np.array(cols[5]), *pos, extra=extra)

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from gfnav import validation as check
+from gfnav.calibration.model import ERROR_BUDGET
 
 __all__ = ["add_arguments", "run"]
 
@@ -22,6 +23,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimate", help="parameter classes to estimate: comma list of bias,scale,axis,position "
                                       "(default bias,scale,axis; a requested class the schedule cannot "
                                       "identify is an error, a default one is fixed at its prior)")
+    p.add_argument("--budget", help="sensor error budget before calibration, 1σ: BIAS,SCALE,AXIS,POSITION in m/s², "
+                                    "1, rad, m (default " + ",".join(f"{v:.3g}" for v in ERROR_BUDGET.values())
+                                    + "); the tolerance of the set-up checks and the prior of the parameters the "
+                                    "schedule cannot identify")
 
 
 def run(args: argparse.Namespace) -> None:
@@ -38,6 +43,10 @@ def run(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     estimate, explicit = parse_estimate(args.estimate)
     gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
+    budget = dict(ERROR_BUDGET)
+    if args.budget is not None:
+        budget = dict(zip(ERROR_BUDGET, check.numbers(args.budget, "--budget", size=4, positive=True,
+                                                      what="BIAS,SCALE,AXIS,POSITION")))
     array = io.load_array(args.array, args.d)
     step(f"reading {args.accel} and {args.table}")
     t, y = io.read_accel_csv(args.accel, array)
@@ -48,10 +57,10 @@ def run(args: argparse.Namespace) -> None:
     segment, labels = segment_log(table, kin[:, 0:3])
     step(f"calibrating {', '.join(estimate)} of {array.n} sensors from the {len(table.t)} common samples "
          f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
-    result = calibrate(array, kin, y, estimate, explicit, segment, labels)
+    result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
     cal = to_calibration(result, schedule_summary(table.t, table.angular_rate, result))
     out = Path(args.out)
-    write_calibration(out, cal)
+    write_calibration(out, cal, array)
     figure = out.with_name(out.stem + "_report.png")
     plot_report(result, figure)
     print(text_report(result, cal))

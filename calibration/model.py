@@ -41,8 +41,10 @@ from gfnav.sensor_model import tangent_basis
 __all__ = [
     "CLASSES",
     "CLASS_LABELS",
+    "ERROR_BUDGET",
     "PARAMS",
     "PARAM_SCALE",
+    "budget_sigma",
     "coefficient_functions",
     "features",
     "kinematic_data",
@@ -60,6 +62,15 @@ CLASS_LABELS = {"bias": "bias", "scale": "scale-factor error", "axis": "axis mis
                 "position": "position offset (x, y, z)"}
 #: Typical magnitudes (m/s², 1, rad, rad, m, m, m): the solver works in these units.
 PARAM_SCALE = np.array([1e-2, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])
+#: The error budget of an uncalibrated sensor, 1σ per class (m/s², 1, rad, m): the prior of the set-up checks
+#: and of the parameters the schedule cannot identify (``gfnav calibrate --budget``; ``gfnav schedule
+#: --random-errors`` draws bias, scale and misalignment from it).
+ERROR_BUDGET = {"bias": 0.05, "scale": 1e-3, "axis": float(np.radians(0.2)), "position": 1e-3}
+
+
+def budget_sigma(budget: dict[str, float] = ERROR_BUDGET) -> np.ndarray:
+    """The budget (7,) in θ order."""
+    return np.array([budget[name] for name, slots in CLASSES.items() for _ in slots])
 
 
 def sensor_constants(array: SensorArray) -> np.ndarray:

@@ -40,12 +40,11 @@ def to_calibration(result: CalibrationResult, schedule: dict) -> Calibration:
     sig = np.where(result.estimated, result.sigma, np.nan)
     axis = misaligned_axes(array.axes, th[:, 2:4])
     axis_sigma = np.sqrt(np.linalg.eigvalsh(cov[:, 2:4, 2:4])[:, -1])
-    axis_sigma = np.where(result.estimated[:, 2], axis_sigma, np.nan)
+    axis_sigma = np.where(result.estimated[:, 2] & result.estimated[:, 3], axis_sigma, np.nan)
     with_pos = bool(result.estimated[:, 4:].any())
     rms, seg_rms, corr = result.residual_rms(), result.segment_rms(), result.correlations()
     counts = np.bincount(result.segment, minlength=len(result.segment_labels))
     extra = {
-        "array": array.name,
         "estimated": {sid: [PARAMS[j] for j in np.flatnonzero(result.estimated[k])] for k, sid in enumerate(array.ids)},
         "misalignment": {sid: {"alpha": float(th[k, 2]), "beta": float(th[k, 3]),
                                "alpha_sigma": _json(sig[k, 2]), "beta_sigma": _json(sig[k, 3])}
@@ -62,6 +61,7 @@ def to_calibration(result: CalibrationResult, schedule: dict) -> Calibration:
         "solver": {"method": "CasADi Ipopt, Gauss-Newton Hessian", "iterations": result.iterations,
                    "condition_number": dict(zip(array.ids, map(float, result.condition))),
                    "timings_s": result.timings},
+        "error_budget": result.budget,
         "gauges": GAUGES,
         "messages": result.messages,
     }

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from gfnav import validation as check
+from gfnav.calibration.model import ERROR_BUDGET
 from gfnav.exceptions import InputError
 from gfnav.io import atomic_write, read_numeric_csv, to_toml
 from gfnav.motion import Segment, TableSchedule
@@ -51,6 +52,7 @@ __all__ = [
     "run",
     "scenario_toml",
     "schedule_from_plan",
+    "segment_kinematics",
     "segment_log",
 ]
 
@@ -61,6 +63,8 @@ AXES = {"+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0), "-
         "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
 _TIME_TOL = 1e-6  # s, accel and table sample times must agree to this
 _RAMP = 2.0  # s, default ramp of a spin
+REST_RATE = 1e-3  # rad/s: a table slower than this (and with |ω̇| below REST_ACCEL rad/s²) is at rest
+REST_ACCEL = 1e-3
 
 
 # --------------------------------------------------------------------------- schedules
@@ -244,15 +248,22 @@ def _runs(kind: np.ndarray, w: np.ndarray, rate_tol: float) -> np.ndarray:
     return np.concatenate([[0], change + 1])
 
 
-def segment_log(table: TableLog, specific_force: np.ndarray, rate_tol: float = 1e-3, accel_tol: float = 1e-3,
-                min_samples: int = 10) -> tuple[np.ndarray, list[str]]:
+def segment_log(table: TableLog, specific_force: np.ndarray, rate_tol: float = REST_RATE,
+                accel_tol: float = REST_ACCEL, min_samples: int = 10) -> tuple[np.ndarray, list[str]]:
     """Segment index per sample (T,) and a label per segment, from the table kinematics.
 
     Static: |ω| < ``rate_tol`` rad/s and |ω̇| < ``accel_tol`` rad/s²; spin: |ω̇| small
     and ω constant; anything else — and static or spin runs shorter than
     ``min_samples`` — is a transition (moves, ramps).
     """
-    w, dw = table.angular_rate, table.angular_accel
+    return segment_kinematics(table.angular_rate, table.angular_accel, specific_force, rate_tol, accel_tol,
+                              min_samples)
+
+
+def segment_kinematics(w: np.ndarray, dw: np.ndarray, specific_force: np.ndarray, rate_tol: float = REST_RATE,
+                       accel_tol: float = REST_ACCEL, min_samples: int = 10) -> tuple[np.ndarray, list[str]]:
+    """:func:`segment_log` from body rate ω (T, 3) rad/s, angular acceleration ω̇ (T, 3) rad/s² and specific
+    force (T, 3) m/s²."""
     speed = np.linalg.norm(w, axis=1)
     steady = np.linalg.norm(dw, axis=1) < accel_tol
     kind = np.where(steady & (speed < rate_tol), 0, np.where(steady, 1, 2))
@@ -304,7 +315,9 @@ def run(args: argparse.Namespace) -> None:
     if os.path.exists(array):  # an array TOML file: the scenario names it relative to itself
         array = os.path.relpath(os.path.abspath(array), os.path.dirname(os.path.abspath(args.out)))
     schedule = schedule_from_plan(default_plan(rates), static_time=args.static_time, spin_time=args.spin_time)
-    errors = {"bias": 0.05, "scale": 1e-3, "misalignment": float(np.radians(0.2))} if args.random_errors else None
+    errors = None
+    if args.random_errors:
+        errors = {"bias": ERROR_BUDGET["bias"], "scale": ERROR_BUDGET["scale"], "misalignment": ERROR_BUDGET["axis"]}
     text = scenario_toml(schedule, array, args.d, args.sample_rate, noise_density=args.noise_density,
                          random_errors=errors, seed=args.seed)
     with atomic_write(args.out) as handle:

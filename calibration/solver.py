@@ -2,14 +2,17 @@
 
 Pipeline (all vectorised over samples):
 
-1. model inputs per sample from the table log (f = Cᵀ(a − g), ω̇, ω);
+1. model inputs per sample from the table log (f = Cᵀ(a − g), ω̇, ω); the
+   set-up checks before the fit (:mod:`gfnav.calibration.checks`: dead columns,
+   the outputs at rest against --gravity and the nominal layout);
 2. per sensor, the exact compression of the T residuals to n_f (see
    :mod:`gfnav.calibration.model`): a thin QR of the feature matrix;
-3. identifiability: the singular values of each sensor's Jacobian (in the
-   parameters' typical units) at the prior; a parameter with a component in a
-   null direction cannot be determined from the data.  Requested parameters
-   that cannot be identified are an InputError (exit 2); those only implied by
-   the default set are fixed at their prior (zero) and reported;
+3. identifiability: the singular values of each sensor's Jacobian, its columns
+   scaled by the error budget (the prior σ), at the prior; a parameter with a
+   component in a null direction cannot be determined from the data.  Requested
+   parameters that cannot be identified are an InputError (exit 2); of those
+   only implied by the default set a minimal set is fixed at its prior (zero),
+   not estimated (σ null in cal.json), and reported;
 4. the NLP: minimise ½ Σ_k |z_k − R_k g(θ_k)|²/σ_k² over the free parameters,
    residuals from a one-sensor SX function mapped over the sensors, derivatives
    by AD, the Gauss–Newton Hessian JᵀWJ (upper triangle) passed to Ipopt as
@@ -19,8 +22,19 @@ Pipeline (all vectorised over samples):
    used and σ_k is estimated afterwards);
 5. residuals per sample from the one-sample model function mapped over the
    samples (their sum of squares equals the compressed objective); per-sensor
-   residual-based noise σ̂_k² = RSS_k/(T − n_k); covariance σ̂_k²(J_kᵀJ_k)⁻¹ per
-   block, correlations, condition numbers.
+   residual-based noise σ̂_k² = RSS_k/(T − n_k); covariance per block, correlations,
+   condition numbers.  The covariance of the free parameters includes the
+   fixed ones' budget (Schmidt "consider" covariance): with K = (J_fᵀJ_f)⁻¹J_fᵀJ_x
+   the sensitivity of the free estimates to the fixed parameters x (held at 0
+   while the truth is x ~ N(0, P_x)),
+
+       C_ff = σ̂²(J_fᵀJ_f)⁻¹ + K P_x Kᵀ,   C_fx = K P_x,   C_xx = P_x,
+
+   so a parameter confounded with fixed ones gets a σ that includes the
+   confounding; one whose σ is then not below its budget is named as not
+   determined;
+6. the fit check: residual RMS against the noise at rest (refused above
+   ``checks.RESIDUAL_LIMIT``).
 """
 
 from __future__ import annotations
@@ -30,10 +44,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gfnav.calibration import checks
 from gfnav.calibration.model import (
     CLASSES,
+    ERROR_BUDGET,
     PARAM_SCALE,
     PARAMS,
+    budget_sigma,
     coefficient_functions,
     features,
     kinematic_data,
@@ -41,7 +58,7 @@ from gfnav.calibration.model import (
     one_sample_function,
     sensor_constants,
 )
-from gfnav.calibration.schedule import TableLog
+from gfnav.calibration.schedule import TableLog, segment_kinematics
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 
@@ -105,20 +122,24 @@ class Factors:
         return Compressed(self.r, z, rest)
 
 
-def identifiability(jacobians: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def identifiability(jacobians: np.ndarray, mask: np.ndarray,
+                    scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Unidentifiable parameters (N, 7) bool and a minimal set to fix (N, 7) bool.
 
-    ``jacobians`` (N, n_f, 7): R_k ∂g/∂θ per sensor.  Columns are scaled to the
-    typical magnitudes ``PARAM_SCALE``; a parameter is unidentifiable when its unit
-    vector has a component > 1e-6 in the numerical null space.  The set to fix is
-    built greedily: the most affected parameter first, until the rest has full rank.
+    ``jacobians`` (N, n_f, 7): R_k ∂g/∂θ per sensor.  Columns are scaled by ``scale``
+    (7,), the error budget by default (the information relative to the prior); the
+    null space is where the singular values are below ``_NULL_TOL`` of the largest; a
+    parameter is unidentifiable when its unit vector has a component > 1e-6 in it.
+    The set to fix is built greedily: the most affected parameter (the one the data
+    say least about relative to its budget) first, until the rest has full rank.
     """
+    scale = budget_sigma() if scale is None else scale
     bad = np.zeros_like(mask)
     fix = np.zeros_like(mask)
     for k in range(len(jacobians)):
         free = np.flatnonzero(mask[k])
         while len(free):
-            j = jacobians[k][:, free] * PARAM_SCALE[free]
+            j = jacobians[k][:, free] * scale[free]
             _, sv, vt = np.linalg.svd(j, full_matrices=True)
             sv = np.concatenate([sv, np.zeros(len(free) - len(sv))])
             null = vt[sv <= _NULL_TOL * max(sv[0], 1e-300)]
@@ -196,7 +217,7 @@ class CalibrationResult:
     array: SensorArray
     theta: np.ndarray  # (N, 7) see gfnav.calibration.model.PARAMS
     estimated: np.ndarray  # (N, 7) bool: free parameters
-    covariance: np.ndarray  # (N, 7, 7), zero rows/columns for fixed parameters
+    covariance: np.ndarray  # (N, 7, 7): fixed parameters of the requested classes at their budget, others zero
     noise_sigma: np.ndarray  # (N,) residual-based σ̂ per sample, m/s²
     residuals: np.ndarray  # (T, N) m/s²
     segment: np.ndarray  # (T,) segment index per sample
@@ -205,6 +226,7 @@ class CalibrationResult:
     messages: list[str] = field(default_factory=list)
     iterations: int = 0
     timings: dict = field(default_factory=dict)
+    budget: dict = field(default_factory=lambda: dict(ERROR_BUDGET))  # 1σ per class, the fixed parameters' prior
 
     @property
     def sigma(self) -> np.ndarray:
@@ -247,9 +269,16 @@ class Estimate:
     stats: dict
 
 
-def estimate(problem: LeastSquares, consts: np.ndarray, data: Compressed, n_samples: int) -> Estimate:
-    """Solve one compressed data set and attach σ̂_k² = RSS_k/(T − n_k) and σ̂_k²(J_kᵀJ_k)⁻¹."""
+def estimate(problem: LeastSquares, consts: np.ndarray, data: Compressed, n_samples: int,
+             consider: np.ndarray | None = None) -> Estimate:
+    """Solve one compressed data set and attach σ̂_k² = RSS_k/(T − n_k) and the covariance (see module doc).
+
+    ``consider`` (N, 7): prior σ of fixed parameters whose uncertainty the covariance includes (zero or
+    None: taken as exact).  A sensor whose Jacobian is singular at the estimate gets condition inf and a
+    NaN covariance.
+    """
     n, mask = len(consts), problem.mask
+    consider = np.zeros((n, 7)) if consider is None else np.where(mask, 0.0, consider)
     theta, stats = problem.solve(consts, data, np.ones(n), np.zeros((n, 7)))
     g = np.stack([np.asarray(problem.coeff(theta[k], consts[k])).ravel() for k in range(n)])
     rss = np.sum((data.z - np.einsum("kij,kj->ki", data.r, g)) ** 2, axis=1) + data.rest
@@ -257,16 +286,26 @@ def estimate(problem: LeastSquares, consts: np.ndarray, data: Compressed, n_samp
     cov = np.zeros((n, 7, 7))
     cond = np.zeros(n)
     for k in range(n):
-        free = np.flatnonzero(mask[k])
-        jk = data.r[k] @ np.asarray(problem.jac_g(theta[k], consts[k]))[:, free]
-        cov[k][np.ix_(free, free)] = noise[k] ** 2 * np.linalg.inv(jk.T @ jk)
+        free, fixed = np.flatnonzero(mask[k]), np.flatnonzero(consider[k] > 0)
+        jac = data.r[k] @ np.asarray(problem.jac_g(theta[k], consts[k]))
+        jk = jac[:, free]
         sv = np.linalg.svd(jk * PARAM_SCALE[free], compute_uv=False)
-        cond[k] = sv[0] / sv[-1]
+        cond[k] = sv[0] / sv[-1] if len(sv) == len(free) and sv[-1] > _NULL_TOL * sv[0] else np.inf
+        if not np.isfinite(cond[k]):
+            cov[k][np.ix_(free, free)] = np.nan
+            continue
+        inverse = np.linalg.inv(jk.T @ jk)
+        gain = inverse @ jk.T @ jac[:, fixed]  # K: free estimates per unit of the fixed parameters
+        prior = np.diag(consider[k, fixed] ** 2)
+        cov[k][np.ix_(free, free)] = noise[k] ** 2 * inverse + gain @ prior @ gain.T
+        cov[k][np.ix_(free, fixed)] = gain @ prior
+        cov[k][np.ix_(fixed, free)] = (gain @ prior).T
+        cov[k][np.ix_(fixed, fixed)] = prior
     return Estimate(theta, cov, noise, rss, cond, stats)
 
 
-def free_parameters(array: SensorArray, r: np.ndarray, classes: tuple[str, ...],
-                    explicit: bool) -> tuple[np.ndarray, list[str]]:
+def free_parameters(array: SensorArray, r: np.ndarray, classes: tuple[str, ...], explicit: bool,
+                    budget: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
     """The free-parameter mask (N, 7) after the identifiability check, and messages.
 
     An unidentifiable requested parameter is an InputError when ``explicit``;
@@ -277,7 +316,7 @@ def free_parameters(array: SensorArray, r: np.ndarray, classes: tuple[str, ...],
     consts = sensor_constants(array)
     _, jac_g = coefficient_functions(r.shape[1])
     jacobians = np.stack([r[k] @ np.asarray(jac_g(np.zeros(7), consts[k])) for k in range(n)])
-    bad, fix = identifiability(jacobians, mask)
+    bad, fix = identifiability(jacobians, mask, budget)
     if not bad.any():
         return mask, []
     names = [f"{array.ids[k]}.{PARAMS[j]}" for k, j in zip(*np.nonzero(bad))]
@@ -287,42 +326,60 @@ def free_parameters(array: SensorArray, r: np.ndarray, classes: tuple[str, ...],
                          "confounded with other parameters): use static poses with gravity along six or more "
                          "directions and spins at two or more rates about two or more axes")
     fixed = [f"{array.ids[k]}.{PARAMS[j]}" for k, j in zip(*np.nonzero(fix))]
-    return mask & ~fix, [f"not identifiable from this schedule: {listing}; fixed at the prior 0: "
-                         + ", ".join(fixed)]
+    return mask & ~fix, [f"not identifiable from this schedule: {listing}; fixed at the prior 0 (not "
+                         "estimated; their budget σ is in the other estimates' σ): " + ", ".join(fixed)]
 
 
 def calibrate(array: SensorArray, kin: np.ndarray, outputs: np.ndarray, classes: tuple[str, ...] = DEFAULT_ESTIMATE,
-              explicit: bool = False, segment: np.ndarray | None = None,
-              segment_labels: list[str] | None = None) -> CalibrationResult:
+              explicit: bool = False, segment: np.ndarray | None = None, segment_labels: list[str] | None = None,
+              budget: dict[str, float] = ERROR_BUDGET) -> CalibrationResult:
     """Calibrate from model inputs ``kin`` (T, 9) and outputs (T, N) m/s² (see module doc).
 
     ``explicit``: the classes were requested by the user, so an unidentifiable
     one is an InputError; otherwise it is fixed at its prior with a message.
+    ``segment``/``segment_labels``: the log's segments (found from ``kin`` when None).
+    ``budget``: the sensor error budget, 1σ per class (the set-up checks' tolerance and
+    the prior of the fixed parameters).  A set-up or fit that does not match the model
+    is an InputError (:mod:`gfnav.calibration.checks`).
     """
     clock = {"start": time.perf_counter()}
     n, n_samples = array.n, len(kin)
     n_features = 13 if "position" in classes else 4
     if n_samples <= n_features:
         raise InputError(f"{n_samples} samples are too few to calibrate (need more than {n_features})")
+    if segment is None:
+        segment, segment_labels = segment_kinematics(kin[:, 6:9], kin[:, 3:6], kin[:, 0:3])
+    prior = budget_sigma(budget)
+    checks.check_columns(array, kin, outputs, prior)
+    rest = checks.rest_poses(kin, outputs, segment, segment_labels)
+    checks.check_rest(array, rest, prior)
     factors = Factors(array, kin, n_features)
     data = factors.compress(outputs)
     clock["compress"] = time.perf_counter()
-    mask, messages = free_parameters(array, data.r, classes, explicit)
+    mask, messages = free_parameters(array, data.r, classes, explicit, prior)
     problem = LeastSquares(n, factors.n_features, mask)
     clock["build"] = time.perf_counter()
     consts = sensor_constants(array)
-    est = estimate(problem, consts, data, n_samples)
+    est = estimate(problem, consts, data, n_samples, np.where(free_mask(n, classes), prior, 0.0))
     clock["solve"] = time.perf_counter()
+    singular = [array.ids[k] for k in np.flatnonzero(~np.isfinite(est.condition))]
+    if singular:
+        raise InputError(f"the fit is degenerate for sensor(s) {', '.join(singular)} (their estimated sensitivity "
+                         "leaves some parameter undetermined): a dead sensor, or a wrong --gravity")
     # Residuals per sample from the one-sample model mapped over the samples.
     residuals = outputs - map_samples(one_sample_function(n), [est.theta.T, consts.T], kin)
     clock["residuals"] = time.perf_counter()
     if not np.allclose(np.sum(residuals**2, axis=0), est.rss, rtol=1e-6, atol=1e-12 * n_samples):
         raise RuntimeError("compressed and per-sample residuals disagree (internal error)")
-    if segment is None:
-        segment, segment_labels = np.zeros(n_samples, dtype=int), ["all"]
+    note = checks.check_fit(array, residuals, rest, "position" in classes)
+    messages += [note] if note else []
+    sigma = np.sqrt(np.maximum(np.diagonal(est.covariance, axis1=1, axis2=2), 0.0))
+    vague = [f"{array.ids[k]}.{PARAMS[j]}" for k, j in zip(*np.nonzero(mask & (sigma >= prior)))]
+    if vague:
+        messages.append("not determined better than the error budget (σ ≥ budget σ): " + ", ".join(vague))
     if not est.stats.get("success", False):
         messages.append(f"the solver stopped: {est.stats.get('return_status')}")
     timings = {name: clock[name] - clock["start"] for name in ("compress", "build", "solve", "residuals")}
     return CalibrationResult(array, est.theta, mask, est.covariance, est.noise_sigma, residuals,
                              np.asarray(segment), list(segment_labels), est.condition, messages,
-                             int(est.stats.get("iter_count", 0)), timings)
+                             int(est.stats.get("iter_count", 0)), timings, dict(budget))

@@ -7,9 +7,18 @@ import pytest
 from calibration_data import GRAVITY, RATE, paper10_case, short_schedule, simulate_outputs, true_parameters
 
 from gfnav.calibration.design import crb_sigma, schedule_kinematics
-from gfnav.calibration.model import CLASSES, sensor_constants
+from gfnav.calibration.model import CLASSES, budget_sigma, sensor_constants
 from gfnav.calibration.schedule import AXES, schedule_from_plan
-from gfnav.calibration.solver import Factors, LeastSquares, calibrate, estimate, free_parameters, parse_estimate
+from gfnav.calibration.solver import (
+    DEFAULT_ESTIMATE,
+    Factors,
+    LeastSquares,
+    calibrate,
+    estimate,
+    free_mask,
+    free_parameters,
+    parse_estimate,
+)
 from gfnav.exceptions import InputError
 from gfnav.geometry import builtin_array
 
@@ -94,10 +103,12 @@ def test_poor_schedule_default_classes_fixed_at_prior():
     rng = np.random.default_rng(9)
     theta = true_parameters(rng, array.n, position=0.0)
     result = calibrate(array, kin, simulate_outputs(array, theta, kin, 1e-4, rng))
-    assert len(result.messages) == 1 and "fixed at the prior 0" in result.messages[0]
-    assert "not identifiable" in result.messages[0]
+    assert "fixed at the prior 0" in result.messages[0] and "not identifiable" in result.messages[0]
     assert not result.estimated.all()
-    assert np.all(result.sigma[~result.estimated] == 0.0)
+    requested = free_mask(array.n, DEFAULT_ESTIMATE)
+    fixed = requested & ~result.estimated  # at their budget σ (the prior); positions not requested: exact
+    assert np.array_equal(result.sigma[fixed], np.broadcast_to(budget_sigma(), fixed.shape)[fixed])
+    assert np.all(result.sigma[~requested] == 0.0)
     assert np.all(np.isfinite(result.sigma))
 
 
