@@ -153,10 +153,11 @@ def _check_identity(doc: dict, array: SensorArray) -> None:
 
 
 def _check_observes(array: SensorArray, positions: np.ndarray, axes: np.ndarray) -> None:
-    """The calibrated layout must observe every kinematic term the nominal layout observes."""
-    nominal = identifiable_terms(design_matrix(array.positions, array.axes))
-    calibrated = identifiable_terms(design_matrix(positions, axes))
-    lost = [KINEMATIC_TERMS[j] for j in np.flatnonzero(nominal & ~calibrated)]
+    """The calibrated layout must still observe, on its own, every kinematic term the nominal layout
+    observes (the calibrated solver's least squares on those terms needs full column rank)."""
+    observed = np.flatnonzero(identifiable_terms(design_matrix(array.positions, array.axes)))
+    kept = identifiable_terms(design_matrix(positions, axes)[:, observed])
+    lost = [KINEMATIC_TERMS[j] for j in observed[~kept]]
     if lost:
         raise InputError(f"the calibrated axes and positions make a degenerate layout: it cannot observe "
                          f"{', '.join(lost)}, which array {array.name} observes", where="sensors")

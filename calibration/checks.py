@@ -121,30 +121,39 @@ def check_rest(array: SensorArray, rest: Rest, budget: np.ndarray) -> None:
                          f"{sigma[j, k]:.2g} in segment '{rest.labels[j]}')")
         raise InputError("at rest these sensors disagree with the others and the nominal model (a dead, saturated "
                          f"or miswired sensor): {'; '.join(names)}")
-    j = int(np.argmax(np.max(z, axis=1)))
     if np.linalg.matrix_rank(array.axes) < 3:
-        raise InputError(f"at rest the outputs do not match the nominal model (segment '{rest.labels[j]}'): "
-                         "check the gravity vector and the table log's frame", where="--gravity")
-    weighted = array.axes / sigma[j][:, None]
-    sensed = np.linalg.lstsq(weighted, rest.mean[j] / sigma[j], rcond=None)[0]
-    cov = np.linalg.inv(weighted.T @ weighted)
-    model = rest.force[j]
-    size, expected = float(np.linalg.norm(sensed)), float(np.linalg.norm(model))
-    unit = sensed / max(size, 1e-300)
-    size_sigma = float(np.sqrt(unit @ cov @ unit))
-    where = f"segment '{rest.labels[j]}'"
-    if abs(size - expected) > GROSS * size_sigma:
-        raise InputError(f"wrong gravity magnitude: at rest the array senses |f| = {size:.4f} m/s² but the table "
-                         f"log with --gravity gives {expected:.4f} m/s² ({where}; the sensor error budget allows "
-                         f"±{GROSS * size_sigma:.2g})", where="--gravity")
-    angle = float(np.degrees(np.arccos(np.clip(unit @ model / max(expected, 1e-300), -1.0, 1.0))))
-    if angle > 90.0:
-        raise InputError(f"gravity sign flipped? at rest the array senses the specific force {angle:.0f}° from the "
-                         f"one the table log with --gravity gives ({where}); gravity points down (z up: "
-                         "0,0,-9.80665)", where="--gravity")
-    raise InputError(f"table log in another frame? at rest the array senses the specific force {angle:.1f}° from "
-                     f"the one the table attitude (body to navigation) and --gravity give ({where})",
-                     where="--table")
+        raise InputError("at rest the outputs do not match the nominal model: check the gravity vector and the "
+                         "table log's frame", where="--gravity")
+    sensed, size_sigma = _sensed_force(array.axes, rest.mean, sigma)
+    size, expected = np.linalg.norm(sensed, axis=1), np.linalg.norm(rest.force, axis=1)
+    off = np.abs(size - expected) / size_sigma
+    if np.max(off) > GROSS:
+        j = int(np.argmax(off))
+        raise InputError(f"wrong gravity magnitude: at rest the array senses |f| = {size[j]:.4f} m/s² but the table "
+                         f"log with --gravity gives {expected[j]:.4f} m/s² (segment '{rest.labels[j]}'; the sensor "
+                         f"error budget allows ±{GROSS * size_sigma[j]:.2g})", where="--gravity")
+    cos = np.sum(sensed * rest.force, axis=1) / np.maximum(size * expected, 1e-300)
+    angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    j = int(np.argmax(angle))
+    if np.min(angle) > 90.0:
+        raise InputError(f"gravity sign flipped? at rest the array senses the specific force opposite to the one "
+                         f"the table log with --gravity gives ({angle[j]:.0f}° in segment '{rest.labels[j]}'); "
+                         "gravity points down (z up: 0,0,-9.80665)", where="--gravity")
+    raise InputError(f"table log in another frame? at rest the array senses the specific force up to "
+                     f"{angle[j]:.1f}° from the one the table attitude (body to navigation) and --gravity give "
+                     f"(segment '{rest.labels[j]}')", where="--table")
+
+
+def _sensed_force(axes: np.ndarray, mean: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose the specific force (P, 3) the whole array senses (least squares weighted by the budget σ
+    (P, N)) and the σ (P,) of its magnitude."""
+    sensed, size_sigma = np.zeros((len(mean), 3)), np.zeros(len(mean))
+    for j, (m, s) in enumerate(zip(mean, sigma)):
+        weighted = axes / s[:, None]
+        sensed[j] = np.linalg.lstsq(weighted, m / s, rcond=None)[0]
+        unit = sensed[j] / max(float(np.linalg.norm(sensed[j])), 1e-300)
+        size_sigma[j] = np.sqrt(unit @ np.linalg.inv(weighted.T @ weighted) @ unit)
+    return sensed, size_sigma
 
 
 def check_fit(array: SensorArray, residuals: np.ndarray, rest: Rest, positions_estimated: bool) -> str | None:

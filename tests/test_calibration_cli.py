@@ -11,6 +11,8 @@ from calibration_data import short_schedule
 
 from gfnav.calibration.schedule import scenario_toml
 from gfnav.cli import main
+from gfnav.geometry import builtin_array
+from gfnav.sensor_model import misaligned_axes
 
 
 @pytest.fixture(scope="module")
@@ -36,11 +38,20 @@ def test_calibrate_end_to_end(logs, capsys):
     cal = json.loads((logs / "cal.json").read_text())
     assert (logs / "cal_report.png").stat().st_size > 1000
     truth = tomllib.loads((logs / "sensor_errors.toml").read_text())["sensor"]
-    for sid, entry in cal["sensors"].items():
+    array = builtin_array("paper10", 0.1)
+    true_axes = misaligned_axes(array.axes, np.array([truth[sid]["misalignment"] for sid in array.ids]))
+    for k, (sid, entry) in enumerate(cal["sensors"].items()):
         assert abs(entry["bias"] - truth[sid]["bias"]) < 5 * entry["bias_sigma"]
         assert abs(entry["scale"] - truth[sid]["scale"]) < 5 * entry["scale_sigma"]
         assert abs(np.linalg.norm(entry["axis"]) - 1) < 1e-12
+        tilt = np.arccos(min(1.0, float(np.dot(entry["axis"], true_axes[k]))))  # the written axis against the truth
+        assert tilt < 5 * entry["axis_sigma"]
+        angles = cal["misalignment"][sid]
+        for j, name in enumerate(("alpha", "beta")):
+            assert abs(angles[name] - truth[sid]["misalignment"][j]) < 5 * angles[f"{name}_sigma"]
     assert cal["schedule"]["spin_rates_rad_s"] == [1.5, 3.0]
+    assert (cal["format"], cal["array"], cal["d"]) == ("gfnav-calibration 2", "paper10", 0.1)
+    assert cal["messages"] == []
     assert len(cal["residuals"]["per_segment"]) == cal["schedule"]["segments"]
 
 
@@ -66,6 +77,11 @@ def _shift_times(lines, dt):
     return out
 
 
+def _zero_m3(lines):
+    assert lines[0].split(",")[3] == "m3"
+    return lines[:1] + [",".join([*r.split(",")[:3], "0", *r.split(",")[4:]]) for r in lines[1:]]
+
+
 def _nan_in_row_9(lines):
     fields = lines[9].split(",")
     return lines[:9] + [",".join([fields[0], "nan", *fields[2:]])] + lines[10:]
@@ -78,6 +94,10 @@ def _nan_in_row_9(lines):
     ("column", "missing column"),
     ("gravity", "--gravity"),
     ("unidentifiable", "cannot identify the requested"),
+    ("gravity flipped", "--gravity: gravity sign flipped?"),
+    ("gravity zero", "--gravity: wrong gravity magnitude"),
+    ("gravity 9.0", "--gravity: wrong gravity magnitude"),
+    ("dead column", "dead or stuck sensor(s): m3 (constant at 0 m/s²"),
 ])
 def test_exit_2(logs, capsys, case, message):
     args = {}
@@ -92,6 +112,10 @@ def test_exit_2(logs, capsys, case, message):
         args["table"] = _rewrite(logs, "table.csv", lambda lines: [",".join(r.split(",")[:7]) for r in lines])
     elif case == "gravity":
         extra = ["--gravity", "0,0"]
+    elif case.startswith("gravity "):
+        extra = ["--gravity", {"flipped": "0,0,9.80665", "zero": "0,0,0", "9.0": "0,0,-9.0"}[case.split()[1]]]
+    elif case == "dead column":
+        args["accel"] = _rewrite(logs, "accel.csv", _zero_m3)
     else:  # the first 7 s: one static pose and part of one spin cannot give positions
         args["accel"] = _rewrite(logs, "accel.csv", lambda lines: lines[:141])
         extra = ["--estimate", "position"]

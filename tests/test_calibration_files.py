@@ -6,9 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from calibration_data import GRAVITY, short_schedule
+from calibration_data import GRAVITY, paper10_case, short_schedule
 
 from gfnav.calibration.calfile import Calibration, apply_calibration, read_calibration, write_calibration
+from gfnav.calibration.model import CLASSES
+from gfnav.calibration.report import to_calibration
 from gfnav.calibration.schedule import (
     align_logs,
     default_plan,
@@ -17,8 +19,9 @@ from gfnav.calibration.schedule import (
     scenario_toml,
     segment_log,
 )
+from gfnav.calibration.solver import calibrate
 from gfnav.exceptions import InputError
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array
 from gfnav.io import write_csv
 from gfnav.motion import ConstantMotion
 from gfnav.rotation import quat_rotate
@@ -45,7 +48,7 @@ def _calibration(with_position: bool = True) -> Calibration:
 @pytest.mark.parametrize("with_position", [True, False])
 def test_round_trip(tmp_path, with_position):
     cal = _calibration(with_position)
-    write_calibration(tmp_path / "cal.json", cal)
+    write_calibration(tmp_path / "cal.json", cal, ARRAY)
     back = read_calibration(tmp_path / "cal.json", ARRAY)
     for name in ("bias", "bias_sigma", "scale", "scale_sigma", "axis", "axis_sigma", "position", "position_sigma"):
         a, b = getattr(cal, name), getattr(back, name)
@@ -57,13 +60,15 @@ def test_round_trip(tmp_path, with_position):
 def test_apply_calibration():
     cal = _calibration()
     arr, correct = apply_calibration(ARRAY, cal)
-    assert np.allclose(arr.axes, cal.axis) and np.allclose(arr.positions, cal.position)
-    y = np.ones((4, ARRAY.n))
-    assert np.allclose(correct(y), (1 - cal.bias) / (1 + cal.scale))
+    assert np.allclose(arr.axes, cal.axis, rtol=0, atol=1e-15) and np.array_equal(arr.positions, cal.position)
+    # The correction inverts the output model y = (1 + scale)·x + bias to round-off.
+    x = np.random.default_rng(3).normal(0, 10.0, (50, ARRAY.n))
+    y = (1 + cal.scale) * x + cal.bias
+    np.testing.assert_allclose(correct(y), x, rtol=0, atol=1e-13 * np.max(np.abs(x)))
 
 
 def _edit(tmp_path, change) -> str:
-    write_calibration(tmp_path / "cal.json", _calibration())
+    write_calibration(tmp_path / "cal.json", _calibration(), ARRAY)
     doc = json.loads((tmp_path / "cal.json").read_text())
     change(doc)
     (tmp_path / "bad.json").write_text(json.dumps(doc))
@@ -78,11 +83,45 @@ def _edit(tmp_path, change) -> str:
     (lambda d: d["sensors"]["m2"].update(scale_sigma=-1.0), "cannot be negative"),
     (lambda d: d["sensors"]["m2"].pop("position"), "every sensor or none"),
     (lambda d: d.pop("sensors"), "'sensors' object"),
+    (lambda d: d.pop("format"), "format: missing key"),
+    (lambda d: d.update(format="gfnav-calibration 1"), "format: 'gfnav-calibration 1' files .* recalibrate"),
+    (lambda d: d.update(format="gfnav-calibration 9"), "format: unknown format 'gfnav-calibration 9'"),
+    (lambda d: d.update(array="triad12"), "array: the calibration is for array 'triad12', not 'paper10'"),
+    (lambda d: d.pop("array"), "array: missing key"),
+    (lambda d: d.update(d=0.2), r"d: the calibration is for d = 0.2 m, not 0.1 m \(--d\)"),
+    (lambda d: d.update(layout_sha256="0" * 64), "layout_sha256: the calibration is for another layout"),
+    (lambda d: [e.update(axis=[1.0, 0.0, 0.0]) for e in d["sensors"].values()],
+     "sensors: the calibrated axes and positions make a degenerate layout: it cannot observe dwy, dwz, fy, fz, "),
 ])
 def test_bad_files(tmp_path, change, message):
     with pytest.raises(InputError, match=message) as info:
         read_calibration(_edit(tmp_path, change), ARRAY)
     assert "bad.json" in str(info.value)
+
+
+def test_a_user_layout_is_checked_by_its_hash(tmp_path):
+    moved = SensorArray("custom", ARRAY.ids, ARRAY.positions, ARRAY.axes)
+    write_calibration(tmp_path / "cal.json", _calibration(), moved)
+    assert "d" not in json.loads((tmp_path / "cal.json").read_text())
+    assert read_calibration(tmp_path / "cal.json", moved).ids == ARRAY.ids
+    other = SensorArray("custom", ARRAY.ids, ARRAY.positions + [0.0, 0.0, 1e-3], ARRAY.axes)
+    with pytest.raises(InputError, match="layout_sha256: the calibration is for another layout of array 'custom'"):
+        read_calibration(tmp_path / "cal.json", other)
+
+
+def test_written_calibration_matches_the_truth_within_sigma(tmp_path):
+    """cal.json from a simulated run with every class estimated: axis, bias, scale and positions read back
+    against the simulated truth within 5σ."""
+    array, kin, theta, y = paper10_case(seed=12, noise_density=1e-4)
+    result = calibrate(array, kin, y, tuple(CLASSES), explicit=True)
+    write_calibration(tmp_path / "cal.json", to_calibration(result, {}), array)
+    cal = read_calibration(tmp_path / "cal.json", array)
+    assert np.all(np.abs(cal.bias - theta[:, 0]) < 5 * cal.bias_sigma)
+    assert np.all(np.abs(cal.scale - theta[:, 1]) < 5 * cal.scale_sigma)
+    tilt = np.arccos(np.minimum(1.0, np.sum(cal.axis * misaligned_axes(array.axes, theta[:, 2:4]), axis=1)))
+    assert np.all(tilt < 5 * cal.axis_sigma)
+    assert np.all(np.abs(cal.position - (array.positions + theta[:, 4:])) < 5 * cal.position_sigma)
+    assert np.max(np.abs(theta[:, 4:]) / cal.position_sigma) > 20  # the offsets are well resolved: a sign shows
 
 
 def test_not_json(tmp_path):
@@ -251,3 +290,21 @@ def test_schedule_command_names_an_array_file_relative_to_the_scenario(tmp_path,
     assert main(["schedule", str(tmp_path / "out" / "s.toml"), "--array", str(tmp_path / "arrays" / "a.toml")]) == 0
     scenario = read_scenario(str(tmp_path / "out" / "s.toml"))
     assert scenario.array.ids == ARRAY.ids and np.array_equal(scenario.array.positions, ARRAY.positions)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: [e.update(axis=[1.0, 0.0, 0.0]) for e in d["sensors"].values()], "sensors: the calibrated axes"),
+    (lambda d: d.update(array="triad12"), "array: the calibration is for array 'triad12'"),
+])
+def test_navigate_refuses_a_mismatched_calibration_in_one_line(tmp_path, capsys, change, message):
+    from gfnav.cli import main
+    from gfnav.io import write_accel_csv, write_init_toml
+
+    init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.array([1.0, 2.0, 3.0]), GRAVITY)
+    write_init_toml(tmp_path / "init.toml", init)
+    write_accel_csv(tmp_path / "accel.csv", ARRAY, np.arange(5) * 0.01, np.zeros((5, ARRAY.n)))
+    code = main(["navigate", "--array", "paper10", "--accel", str(tmp_path / "accel.csv"), "--init",
+                 str(tmp_path / "init.toml"), "--calibration", _edit(tmp_path, change), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("gfnav: error: ") and message in err[0]
+    assert "bad.json" in err[0] and not (tmp_path / "o").exists()

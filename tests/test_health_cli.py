@@ -10,6 +10,7 @@ import pytest
 from ekf_data import write_log
 
 from gfnav import io
+from gfnav.calibration.calfile import array_identity
 from gfnav.cli import main
 from gfnav.geometry import builtin_array
 from gfnav.sensor_model import tangent_basis
@@ -72,7 +73,7 @@ def test_calibration_of_another_sensor_set_fails(logged, tmp_path, capsys):
     bias = other.normal(0, 0.03, arr.n)
     sensors = {sid: {"bias": float(bias[k]), "bias_sigma": 1e-3, "scale": 0.0, "scale_sigma": 2e-4,
                      "axis": axes[k].tolist(), "axis_sigma": 2e-4} for k, sid in enumerate(arr.ids)}
-    (tmp_path / "cal.json").write_text(json.dumps({"sensors": sensors}))
+    (tmp_path / "cal.json").write_text(json.dumps({**array_identity(arr), "sensors": sensors}))
     assert navigate(logged, tmp_path / "out", "init.toml", "pos.csv", "--calibration", str(tmp_path / "cal.json")) == 3
     verdict = health(tmp_path / "out")
     assert verdict["status"] == "failed" and verdict["nis_centripetal"] == "failed"

@@ -9,6 +9,7 @@ import pytest
 from ekf_data import write_log
 
 from gfnav import io
+from gfnav.calibration.calfile import array_identity
 from gfnav.cli import main
 from gfnav.filter.error_state import ErrorState
 from gfnav.navigation import SIGMA_COLUMNS, sensor_error_columns
@@ -57,7 +58,7 @@ def test_calibration_gives_priors_and_corrects(logged, tmp_path):
     sensors = {sid: {"bias": float(errs.bias[k]), "bias_sigma": 1e-3, "scale": 0.0,
                      "scale_sigma": None if k == 0 else 2e-4,
                      "axis": [float(v) for v in arr.axes[k]], "axis_sigma": 2e-3} for k, sid in enumerate(arr.ids)}
-    (tmp_path / "cal.json").write_text(json.dumps({"sensors": sensors}))
+    (tmp_path / "cal.json").write_text(json.dumps({**array_identity(arr), "sensors": sensors}))
     out = tmp_path / "out"
     assert main(args(d, out, "--position", str(d / "pos.csv"), "--calibration", str(tmp_path / "cal.json"))) == 0
     header, sens = io.read_numeric_csv(out / "sensor_errors.csv")
