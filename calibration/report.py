@@ -78,21 +78,29 @@ def text_report(result: CalibrationResult, cal: Calibration) -> str:
     lines = [f"calibration of {result.array.name}: {len(result.residuals)} samples, {result.iterations} Gauss-Newton "
              f"iterations, condition number {result.condition.max():.3g} (worst sensor)"]
     lines += [f"note: {m}" for m in result.messages]
-    corr = np.abs(result.correlations()) - np.eye(7)
+    both = result.estimated[:, :, None] & result.estimated[:, None, :]
+    corr = np.where(both, np.abs(result.correlations()), 0.0) - np.eye(7)  # between estimated parameters
     k, i, j = np.unravel_index(int(np.argmax(corr)), corr.shape)
-    lines.append(f"largest |correlation| {corr[k, i, j]:.3f} ({result.array.ids[k]}: {PARAMS[i]}-{PARAMS[j]})")
+    if i != j:  # some sensor has two estimated parameters
+        lines.append(f"largest |correlation| {corr[k, i, j]:.3f} ({result.array.ids[k]}: {PARAMS[i]}-{PARAMS[j]})")
     head = f"{'sensor':>7} {'bias mm/s²':>16} {'scale ppm':>16} {'tilt mrad':>13} {'resid mm/s²':>11}"
     lines.append(head)
     tilt = np.linalg.norm(result.theta[:, 2:4], axis=1) * 1e3
     for k, sid in enumerate(result.array.ids):
-        lines.append(f"{sid:>7} {cal.bias[k] * 1e3:8.3f}±{cal.bias_sigma[k] * 1e3:<7.3f} "
-                     f"{cal.scale[k] * 1e6:8.1f}±{cal.scale_sigma[k] * 1e6:<7.1f} "
-                     f"{tilt[k]:6.3f}±{cal.axis_sigma[k] * 1e3:<6.3f} {result.residual_rms()[k] * 1e3:11.4f}")
+        lines.append(f"{sid:>7} {cal.bias[k] * 1e3:8.3f}±{_sigma_text(cal.bias_sigma[k] * 1e3, 7, 3)} "
+                     f"{cal.scale[k] * 1e6:8.1f}±{_sigma_text(cal.scale_sigma[k] * 1e6, 7, 1)} "
+                     f"{tilt[k]:6.3f}±{_sigma_text(cal.axis_sigma[k] * 1e3, 6, 3)} "
+                     f"{result.residual_rms()[k] * 1e3:11.4f}")
     if cal.position is not None:
         lines.append("position offsets (mm): " + ", ".join(
             f"{sid} [{', '.join(f'{v * 1e3:+.3f}' for v in result.theta[k, 4:])}]±"
             f"{np.max(cal.position_sigma[k]) * 1e3:.3f}" for k, sid in enumerate(result.array.ids)))
     return "\n".join(lines)
+
+
+def _sigma_text(sigma: float, width: int, digits: int) -> str:
+    """A σ for the report table, "-" when not estimated (NaN)."""
+    return f"{'-':<{width}}" if np.isnan(sigma) else f"{sigma:<{width}.{digits}f}"
 
 
 def plot_report(result: CalibrationResult, path: str | Path) -> None:
