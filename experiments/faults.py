@@ -18,7 +18,7 @@ onset to the end, and of the ANEES there (the σ stay honest when the faulty run
 Reported per array and kind (``results.json`` → ``arrays`` → name → kind): detection rate (the right kind found
 within 2 s of the onset), isolation rate (and the right sensor), median and worst detection delay, false alarms
 (other faults reported), RMSE and ANEES ratios against the twins, health; per array the false-alarm rate of the
-twins.  Figures ``faults_<array>.png``.  ``fast``: 3 runs per kind and array of 30 s (faults in [10, 20] s).
+twins.  Figures ``faults_<array>.png``.  ``fast``: 2 runs per kind and array of 20 s (faults in [8, 12] s).
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def _summary(runs: list[dict]) -> dict:
 
 def run(out_dir: Path, fast: bool = False) -> dict:
     """Run the campaign for every array of ARRAYS and kind of FAULT_KINDS; writes results.json and figures."""
-    setup = Setup(3, 30.0, (10.0, 20.0)) if fast else Setup(50, 60.0, (15.0, 45.0))
+    setup = Setup(2, 20.0, (8.0, 12.0)) if fast else Setup(50, 60.0, (15.0, 45.0))
     start = time.monotonic()
     truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
     init = truth.initial_state(GRAVITY)
@@ -208,7 +208,8 @@ def _figure(out_dir: Path, res: dict) -> None:
                                        (0.2, "isolation_rate", "isolated to the right sensor", "smoother")):
             ax.bar(x + off, [100 * entry["kinds"][k][key] for k in kinds], 0.4, color=COLORS[color], label=label)
         ax.axhline(95, color=COLORS["reference"], ls="--", lw=0.8, label="95 % (issue 10)")
-        ax.set(title="detection and isolation", ylabel=UNITS["ratio"].axis("share of faults [%]"), ylim=(0, 105))
+        ax.set(title="detection and isolation", xlabel="fault kind", ylabel=UNITS["ratio"].axis("share of faults [%]"),
+               ylim=(0, 105))
         ax.set_xticks(x, kinds)
         for off, key, label, color in ((-0.2, "rmse", "position RMSE after the fault / twin (median)", "EKF"),
                                        (0.2, "anees", "position ANEES after the fault / twin", "sigma")):
@@ -218,7 +219,8 @@ def _figure(out_dir: Path, res: dict) -> None:
             ratio.bar(x + off, values, 0.4, color=COLORS[color], label=label)
         ratio.axhline(2, color=COLORS["reference"], ls="--", lw=0.8, label="2 (issue 10's RMSE limit)")
         ratio.axhline(1, color=COLORS["sensors"], lw=0.8)
-        ratio.set(title="cost against the fault-free twin runs", ylabel=UNITS["ratio"].axis("faulty / fault-free"))
+        ratio.set(title="cost against the fault-free twin runs", xlabel="fault kind",
+                  ylabel=UNITS["ratio"].axis("faulty / fault-free"))
         ratio.set_xticks(x, kinds)
         figure_legend(fig, ncols=3)
         save_figure(fig, out_dir / f"faults_{name}.png")

@@ -59,8 +59,18 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-__all__ = ["DETECTORS", "FAULT_KINDS", "BiasJump", "Exclusion", "Fault", "Screening", "exclusion_psd", "inject_fault",
-           "screen_outputs", "test_probability"]
+__all__ = [
+    "DETECTORS",
+    "FAULT_KINDS",
+    "BiasJump",
+    "Exclusion",
+    "Fault",
+    "Screening",
+    "exclusion_psd",
+    "inject_fault",
+    "per_test_probability",
+    "screen_outputs",
+]
 
 #: The fault kinds, in the order of ``summary.json → faults[].kind``.
 FAULT_KINDS = ("step", "stuck", "spike", "saturation")
@@ -145,7 +155,7 @@ def inject_fault(t: np.ndarray, y: np.ndarray, fault: Fault, ids: tuple[str, ...
     return out
 
 
-def test_probability(false_alarm_rate: float, tests_per_second: float) -> float:
+def per_test_probability(false_alarm_rate: float, tests_per_second: float) -> float:
     """False-alarm probability of one test: one detector's share of ``false_alarm_rate`` (per hour) spread over
     ``tests_per_second`` tests (over sensors and time)."""
     return false_alarm_rate / len(DETECTORS) / 3600.0 / tests_per_second
@@ -171,69 +181,98 @@ def exclusion_psd(y: np.ndarray, h: float, sigma: float, base: float = 0.01) -> 
 
 def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...], false_alarm_rate: float,
                    output_range: float = 0.0, stuck_window: float = 0.2) -> Screening:
-    """Stuck outputs, spikes and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
+    """Spikes, steps, stuck outputs and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
 
-    ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s.
-    An exclusion's PSD comes from the 5 s of outputs before it (:func:`exclusion_psd`).
+    ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s,
+    also the longest gap inside one saturation span.  An exclusion's PSD comes from the 5 s of outputs before
+    it (:func:`exclusion_psd`).
     """
-    from scipy.special import chdtri, ndtri
-
     t, y = np.asarray(t, float), np.array(y, dtype=float)
-    n_s, n = y.shape
-    h = float(np.median(np.diff(t))) if n_s > 1 else 1.0
+    h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     found = Screening(y)
-    # spikes
-    if n_s >= 3:
-        z = np.zeros((n_s, n))
-        z[1:-1] = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) / (sigma * math.sqrt(1.5))
-        limit = -ndtri(0.5 * test_probability(false_alarm_rate, n / h))
-        a = np.abs(z)
-        peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
-        peak[1:-1] &= np.abs(y[2:] - y[:-2]) < limit * sigma * math.sqrt(2.0)
-        for i, k in zip(*np.nonzero(peak)):
-            size = float(y[i, k] - 0.5 * (y[i - 1, k] + y[i + 1, k]))
-            found.outputs[i, k] = 0.5 * (y[i - 1, k] + y[i + 1, k])
-            found.faults.append(Fault(ids[k], "spike", float(t[i]), float(t[i + 1]), size, "flagged"))
-    # steps
-    if n_s >= 22:
-        clean = found.outputs
-        jump = np.diff(clean, axis=0)  # jump[i − 1] = y[i] − y[i − 1]
-        padded = np.pad(clean, ((10, 10), (0, 0)), mode="edge")
-        trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
-        z = (jump - trend) / (sigma * math.sqrt(2.0))
-        limit = -ndtri(0.5 * test_probability(false_alarm_rate, n / h))
-        for j, k in zip(*np.nonzero(np.abs(z) > limit)):
-            size = float(jump[j, k] - trend[j, k])
-            found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
-                                      "bias re-estimated"))
-            found.jumps.append(BiasJump(int(k), int(j + 1), size, 4.0 * sigma[k] ** 2))
-    # stuck
-    pairs = max(2, int(round(stuck_window / h / 2)))
-    windows = n_s // (2 * pairs)
-    if windows:
-        d = y[1:2 * pairs * windows:2] - y[0:2 * pairs * windows:2]
-        energy = (d.reshape(windows, pairs, n) ** 2).sum(axis=1) / (2.0 * sigma**2)
-        low = chdtri(pairs, 1.0 - test_probability(false_alarm_rate, n / (2 * pairs * h)))
-        for k in range(n):
-            hit = np.flatnonzero(energy[:, k] < low)
-            if len(hit):
-                w = int(hit[0])
-                start = w * 2 * pairs
-                same = np.flatnonzero(y[1:start + 1, k] != y[:start, k])
-                onset = int(same[-1]) + 2 if start and len(same) and y[start, k] == y[start - 1, k] else start
-                found.faults.append(Fault(ids[k], "stuck", float(t[onset]), float(t[start + 2 * pairs - 1]),
-                                          float(y[start, k]), "excluded"))
-                psd = exclusion_psd(y[max(0, onset - int(5.0 / h)):onset, k], h, sigma[k])
-                found.exclusions.append(Exclusion(k, onset, n_s, psd))
-    # saturation
-    if output_range > 0:
-        for k in range(n):
-            flag = np.abs(y[:, k]) >= output_range
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], flag.astype(np.int8), [0]])))
-            for i0, i1 in zip(edges[0::2], edges[1::2]):
-                found.faults.append(Fault(ids[k], "saturation", float(t[i0]), float(t[i0]),
-                                          float(y[i0, k]), "excluded"))
-                psd = exclusion_psd(y[max(0, i0 - int(5.0 / h)):i0, k], h, sigma[k])
-                found.exclusions.append(Exclusion(k, int(i0), int(i1), psd))
+    saturated = np.abs(y) >= output_range if output_range > 0 else np.zeros(y.shape, dtype=bool)
+    _spikes(found, t, sigma, ids, false_alarm_rate, h)
+    _steps(found, t, sigma, ids, false_alarm_rate, h)
+    _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
+    _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
     found.faults.sort(key=lambda f: (f.t_onset, f.sensor))
     return found
+
+
+def _spikes(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
+    """Replace and report the spikes of ``found.outputs`` (in place)."""
+    from scipy.special import ndtri
+
+    y = found.outputs.copy()
+    n_s, n = y.shape
+    if n_s < 3:
+        return
+    z = np.zeros((n_s, n))
+    z[1:-1] = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) / (sigma * math.sqrt(1.5))
+    limit = -ndtri(0.5 * per_test_probability(rate, n / h))
+    a = np.abs(z)
+    peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
+    peak[1:-1] &= np.abs(y[2:] - y[:-2]) < limit * sigma * math.sqrt(2.0)
+    for i, k in zip(*np.nonzero(peak)):
+        found.outputs[i, k] = 0.5 * (y[i - 1, k] + y[i + 1, k])
+        found.faults.append(Fault(ids[k], "spike", float(t[i]), float(t[i + 1]), float(y[i, k] - found.outputs[i, k]),
+                                  "flagged"))
+
+
+def _steps(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
+    """Report the steps of ``found.outputs`` (spikes already replaced) and the bias jumps they call for."""
+    from scipy.special import ndtri
+
+    y = found.outputs
+    n_s, n = y.shape
+    if n_s < 22:
+        return
+    jump = np.diff(y, axis=0)  # jump[i − 1] = y[i] − y[i − 1]
+    padded = np.pad(y, ((10, 10), (0, 0)), mode="edge")
+    trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
+    z = (jump - trend) / (sigma * math.sqrt(2.0))
+    for j, k in zip(*np.nonzero(np.abs(z) > -ndtri(0.5 * per_test_probability(rate, n / h)))):
+        size = float(jump[j, k] - trend[j, k])
+        found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
+                                  "bias re-estimated"))
+        found.jumps.append(BiasJump(int(k), int(j + 1), size, 4.0 * sigma[k] ** 2))
+
+
+def _stuck(found: Screening, t, sigma, ids, rate: float, h: float, window: float, saturated: np.ndarray) -> None:
+    """Report and exclude the stuck outputs (windows holding a saturated sample are not tested: at the range an
+    output is constant for another reason)."""
+    from scipy.special import chdtri
+
+    y = found.outputs
+    n_s, n = y.shape
+    pairs = max(2, int(round(window / h / 2)))
+    windows = n_s // (2 * pairs)
+    if not windows:
+        return
+    d = y[1:2 * pairs * windows:2] - y[0:2 * pairs * windows:2]
+    energy = (d.reshape(windows, pairs, n) ** 2).sum(axis=1) / (2.0 * sigma**2)
+    at_range = saturated[:2 * pairs * windows].reshape(windows, 2 * pairs, n).any(axis=1)
+    low = chdtri(pairs, 1.0 - per_test_probability(rate, n / (2 * pairs * h)))
+    for k in range(n):
+        hit = np.flatnonzero((energy[:, k] < low) & ~at_range[:, k])
+        if len(hit):
+            start = int(hit[0]) * 2 * pairs
+            same = np.flatnonzero(y[1:start + 1, k] != y[:start, k])
+            onset = int(same[-1]) + 2 if start and len(same) and y[start, k] == y[start - 1, k] else start
+            found.faults.append(Fault(ids[k], "stuck", float(t[onset]), float(t[start + 2 * pairs - 1]),
+                                      float(y[start, k]), "excluded"))
+            found.exclusions.append(Exclusion(k, onset, n_s, exclusion_psd(y[max(0, onset - int(5.0 / h)):onset, k],
+                                                                           h, sigma[k])))
+
+
+def _saturation(found: Screening, t, sigma, ids, h: float, saturated: np.ndarray, gap: int) -> None:
+    """Report and exclude the saturation spans: runs of saturated samples with gaps shorter than ``gap`` samples
+    (a noisy output near its range flickers in and out) are one span."""
+    y = found.outputs
+    for k in np.flatnonzero(saturated.any(axis=0)):
+        at = np.flatnonzero(saturated[:, k])
+        breaks = np.flatnonzero(np.diff(at) > gap)
+        for i0, i1 in zip(at[np.r_[0, breaks + 1]], at[np.r_[breaks, len(at) - 1]] + 1):
+            found.faults.append(Fault(ids[k], "saturation", float(t[i0]), float(t[i0]), float(y[i0, k]), "excluded"))
+            found.exclusions.append(Exclusion(int(k), int(i0), int(i1),
+                                              exclusion_psd(y[max(0, i0 - int(5.0 / h)):i0, k], h, sigma[k])))
