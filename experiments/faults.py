@@ -8,8 +8,9 @@ kind, ``runs`` runs each put one fault into one sensor drawn at random at a time
 * ``step`` — the output jumps by ± 0.5 m/s²;
 * ``stuck`` — the output holds its last value;
 * ``spike`` — ten isolated outliers of ± 20σ in random sensors at random times (a fault each);
-* ``saturation`` — the output clipped at its own 95th percentile of |y| after the onset, the filter told that
-  range (``sensors.range``; other sensors that reach it are saturated too and count as found, not as false).
+* ``saturation`` — the array's range is the 99th percentile of every |y| after the onset: each sensor that
+  reaches it is clipped there (one fault per such sensor, from its first sample at the range, which may come
+  before the onset), and the filter is told the range (``sensors.range``).
 
 Every fault run has a fault-free twin (the same sensor errors, noise and fixes): the twins are the fault-free
 runs (false alarms: any fault reported) and the reference of the fault's cost, the ratio of position RMSE from the
@@ -17,8 +18,10 @@ onset to the end, and of the ANEES there (the σ stay honest when the faulty run
 
 Reported per array and kind (``results.json`` → ``arrays`` → name → kind): detection rate (the right kind found
 within 2 s of the onset), isolation rate (and the right sensor), median and worst detection delay, false alarms
-(other faults reported), RMSE and ANEES ratios against the twins, health; per array the false-alarm rate of the
-twins.  Figures ``faults_<array>.png``.  ``fast``: 2 runs per kind and array of 20 s (faults in [8, 12] s).
+(other faults reported), RMSE and ANEES ratios against the twins, health, the runs not survived (RMSE after the
+fault above 2× the twin's or an ANEES above 2× the twin's) and of those the silent ones (health not failed); per
+array the false-alarm rate of the twins.  Figures ``faults_<array>.png``.  ``fast``: 2 runs per kind and array of
+20 s (faults in [8, 12] s).
 """
 
 from __future__ import annotations
@@ -73,11 +76,11 @@ def _faults(kind: str, arr, t: np.ndarray, y: np.ndarray, sigma: float, setup: S
         return [Fault(arr.ids[rng.integers(arr.n)], "spike", float(np.round(rng.uniform(lo, hi) * RATE) / RATE),
                       size=float(rng.choice([-1.0, 1.0]) * SPIKE_SIGMAS * sigma)) for _ in range(SPIKES_PER_RUN)]
     k, onset = int(rng.integers(arr.n)), float(np.round(rng.uniform(lo, hi) * RATE) / RATE)
-    if kind == "saturation":  # the onset is the first clipped sample
-        size = float(np.percentile(np.abs(y[t >= onset, k]), 95))
-        onset = float(t[np.flatnonzero((t >= onset) & (np.abs(y[:, k]) >= size))[0]])
-    else:
-        size = float(rng.choice([-1.0, 1.0]) * STEP_SIZE) if kind == "step" else 0.0
+    if kind == "saturation":  # every sensor that reaches the range, from its first clipped sample
+        size = float(np.percentile(np.abs(y[t >= onset]), 99))
+        return [Fault(arr.ids[j], kind, float(t[np.argmax(np.abs(y[:, j]) >= size)]), size=size)
+                for j in range(arr.n) if np.any(np.abs(y[:, j]) >= size)]
+    size = float(rng.choice([-1.0, 1.0]) * STEP_SIZE) if kind == "step" else 0.0
     return [Fault(arr.ids[k], kind, onset, size=size)]
 
 
@@ -135,6 +138,7 @@ def _summary(runs: list[dict]) -> dict:
     anees = np.array([r["fault"]["nees_after"] for r in runs])
     anees_twin = np.array([r["twin"]["nees_after"] for r in runs])
     health = [r["fault"]["health"] for r in runs]
+    worse = (ratio > 2.0) | np.any(anees > 2.0 * anees_twin, axis=1)  # a fault the filter did not survive
     return {
         "runs": len(runs), "faults": len(faults),
         "detection_rate": float(np.mean([f["detected"] for f in faults])),
@@ -147,6 +151,8 @@ def _summary(runs: list[dict]) -> dict:
         "anees_after": {"faulty": anees.mean(axis=0).tolist(), "twin": anees_twin.mean(axis=0).tolist(),
                         "blocks": ["position", "velocity", "attitude"]},
         "health": {s: health.count(s) for s in ("ok", "warning", "failed")},
+        "runs_not_survived": int(worse.sum()),
+        "silent_failures": int(sum(w and h != "failed" for w, h in zip(worse, health))),
         "complete_runs": int(sum(r["fault"]["complete"] for r in runs)),
     }
 

@@ -33,12 +33,15 @@ Actions: a spike is replaced by the mean of its neighbours (``"flagged"``); a st
 bias (:class:`BiasJump`: the estimate moves by the jump, its variance grows by 4σ², twice the jump's noise
 variance; ``"bias re-estimated"``); a stuck output from its onset to the end, and a saturated span, are
 *excluded* (:class:`Exclusion`): the filter lets that sensor's error follow a random walk as fast as its
-output moves (:func:`exclusion_psd`) and updates at every sample there, so what the sensor no longer
-measures is taken, sample by sample, from the rate state and the other sensors.  (The error of a stuck
-output, y_stuck − y(t), changes smoothly at about the rate the body turns gravity across the axis, |ω| g;
-a random walk follows such a ramp to about one increment, and the lag drives the rate errors: measured on
-the 60 s manoeuvre, a stuck m8 of ``paper10`` gave position RMSE 33 m with 10 ms intervals, 3.9 m with
-2 ms and 1.2 m with every sample, against 0.97 m without the fault.)
+output moves (:func:`exclusion_psd`), predicts it as a ramp from its estimate's last change
+(:mod:`gfnav.filter.runner`) and updates at every sample there, so what the sensor no longer measures is
+taken, sample by sample, from the rate state and the other sensors.  (The error of a stuck output,
+y_stuck − y(t), is a ramp at about the rate the body turns gravity across the axis, |ω| g.  Measured on
+the 60 s manoeuvre, ``paper10`` with m8 stuck: a random walk alone, with 10 ms intervals, lost the rate
+(position RMSE 33 m against 0.97 m without the fault); at every sample it kept it (1.2 m) but was
+overconfident — attitude ANEES after the fault 3.6 against 1.6 for the same sensor excluded while healthy
+(4 runs), and the truth-linearised oracle the same, so a model error, not the linearisation: the ramp's
+effect inside each interval is systematic, and a walk has none.  With the ramp predicted, 1.6.)
 
 Example
 -------

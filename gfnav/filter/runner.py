@@ -16,7 +16,9 @@ Sensor errors are random constants unless ``sensors.bias_random_walk``,
 **Faults** found by :func:`gfnav.faults.screen_outputs` (``screening``) act at stretch ends placed at
 their samples: a step moves the sensor's bias estimate by the jump and adds its variance to P (the bias
 re-estimated); an excluded sensor's bias follows a random walk of the exclusion's PSD over the stretches
-inside the exclusion, so the filter takes what that sensor no longer measures from its other states.
+inside the exclusion (its misalignment and scale frozen), its compensation predicts the error as a ramp
+from the estimate's change over the previous stretch, and every sample is a covariance epoch, so the filter
+takes what that sensor no longer measures from its other states.
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ __all__ = ["RECOVERY_BLOCK", "SMOOTHER_MEMORY_LIMIT", "FilterLog", "FilterResult
 #: The error-state block an aiding kind measures: re-opened when that aiding is rejected too often.
 RECOVERY_BLOCK = {"position": "position", "velocity": "velocity", "attitude": "attitude", "zero_velocity": "velocity",
                   "zero_rate": "rate"}
+#: Baseline (s) over which an excluded sensor's error slope is taken from its estimates (see _excluded_ramps).
+RAMP_BASELINE = 0.1
 #: Largest memory (bytes) the smoother's stored covariances may take.
 SMOOTHER_MEMORY_LIMIT = 4 * 2**30
 
@@ -160,6 +164,7 @@ class _Stepper:
             if state.has(block):
                 self.frozen[state.block(block)] = True
         self.frozen_now = self.frozen  # this stretch's (an exclusion freezes more, see _exclusions)
+        self.ramp_memory: dict = {}  # exclusion → [(t, its sensor's bias estimate)] at the last stretches' starts
         self.p = np.diag(prior_sigma**2)
         self.prior_sensor = self.p[state.sensors, state.sensors].copy()
         self.x = np.zeros(dim)
@@ -275,6 +280,22 @@ class _Stepper:
                 self.sensor_hat[bias - NAV_DIM + jump.sensor] += jump.size
                 self.p[bias + jump.sensor, bias + jump.sensor] += jump.variance
 
+    def _excluded_ramps(self, s0: int, s1: int) -> np.ndarray:
+        """(S+1, N) the change of each excluded sensor's error over the stretch s0…s1, predicted as a ramp from the
+        change of its estimate over the last RAMP_BASELINE s (its error is one: y_stuck − y(t)); zero elsewhere."""
+        ramps = np.zeros((s1 - s0 + 1, self.state.n))
+        bias = self.state.offset("bias") - NAV_DIM
+        for ex in (self.screening.exclusions if self.screening is not None else ()):
+            if ex.start <= s0 and s1 <= ex.stop:
+                past = self.ramp_memory.setdefault(ex, [])
+                past.append((self.t[s0], self.sensor_hat[bias + ex.sensor]))
+                while past[-1][0] - past[0][0] > RAMP_BASELINE:
+                    past.pop(0)
+                (t_old, b_old), (t_now, b_now) = past[0], past[-1]
+                if t_now - t_old >= 0.5 * RAMP_BASELINE:
+                    ramps[:, ex.sensor] = (b_now - b_old) / (t_now - t_old) * (self.t[s0:s1 + 1] - t_now)
+        return ramps
+
     def _exclusions(self, s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
         """The random-walk variance rates (dim − 12,) and the frozen mask (dim,) over the stretch s0…s1: the
         configured ones, but for every sensor excluded there its bias follows the exclusion's random walk and its
@@ -318,7 +339,8 @@ class _Stepper:
         rw_var, self.frozen_now = self._exclusions(s0, s1)
         axes = estimated_axes(self.solver, self.state, self.sensor_hat)
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, axes)
-        terms = (self.y[s0:s1 + 1] - offset) @ umix.T
+        ramps = self._excluded_ramps(s0, s1)
+        terms = (self.y[s0:s1 + 1] - offset - ramps) @ umix.T
         cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix, axes)
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
@@ -347,6 +369,7 @@ class _Stepper:
         self.epoch_cov.append(log.cov_end[:-1])
         self.aiding_updates(s1, terms[-1, 3:6])
         self.record_epoch()
+        self.sensor_hat[self.state.offset("bias") - NAV_DIM:][:self.state.n] += ramps[-1]  # the estimates at s1
         self.reset(s1)
         self._jumps(s1)
         nom = self.nominal
