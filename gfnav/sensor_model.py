@@ -89,11 +89,13 @@ def tangent_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u1, cross(axes, u1)
 
 
-def misaligned_axes(axes: np.ndarray, misalignment: np.ndarray) -> np.ndarray:
-    """Sensitive axes tilted by the (α, β) angles of ``misalignment`` (N, 2), see module doc."""
+def misaligned_axes(axes: np.ndarray, misalignment: np.ndarray,
+                    basis: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Sensitive axes tilted by the (α, β) angles of ``misalignment`` (N, 2), see module doc; ``basis`` the
+    :func:`tangent_basis` of ``axes`` when already at hand (computed here otherwise)."""
     axes = np.asarray(axes, dtype=float)
     m = np.asarray(misalignment, dtype=float)
-    u1, u2 = tangent_basis(axes)
+    u1, u2 = tangent_basis(axes) if basis is None else basis
     tilted = axes + m[..., :1] * u1 + m[..., 1:2] * u2
     return tilted / np.sqrt(1.0 + np.sum(m**2, axis=-1, keepdims=True))
 

@@ -52,7 +52,7 @@ from gfnav.filter.error_state import NAV_DIM, RATE, SENSOR_BLOCKS, ErrorState
 from gfnav.geometry import SensorArray, design_matrix
 from gfnav.rotation import skew
 from gfnav.sensor_model import SensorErrors, misaligned_axes, tangent_basis
-from gfnav.solvers import ArraySolver
+from gfnav.solvers import ArraySolver, restricted_unmixing
 
 __all__ = [
     "QUADRATIC_PAIRS",
@@ -61,6 +61,7 @@ __all__ = [
     "compensation",
     "continuous_error_model",
     "estimated_axes",
+    "estimated_design",
     "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
@@ -104,40 +105,48 @@ def sensitivity_blocks(rows: np.ndarray, sens: np.ndarray, state: ErrorState) ->
 
 
 def compensation(solver: ArraySolver, state: ErrorState, estimates: np.ndarray, sigma: np.ndarray,
-                 axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 design: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Output offset (N,) and unmixing (12, N) of the compensated outputs: terms = (y − offset) Uᵀ.
 
     ``estimates`` (B·N,) the sensor-error estimates in state order, ``sigma`` (N,) the output noise σ,
-    ``axes`` their :func:`estimated_axes` when already at hand (computed here otherwise).
+    ``design`` their :func:`estimated_design` when already at hand (computed here otherwise).
     The unmixing includes the scale compensation: U = U_axes · diag(1/(1 + κ̂)), and U_axes weighs the
     compensated outputs, whose noise σ is sigma/(1 + κ̂).
     """
     est = state.unpack_sensors(estimates)
     gain = 1.0 + est.get("scale", np.zeros(state.n))
-    axes = estimated_axes(solver, state, estimates) if axes is None else axes
-    return est.get("bias", np.zeros(state.n)), solver.unmixing(axes, sigma / gain) / gain
+    design = estimated_design(solver, state, estimates) if design is None else design
+    return est.get("bias", np.zeros(state.n)), restricted_unmixing(design, sigma / gain, solver.observable) / gain
 
 
-def estimated_axes(solver: ArraySolver, state: ErrorState, estimates: np.ndarray) -> np.ndarray:
-    """Sensitive axes (N, 3) tilted by the misalignment estimates (B·N,) in state order."""
+def estimated_axes(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
+                   basis: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Sensitive axes (N, 3) tilted by the misalignment estimates (B·N,) in state order; ``basis`` the
+    :func:`~gfnav.sensor_model.tangent_basis` of the array's axes when already at hand."""
     est, zero = state.unpack_sensors(estimates), np.zeros(state.n)
-    return misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]))
+    return misaligned_axes(solver.array.axes, np.column_stack([est.get("alpha", zero), est.get("beta", zero)]),
+                           basis)
+
+
+def estimated_design(solver: ArraySolver, state: ErrorState, estimates: np.ndarray,
+                     basis: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Design matrix (N, 12) of the array with the :func:`estimated_axes` (``basis`` as there)."""
+    return design_matrix(solver.array.positions, estimated_axes(solver, state, estimates, basis))
 
 
 def unsensed_leakage(solver: ArraySolver, state: ErrorState, estimates: np.ndarray, umix: np.ndarray,
-                     axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     design: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How the terms the layout cannot sense leak into the compensated terms: (indices (U,), L (12, U)).
 
     Along the estimated (tilted) axes the outputs contain (1 + κ̂) M_u(ŝ) x_u, the design-matrix columns of the
     unsensed kinematic terms x_u (paper10: ω̇x and ω_y ω_z) scaled by the estimated gain; the unmixing ``umix``
     (12, N) of :func:`compensation` (which divides the gain out) passes L = umix diag(1 + κ̂) M_u(ŝ) of them
     into the terms, which the nominal removes: terms −= L x̂_u (x̂_u from the nominal: â for ω̇, ω̂_a ω̂_b for
-    the products).  ``axes`` as in :func:`compensation`.
+    the products).  ``design`` as in :func:`compensation`.
     """
     gain = 1.0 + state.unpack_sensors(estimates).get("scale", np.zeros(state.n))
     cols = np.flatnonzero(~solver.observable)
-    axes = estimated_axes(solver, state, estimates) if axes is None else axes
-    design = design_matrix(solver.array.positions, axes)
+    design = estimated_design(solver, state, estimates) if design is None else design
     return cols, (umix * gain) @ design[:, cols]
 
 

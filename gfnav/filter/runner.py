@@ -30,13 +30,14 @@ from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measur
 from gfnav.filter.model import (
     QUADRATIC_PAIRS,
     compensation,
-    estimated_axes,
+    estimated_design,
     reset_jacobian,
     sensitivity_map,
     term_noise,
     unsensed_leakage,
 )
 from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
+from gfnav.sensor_model import tangent_basis
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
 
@@ -122,11 +123,17 @@ def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries]
 
 
 class _Stepper:
-    """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs."""
+    """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs.
+
+    ``epochs`` the sample indices of the covariance epochs (:func:`_event_schedule`): the per-epoch and
+    per-interval logs are allocated for all of them at once and filled stretch by stretch.
+    """
 
     def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
-                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, smooth: bool, propagator=None):
+                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, epochs: np.ndarray, smooth: bool,
+                 propagator=None):
         self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
+        self.epochs = epochs
         self.propagate = kernel.propagate_stretch if propagator is None else propagator
         n, dim = state.n, state.dim
         self.h = float(np.median(np.diff(t)))
@@ -139,6 +146,7 @@ class _Stepper:
         for block in cfg.frozen_blocks():
             if state.has(block):
                 self.frozen[state.block(block)] = True
+        self.active = ~self.frozen
         self.p = np.diag(prior_sigma**2)
         self.prior_sensor = self.p[state.sensors, state.sensors].copy()
         self.x = np.zeros(dim)
@@ -151,10 +159,12 @@ class _Stepper:
         self.rw_var = cfg.random_walk_variance(state)
         self.rw_var[self.frozen[NAV_DIM:]] = 0.0  # states kept at their prior stay there
         self.sens_map, self.sens_offsets = sensitivity_map(solver.array), state.offsets()
+        self.basis = tangent_basis(solver.array.axes)  # of the nominal axes, which the misalignments tilt
         m = len(self.obs)
         self.threshold = self.gate.threshold(m) if m else np.inf
         self.recover_after = max(int(cfg.aiding_recover_after), 1)
         self.pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in self.obs], dtype=np.int64).reshape(-1, 3)
+        self.obs_cov = np.ix_(self.obs, self.obs)
         unsensed = np.flatnonzero(~observable)  # the terms of unsensed_leakage; its products leak in the kernel
         self.leak_pairs = np.array([QUADRATIC_PAIRS[c - 6] for c in unsensed[unsensed >= 6]],
                                    dtype=np.int64).reshape(-1, 2)
@@ -166,24 +176,29 @@ class _Stepper:
         self.update_sigma_p: list = []  # position σ (m, norm) before each aiding update
         self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
         self.recoveries: list = []  # (t, kind, NIS) of every recovery
-        self.cnis: list = []
-        self.c_t: list = []  # times of the centripetal updates
-        self.c_accepted: list = []
+        n_int = max(len(epochs) - 1, 0)
+        self.cnis = np.zeros(n_int)  # per interval (the first ``intervals`` done): centripetal NIS, gate decision
+        self.c_accepted = np.ones(n_int, dtype=bool)
+        self.intervals = 0
         self.products: list = []  # per interval: measured and predicted observed products, their noise σ
         self.reset_t: list = []
         self.sens_hist: list = []
         self.sens_sig: list = []
-        self.epoch_cov: list = []
+        self.epoch_cov = np.empty((len(epochs), NAV_DIM, NAV_DIM))
         self.store = ({"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []}
                       if smooth else None)
+        self.no_smoother = kernel.SmootherLog(np.empty((0, NAV_DIM, dim)), np.empty((0, dim)),
+                                              np.empty((0, dim, dim)), np.empty((0, dim)), np.empty((0, dim, dim)))
         self.g_prev = np.eye(dim)
 
     # ---- at a sample: aiding updates, the reset, the outputs
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
         """The aiding updates at sample k, with the body specific force ``f_body`` there."""
+        if k not in self.updates:
+            return
         nom = self.nominal
         f_nav = rotate_components(nom.q, f_body)  # C f (3,): quat_rotate without its axis moves
-        for kind, value, sig, dt in self.updates.get(k, ()):
+        for kind, value, sig, dt in self.updates[k]:
             r, hn, rr = measurement_model(kind, value, sig, NavPoint(nom.p, nom.v, nom.q, nom.w, f_nav, self.gravity,
                                                                      dt))
             hh = np.zeros((len(r), self.state.dim))
@@ -215,8 +230,9 @@ class _Stepper:
             self.store["p_post"].append(self.p.copy())
             self.store["nominal"].append((nom.p.copy(), nom.v.copy(), nom.q.copy(), nom.w.copy()))
 
-    def reset(self, k: int) -> None:
-        """Feed the error state back into the nominal and the sensor estimates at sample k; σ of row k."""
+    def reset(self, k: int, epoch: int) -> None:
+        """Feed the error state back into the nominal and the sensor estimates at sample k, the covariance
+        epoch ``epoch``; σ of row k."""
         state, x, nom = self.state, self.x, self.nominal
         g_reset = reset_jacobian(x[state.attitude], state.dim)
         nom.p[:] = nom.p - x[state.position]
@@ -232,7 +248,7 @@ class _Stepper:
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
         self.out.sigma[k] = np.sqrt(np.diag(self.p)[:PVA_DIM])
-        self.epoch_cov.append(self.p[None, :NAV_DIM, :NAV_DIM].copy())
+        self.epoch_cov[epoch] = self.p[:NAV_DIM, :NAV_DIM]
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
@@ -242,7 +258,7 @@ class _Stepper:
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
         self.aiding_updates(0, umix[3:6] @ (self.y[0] - offset))
         self.record_epoch()
-        self.reset(0)
+        self.reset(0, 0)
 
     # ---- a stretch between resets
     def _stretch_model(self, umix: np.ndarray, leak: np.ndarray, cols: np.ndarray) -> kernel.StretchModel:
@@ -254,49 +270,48 @@ class _Stepper:
                                    self.cfg.motion_unobserved_angular_accel_psd)
         return kernel.StretchModel(
             qc, cov_terms[0:6][:, obs], umix[0:6], self.sens_map, self.sens_offsets,
-            np.ascontiguousarray(-umix[obs]), cov_terms[np.ix_(obs, obs)], self.pairs, self.rw_var, ~self.frozen,
+            np.ascontiguousarray(-umix[obs]), cov_terms[self.obs_cov], self.pairs, self.rw_var, self.active,
             self.threshold, self.accel_axes, np.ascontiguousarray(leak[:, products]), self.leak_pairs)
 
-    def stretch(self, s0: int, s1: int, epochs: np.ndarray) -> None:
-        """Propagate from sample s0 to s1 (covariance ``epochs`` inside), then update and reset at s1."""
+    def stretch(self, s0: int, s1: int) -> None:
+        """Propagate from sample s0 to s1 (the covariance epochs inside), then update and reset at s1."""
         dim = self.state.dim
         if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
             raise DivergenceError("the error state or its covariance is not finite")
-        # local epochs, ep[0] = 0, ep[-1] = s1 − s0 (searched: a mask over every epoch of 1 h took ≈ 1 ms a stretch)
-        ep = epochs[np.searchsorted(epochs, s0):np.searchsorted(epochs, s1, side="right")] - s0
+        # the stretch's epochs e0 … e1 (searched: a mask over every epoch of 1 h took ≈ 1 ms a stretch), local
+        # ep[0] = 0, ep[-1] = s1 − s0; its intervals are e0 … e1 − 1 of the run
+        e0, e1 = np.searchsorted(self.epochs, s0), np.searchsorted(self.epochs, s1, side="right") - 1
+        ep = self.epochs[e0:e1 + 1] - s0
         n_int = len(ep) - 1
-        axes = estimated_axes(self.solver, self.state, self.sensor_hat)
-        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, axes)
+        design = estimated_design(self.solver, self.state, self.sensor_hat, self.basis)
+        offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, design)
         terms = (self.y[s0:s1 + 1] - offset) @ umix.T
-        cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix, axes)
+        cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix, design)
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
-        log = kernel.IntervalLog(np.empty((n_int, NAV_DIM, NAV_DIM)), np.zeros(n_int), np.ones(n_int, dtype=bool),
+        # P at the interval ends, the last one replaced by the reset's
+        log = kernel.IntervalLog(self.epoch_cov[e0 + 1:e1 + 1], self.cnis[e0:e1], self.c_accepted[e0:e1],
                                  np.empty((n_int, 13)))
-        rows = n_int if self.store is not None else 0
-        kept = kernel.SmootherLog(np.empty((rows, NAV_DIM, dim)), np.empty((rows, dim)), np.empty((rows, dim, dim)),
-                                  np.empty((rows, dim)), np.empty((rows, dim, dim)))
+        kept = self.no_smoother if self.store is None else kernel.SmootherLog(
+            np.empty((n_int, NAV_DIM, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)),
+            np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
         ks = slice(s0, s1 + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
-        status = self.propagate(self.nominal, self.x, self.p,
-                                          kernel.Stretch(self.t[ks], terms, ep, self.gravity),
-                                          self._stretch_model(umix, leak, cols), out, log, kept)
+        status = self.propagate(self.nominal, self.x, self.p, kernel.Stretch(self.t[ks], terms, ep, self.gravity),
+                                self._stretch_model(umix, leak, cols), out, log, kept)
         if status != OK:
             raise DivergenceError("centripetal innovation covariance not positive definite")
+        self.intervals = e1
         if len(self.obs):
-            self.cnis.extend(log.nis.tolist())
-            self.c_t.extend(self.t[s0 + ep[1:]].tolist())
-            self.c_accepted.extend(log.accepted.tolist())
             self._log_products(terms, ep, self.out.w[ks], umix)
             c_counts = self.gate.counts.setdefault("centripetal", {"accepted": 0, "rejected": 0})
             c_counts["accepted"] += int(log.accepted.sum())
             c_counts["rejected"] += int(n_int - log.accepted.sum())
         if self.store is not None:
             self._keep_for_smoother(kept, log.nominal_end)
-        self.epoch_cov.append(log.cov_end[:-1])
         self.aiding_updates(s1, terms[-1, 3:6])
         self.record_epoch()
-        self.reset(s1)
+        self.reset(s1, e1)
         nom = self.nominal
         self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
 
@@ -360,7 +375,7 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
                          "shorter log or raise numerics.covariance_interval")
-    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, smooth, propagator)
+    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, epochs, smooth, propagator)
     if rate_cov is not None:
         run.p[state.rate, state.rate] = rate_cov
     starts = np.concatenate([[0], ends[:-1]])
@@ -370,16 +385,17 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         for i, (s0, s1) in enumerate(zip(starts, ends)):
             if progress is not None:
                 progress(i, len(ends))
-            run.stretch(s0, s1, epochs)
+            run.stretch(s0, s1)
     except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
         last = int(s0) + 1 if run.reset_t else 1
         diverged = {"t": float(t[last - 1]), "reason": str(exc)}
         run.store = None
     out, kept = run.out, slice(0, last)
     products = [np.concatenate(a) for a in zip(*run.products)] if run.products else [np.zeros((0, 0))] * 3
+    done = run.intervals if len(run.obs) else 0  # the intervals with a centripetal update
     return FilterResult(Trajectory(t[kept], out.p[kept], out.v[kept], out.q[kept], out.w[kept]), out.sigma[kept],
                         state, np.array(run.reset_t), np.array(run.sens_hist), np.array(run.sens_sig),
-                        run.innovations, np.array(run.cnis), len(run.obs), run.gate.counts, run.prior_sensor, run.p,
-                        epochs[epochs < last], np.concatenate(run.epoch_cov)[:int(np.sum(epochs < last))], run.store,
-                        FilterLog(np.array(run.c_t), np.array(run.c_accepted, dtype=bool), np.array(run.update_sigma_p),
+                        run.innovations, run.cnis[:done], len(run.obs), run.gate.counts, run.prior_sensor, run.p,
+                        epochs[epochs < last], run.epoch_cov[:int(np.sum(epochs < last))], run.store,
+                        FilterLog(t[epochs[1:done + 1]], run.c_accepted[:done], np.array(run.update_sigma_p),
                                   run.recoveries, *products, diverged, unused))
