@@ -52,6 +52,8 @@ def test_kernel_agrees_with_the_numpy_reference(both_runs):
     _close(ref.sensor_estimates, kern.sensor_estimates)
     _close(ref.sensor_sigma, kern.sensor_sigma)
     np.testing.assert_allclose(ref.centripetal_nis, kern.centripetal_nis, rtol=RTOL)
+    _close(ref.log.products_measured, kern.log.products_measured)  # the rate-sign check's inputs
+    _close(ref.log.products_predicted, kern.log.products_predicted)
     assert len(kern.centripetal_nis) > 250
     for name in ("x_pred", "p_pred", "x_post", "p_post", "a"):  # what the smoother is given
         _close(np.array(ref.smoother[name]), np.array(kern.smoother[name]))

@@ -43,7 +43,7 @@ from gfnav.filter.kalman import OK, cholesky_update
 from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
 __all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "attitude_mean_drift",
-           "centripetal_measurement", "correct_outputs", "interval_blocks", "mechanize_interval",
+           "centripetal_measurement", "correct_outputs", "interval_blocks", "log_products", "mechanize_interval",
            "propagate_covariance", "propagate_stretch", "sensitivities", "transition_rows"]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -127,12 +127,16 @@ class Outputs(NamedTuple):
 
 class IntervalLog(NamedTuple):
     """Per interval: P[:12, :12] of [δp, δv, φ, δω] at its end (J, 12, 12), centripetal NIS (J,), gate decision
-    (J,), and the nominal [p, v, q, ω] at its end before δω is folded in (J, 13)."""
+    (J,), the nominal [p, v, q, ω] at its end before δω is folded in (J, 13), and the interval means of the
+    observed products ωₐω_b (J, m, see :class:`StretchModel` ``pairs``): measured (the terms) and predicted (the
+    output rate, after the update at the interval's end)."""
 
     cov_end: np.ndarray
     nis: np.ndarray
     accepted: np.ndarray
     nominal_end: np.ndarray
+    products_measured: np.ndarray
+    products_predicted: np.ndarray
 
 
 class SmootherLog(NamedTuple):
@@ -498,6 +502,20 @@ def centripetal_measurement(w: np.ndarray, means: np.ndarray, count: int, x: np.
             r_eff[i, k] = r_w[i, k] / count + pw[a, c] * pw[b, d] + pw[a, d] * pw[b, c]
 
 
+@_inline
+def log_products(k0: int, k1: int, means: np.ndarray, pairs: np.ndarray, out_w: np.ndarray, measured: np.ndarray,
+                 predicted: np.ndarray) -> None:
+    """The interval means (m,) of the observed products ωₐω_b over the samples k0+1 … k1: ``measured`` from the
+    term means (``means``, see :func:`mechanize_interval`), ``predicted`` from the output rates ``out_w``."""
+    for i in range(pairs.shape[0]):
+        a, b = pairs[i, 0], pairs[i, 1]
+        measured[i] = means[6 + pairs[i, 2]]
+        val = 0.0
+        for k in range(k0 + 1, k1 + 1):
+            val += out_w[k, a] * out_w[k, b]
+        predicted[i] = val / (k1 - k0)
+
+
 @_jit
 def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np.ndarray, mcross: np.ndarray,
                           r_eff: np.ndarray, xi_cross: np.ndarray, mc_eff: np.ndarray) -> None:
@@ -558,7 +576,7 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     (qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold, accel_axes, leak,
      leak_pairs) = model
     out_p, out_v, out_q, out_w, out_sig = out
-    cov_end, nis, accepted, nominal_end = log
+    cov_end, nis, accepted, nominal_end, products_measured, products_predicted = log
     phi_store, x_pred, p_pred, x_post, p_post = smoother
     n_int = len(ep) - 1
     dim, m = p.shape[0], pairs.shape[0]
@@ -612,6 +630,7 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
             for k in range(NAV_DIM):
                 cov_end[j, i, k] = p[i, k]
         correct_outputs(k1, k1 + 1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by the updated x
+        log_products(k0, k1, means, pairs, out_w, products_measured[j], products_predicted[j])
         for i in range(3):
             w[i] = w1[i]
         nominal_end[j, 0:3], nominal_end[j, 3:6], nominal_end[j, 6:10], nominal_end[j, 10:13] = pos, v, q, w

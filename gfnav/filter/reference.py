@@ -168,6 +168,9 @@ class ReferencePropagator:
             sigma = np.sqrt(np.diag(p)[:PVA_DIM])
             log.cov_end[j] = p[:NAV_DIM, :NAV_DIM]
             _correct(out, slice(k1, k1 + 1), x, sigma)  # by the updated x
+            a, b, rows = model.pairs[:, 0], model.pairs[:, 1], slice(k0 + 1, k1 + 1)
+            log.products_measured[j] = stretch.terms[rows, 6 + model.pairs[:, 2]].mean(axis=0)
+            log.products_predicted[j] = (out.w[rows, a] * out.w[rows, b]).mean(axis=0)
             nominal.w[:] = rates[-1]
             log.nominal_end[j] = np.concatenate([nominal.p, nominal.v, nominal.q, nominal.w])
             if len(smoother.phi):

@@ -177,10 +177,12 @@ class _Stepper:
         self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
         self.recoveries: list = []  # (t, kind, NIS) of every recovery
         n_int = max(len(epochs) - 1, 0)
-        self.cnis = np.zeros(n_int)  # per interval (the first ``intervals`` done): centripetal NIS, gate decision
+        # per interval (the first ``intervals`` done): centripetal NIS, gate decision, the measured and predicted
+        # observed products and their noise σ
+        self.cnis = np.zeros(n_int)
         self.c_accepted = np.ones(n_int, dtype=bool)
+        self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
         self.intervals = 0
-        self.products: list = []  # per interval: measured and predicted observed products, their noise σ
         self.reset_t: list = []
         self.sens_hist: list = []
         self.sens_sig: list = []
@@ -290,8 +292,9 @@ class _Stepper:
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
         # P at the interval ends, the last one replaced by the reset's
+        measured, predicted, products_sigma = (a[e0:e1] for a in self.products)
         log = kernel.IntervalLog(self.epoch_cov[e0 + 1:e1 + 1], self.cnis[e0:e1], self.c_accepted[e0:e1],
-                                 np.empty((n_int, 13)))
+                                 np.empty((n_int, 13)), measured, predicted)
         kept = self.no_smoother if self.store is None else kernel.SmootherLog(
             np.empty((n_int, NAV_DIM, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)),
             np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
@@ -303,7 +306,9 @@ class _Stepper:
             raise DivergenceError("centripetal innovation covariance not positive definite")
         self.intervals = e1
         if len(self.obs):
-            self._log_products(terms, ep, self.out.w[ks], umix)
+            rows = umix[6 + self.pairs[:, 2]]
+            noise = np.sqrt(np.einsum("ij,j,ij->i", rows, self.sigma_y**2, rows))  # per sample
+            products_sigma[:] = noise[None, :] / np.sqrt(np.diff(ep))[:, None]
             c_counts = self.gate.counts.setdefault("centripetal", {"accepted": 0, "rejected": 0})
             c_counts["accepted"] += int(log.accepted.sum())
             c_counts["rejected"] += int(n_int - log.accepted.sum())
@@ -314,17 +319,6 @@ class _Stepper:
         self.reset(s1, e1)
         nom = self.nominal
         self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
-
-    def _log_products(self, terms: np.ndarray, ep: np.ndarray, rate: np.ndarray, umix: np.ndarray) -> None:
-        """Interval means of the observed products ωₐω_b: measured (unmixed terms) and predicted (filter rate)."""
-        pairs = self.pairs
-        starts = ep[:-1] + 1
-        counts = np.diff(ep)
-        measured = np.add.reduceat(terms[1:, 6 + pairs[:, 2]], starts - 1, axis=0) / counts[:, None]
-        predicted = np.add.reduceat(rate[1:, pairs[:, 0]] * rate[1:, pairs[:, 1]], starts - 1, axis=0)
-        predicted /= counts[:, None]
-        noise = np.sqrt(np.einsum("ij,j,ij->i", umix[6 + pairs[:, 2]], self.sigma_y**2, umix[6 + pairs[:, 2]]))
-        self.products.append((measured, predicted, noise[None, :] / np.sqrt(counts)[:, None]))
 
     def _keep_for_smoother(self, kept, nominal_end: np.ndarray) -> None:
         """The smoother's transitions A = Φ G (G the reset before the first interval), predictions, posteriors."""
@@ -391,8 +385,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         diverged = {"t": float(t[last - 1]), "reason": str(exc)}
         run.store = None
     out, kept = run.out, slice(0, last)
-    products = [np.concatenate(a) for a in zip(*run.products)] if run.products else [np.zeros((0, 0))] * 3
     done = run.intervals if len(run.obs) else 0  # the intervals with a centripetal update
+    products = [a[:done] for a in run.products] if done else [np.zeros((0, 0))] * 3
     return FilterResult(Trajectory(t[kept], out.p[kept], out.v[kept], out.q[kept], out.w[kept]), out.sigma[kept],
                         state, np.array(run.reset_t), np.array(run.sens_hist), np.array(run.sens_sig),
                         run.innovations, run.cnis[:done], len(run.obs), run.gate.counts, run.prior_sensor, run.p,
