@@ -27,6 +27,11 @@ with about that probability when the noise is as configured):
   neighbouring differences) above the two-sided normal quantile of σ√2: steps larger than about 7σ√2
   (0.15 m/s² at the defaults); the size is that jump.  Valid while the motion's change per sample ẏh
   stays below σ away from its local trend.
+
+Where that does not hold — a sensor whose spike or step statistic has a robust spread (1.4826 × its median absolute
+value) above twice its noise-only value, the outputs changing faster from sample to sample than the configured noise
+allows (a low sample rate for the motion, or ``noise_density`` too small) — its spike and step tests are not made
+and the sensor is listed in ``Screening.untested``: the thresholds would not mean what they say.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
 
 Actions: a spike is replaced by the mean of its neighbours (``"flagged"``); a step re-opens the sensor's
@@ -130,6 +135,7 @@ class Screening:
     faults: list[Fault] = field(default_factory=list)
     jumps: list[BiasJump] = field(default_factory=list)
     exclusions: list[Exclusion] = field(default_factory=list)
+    untested: list[str] = field(default_factory=list)  # sensors whose spike and step tests do not apply
 
     def action_samples(self) -> list[int]:
         """The samples where the filter must end a stretch: every jump, every exclusion's start and stop."""
@@ -194,15 +200,26 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     found = Screening(y)
     saturated = np.abs(y) >= output_range if output_range > 0 else np.zeros(y.shape, dtype=bool)
-    _spikes(found, t, sigma, ids, false_alarm_rate, h)
-    _steps(found, t, sigma, ids, false_alarm_rate, h)
+    testable = _per_sample_tests_apply(y, sigma)
+    found.untested = [sid for sid, ok in zip(ids, testable) if not ok]
+    _spikes(found, t, sigma, ids, false_alarm_rate, h, testable)
+    _steps(found, t, sigma, ids, false_alarm_rate, h, testable)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
     _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
     found.faults.sort(key=lambda f: (f.t_onset, f.sensor))
     return found
 
 
-def _spikes(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
+def _per_sample_tests_apply(y: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """(N,) whether each sensor's outputs y (T, N) vary from sample to sample as little as their noise σ (N,) does:
+    the robust spread of the neighbour statistic yᵢ − (yᵢ₋₁ + yᵢ₊₁)/2 at most twice σ√1.5 (its noise-only value)."""
+    if len(y) < 3:
+        return np.ones(y.shape[1], dtype=bool)
+    spread = 1.4826 * np.median(np.abs(y[1:-1] - 0.5 * (y[:-2] + y[2:])), axis=0)
+    return spread <= 2.0 * sigma * math.sqrt(1.5)
+
+
+def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.ndarray) -> None:
     """Replace and report the spikes of ``found.outputs`` (in place)."""
     from scipy.special import ndtri
 
@@ -216,13 +233,14 @@ def _spikes(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
     a = np.abs(z)
     peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
     peak[1:-1] &= np.abs(y[2:] - y[:-2]) < limit * sigma * math.sqrt(2.0)
+    peak &= testable
     for i, k in zip(*np.nonzero(peak)):
         found.outputs[i, k] = 0.5 * (y[i - 1, k] + y[i + 1, k])
         found.faults.append(Fault(ids[k], "spike", float(t[i]), float(t[i + 1]), float(y[i, k] - found.outputs[i, k]),
                                   "flagged"))
 
 
-def _steps(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
+def _steps(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.ndarray) -> None:
     """Report the steps of ``found.outputs`` (spikes already replaced) and the bias jumps they call for."""
     from scipy.special import ndtri
 
@@ -234,7 +252,7 @@ def _steps(found: Screening, t, sigma, ids, rate: float, h: float) -> None:
     padded = np.pad(y, ((10, 10), (0, 0)), mode="edge")
     trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
     z = (jump - trend) / (sigma * math.sqrt(2.0))
-    for j, k in zip(*np.nonzero(np.abs(z) > -ndtri(0.5 * per_test_probability(rate, n / h)))):
+    for j, k in zip(*np.nonzero((np.abs(z) > -ndtri(0.5 * per_test_probability(rate, n / h))) & testable)):
         size = float(jump[j, k] - trend[j, k])
         found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
                                   "bias re-estimated"))

@@ -139,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
     for f in screening.faults:
         print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
               f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
+    if screening.untested:
+        print(f"gfnav: warning: no spike or step test for {', '.join(screening.untested)}: their outputs change more "
+              "from one sample to the next than sensors.noise_density allows (motion fast for the sample rate, or "
+              "the noise density too small)", file=sys.stderr)
     init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
     openloop = navigate_open_loop(solver, t, y, init)
@@ -164,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         smoothed, smoothed_sigma = smooth_result(result)
     summary = filter_summary(result, array.ids)
     summary["calibration"] = args.calibration
+    summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested}
     summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
         "source": "init file", "rate": np.asarray(init.angular_rate).tolist(), "sigma": [cfg.initial_rate_sigma] * 3}
     summary["health"] = health.as_dict()

@@ -200,3 +200,16 @@ def test_saturation_range_is_a_filter_setting(tmp_path):
     sc = screen(t, y, IDS, cfg)
     assert [(f.sensor, f.kind) for f in sc.faults] == [("s1", "saturation")]
     assert (sc.exclusions[0].start, sc.exclusions[0].stop) == (0, 2001)
+
+
+def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():
+    """At 50 Hz a 2 Hz, 3 m/s² output changes by far more than its noise between samples: no spike or step test for
+    it (and no false alarm), the others still tested."""
+    t = np.arange(3001) / 50.0
+    rng = np.random.default_rng(4)
+    y = rng.normal(0, SIGMA, (3001, 3))
+    y[:, 1] += 3.0 * np.sin(2 * np.pi * 2.0 * t)
+    y[1500, 2] += 20 * SIGMA
+    found = screen_outputs(t, y, np.full(3, SIGMA), ("a", "b", "c"), 0.1)
+    assert found.untested == ["b"]
+    assert [(f.sensor, f.kind) for f in found.faults] == [("c", "spike")]
