@@ -137,6 +137,14 @@ class Screening:
     exclusions: list[Exclusion] = field(default_factory=list)
     untested: list[str] = field(default_factory=list)  # sensors whose spike and step tests do not apply
 
+    def without_jumps(self) -> np.ndarray:
+        """The outputs with spikes replaced and every step's jump taken out from its sample on (what the open loop,
+        which has no bias states, navigates with)."""
+        out = self.outputs.copy()
+        for jump in self.jumps:
+            out[jump.sample:, jump.sensor] -= jump.size
+        return out
+
     def action_samples(self) -> list[int]:
         """The samples where the filter must end a stretch: every jump, every exclusion's start and stop."""
         return sorted({j.sample for j in self.jumps} | {e.start for e in self.exclusions}

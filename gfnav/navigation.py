@@ -3,8 +3,9 @@
 Every input is read and checked before anything is written; bad input is an
 InputError (exit 2, one line).  The outputs are screened for sensor faults first
 (:func:`gfnav.filter.runner.screen`, one ``gfnav: warning:`` line per fault): the open
-loop and the filter see them with spikes replaced; the filter also handles steps, stuck
-outputs and saturation (the open loop cannot drop a sensor of a square array).
+loop and the filter see them with spikes replaced, the open loop also with the steps taken
+out; the filter re-estimates the stepped biases and excludes stuck or saturated sensors
+(the open loop cannot drop a sensor of a square array).
 Outputs in ``--out DIR``: ``openloop.csv`` always; with any aiding ``ekf.csv``,
 ``sensor_errors.csv``, ``innovations.csv``, ``summary.json`` and PNG plots;
 ``smoothed.csv`` with ``--smooth``.
@@ -145,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
               "the noise density too small)", file=sys.stderr)
     init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
     step(f"open-loop navigation over {len(t)} samples ({solver.method})")
-    openloop = navigate_open_loop(solver, t, y, init)
+    openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
     out = Path(args.out)
     if not aided:
         io.write_trajectory_csv(out / "openloop.csv", openloop)

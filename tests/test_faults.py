@@ -19,6 +19,7 @@ from gfnav.filter.health import assess
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter, screen
 from gfnav.solvers import ArraySolver
+from gfnav.strapdown import navigate_open_loop
 
 SIGMA, H = 0.0158, 1e-3
 IDS = tuple(f"s{k}" for k in range(1, 11))
@@ -134,6 +135,12 @@ def test_a_step_reestimates_the_bias(manoeuvre):
     after = sim.truth.t >= 10.0
     assert rms_norm(err[after, :3]) < 1.1 * rms_norm(twin[after, :3])
     assert assess(res, cfg.health_limits()).status == "warning"
+    # the open loop navigates with the jump taken out: as the clean log's within 5 % of that one's error
+    open_loop = navigate_open_loop(ArraySolver(arr), sim.truth.t, sc.without_jumps(), sim.init)
+    clean = navigate_open_loop(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init)
+    assert np.max(np.abs(sc.without_jumps()[:, 2] - sim.outputs[:, 2])) < 5 * 0.0158 * math.sqrt(2)
+    clean_error = np.abs(clean.position[-1] - sim.truth.position[-1]).max()
+    assert np.abs(open_loop.position[-1] - clean.position[-1]).max() < 0.05 * clean_error
 
 
 def test_a_stuck_sensor_is_excluded_and_navigation_continues(manoeuvre):
