@@ -86,7 +86,7 @@ def _faults(kind: str, arr, t: np.ndarray, y: np.ndarray, sigma: float, setup: S
 
 def _navigate(arr, truth, y, init, cfg, fixes, onset: float) -> dict:
     """Screen, filter and score one log from ``onset`` (s) to the end."""
-    sc = screen(truth.t, y, arr.ids, cfg)
+    sc = screen(truth.t, y, ArraySolver(arr), cfg)
     res = run_filter(ArraySolver(arr), truth.t, sc.outputs, init, cfg, [fixes], screening=sc)
     n = len(res.trajectory.t)
     err = navigation_errors(res.trajectory, truth.slice(0, n))

@@ -24,7 +24,8 @@ with about that probability when the noise is as configured):
   and the neighbours consistent with each other (|yᵢ₊₁ − yᵢ₋₁| below the same quantile of σ√2; a step
   fails this).  Valid while the motion's curvature ÿh²/2 is well below σ (at 1 kHz by orders of magnitude).
 * *step* — after the spikes are replaced, a jump yᵢ − yᵢ₋₁ less the local trend (the mean of the 20
-  neighbouring differences) above the two-sided normal quantile of σ√2: steps larger than about 7σ√2
+  neighbouring differences) above the two-sided normal quantile of σ√2 and the largest within ±10 samples (a
+  step's jump enters its neighbours' trends by 1/20): steps larger than about 7σ√2
   (0.15 m/s² at the defaults); the size is that jump.  Valid while the motion's change per sample ẏh
   stays below σ away from its local trend.
 
@@ -33,6 +34,10 @@ value) above twice its noise-only value, the outputs changing faster from sample
 allows (a low sample rate for the motion, or ``noise_density`` too small) — its spike and step tests are not made
 and the sensor is listed in ``Screening.untested``: the thresholds would not mean what they say.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
+
+An array without redundancy (paper10, triad12) can lose one sensor at a time (measured, ``gfnav experiment
+faults``): faults whose exclusions overlap exclusions of more other sensors than the array has spare are marked not
+handled (the run's health fails: several sensors saturated at once left σ too small in about 6 % of such runs).
 
 Actions: a spike is replaced by the mean of its neighbours (``"flagged"``); a step re-opens the sensor's
 bias (:class:`BiasJump`: the estimate moves by the jump, its variance grows by 4σ², twice the jump's noise
@@ -63,7 +68,7 @@ Example
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -197,12 +202,14 @@ def exclusion_psd(y: np.ndarray, h: float, sigma: float, base: float = 0.01) -> 
 
 
 def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...], false_alarm_rate: float,
-                   output_range: float = 0.0, stuck_window: float = 0.2) -> Screening:
+                   output_range: float = 0.0, stuck_window: float = 0.2, spare: int = 0) -> Screening:
     """Spikes, steps, stuck outputs and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
 
     ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s,
     also the longest gap inside one saturation span.  An exclusion's PSD comes from the 5 s of outputs before
-    it (:func:`exclusion_psd`).
+    it (:func:`exclusion_psd`).  ``spare`` is how many sensors the array has beyond the terms it solves for: the
+    filter takes one excluded sensor's share from its rate state (measured), so an exclusion that overlaps more
+    than ``spare`` others is a fault not handled.
     """
     t, y = np.asarray(t, float), np.array(y, dtype=float)
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
@@ -214,8 +221,20 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     _steps(found, t, sigma, ids, false_alarm_rate, h, testable)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
     _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
+    _too_many_at_once(found, spare)
     found.faults.sort(key=lambda f: (f.t_onset, f.sensor))
     return found
+
+
+def _too_many_at_once(found: Screening, spare: int) -> None:
+    """Mark not handled every exclusion's fault that overlaps exclusions of more than ``spare`` other sensors (the
+    faults of the exclusions are, in order, the stuck and saturation faults)."""
+    excluding = [k for k, f in enumerate(found.faults) if f.kind in ("stuck", "saturation")]
+    for k, ex in zip(excluding, found.exclusions):
+        others = {o.sensor for o in found.exclusions
+                  if o.sensor != ex.sensor and o.start < ex.stop and ex.start < o.stop}
+        if len(others) > spare:
+            found.faults[k] = replace(found.faults[k], handled=False)
 
 
 def _per_sample_tests_apply(y: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -250,6 +269,7 @@ def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, testable: np
 
 def _steps(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.ndarray) -> None:
     """Report the steps of ``found.outputs`` (spikes already replaced) and the bias jumps they call for."""
+    from scipy.ndimage import maximum_filter1d
     from scipy.special import ndtri
 
     y = found.outputs
@@ -259,8 +279,10 @@ def _steps(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.
     jump = np.diff(y, axis=0)  # jump[i − 1] = y[i] − y[i − 1]
     padded = np.pad(y, ((10, 10), (0, 0)), mode="edge")
     trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
-    z = (jump - trend) / (sigma * math.sqrt(2.0))
-    for j, k in zip(*np.nonzero((np.abs(z) > -ndtri(0.5 * per_test_probability(rate, n / h))) & testable)):
+    z = np.abs(jump - trend) / (sigma * math.sqrt(2.0))
+    # a step's own z is the largest within ±10 samples (its jump enters its neighbours' trends by 1/20)
+    peak = z >= maximum_filter1d(z, 21, axis=0, mode="nearest")
+    for j, k in zip(*np.nonzero((z > -ndtri(0.5 * per_test_probability(rate, n / h))) & peak & testable)):
         size = float(jump[j, k] - trend[j, k])
         found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
                                   "bias re-estimated"))

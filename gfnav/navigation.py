@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         solver = ArraySolver(array)
 
     # ---- compute
-    screening = screen(t, y, array.ids, cfg)
+    screening = screen(t, y, solver, cfg)
     y = screening.outputs
     for f in screening.faults:
         print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "

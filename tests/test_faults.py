@@ -18,6 +18,7 @@ from gfnav.filter.config import load_filter_config
 from gfnav.filter.health import assess
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter, screen
+from gfnav.geometry import builtin_array
 from gfnav.solvers import ArraySolver
 from gfnav.strapdown import navigate_open_loop
 
@@ -115,7 +116,7 @@ def manoeuvre():
 
 
 def _filtered(arr, sim, y, fx, cfg):
-    sc = screen(sim.truth.t, y, arr.ids, cfg)
+    sc = screen(sim.truth.t, y, ArraySolver(arr), cfg)
     res = run_filter(ArraySolver(arr), sim.truth.t, sc.outputs, sim.init, cfg, [fx], screening=sc)
     return sc, res, navigation_errors(res.trajectory, sim.truth)
 
@@ -198,15 +199,20 @@ def test_scenario_fault_entries_are_checked(tmp_path, capsys):
 
 
 def test_saturation_range_is_a_filter_setting(tmp_path):
-    """``[sensors] range``: outputs at or beyond it are saturated (here every m1 output of a log around 9.8 m/s²)."""
+    """``[sensors] range``: outputs at or beyond it are saturated (here every m1 output of a log around 9.8 m/s²).
+    paper10 has no spare sensor: one excluded at a time is handled, two at once are not."""
     (tmp_path / "f.toml").write_text("[sensors]\nrange = 9.0\n")
     cfg = load_filter_config(str(tmp_path / "f.toml"))
+    solver = ArraySolver(builtin_array("paper10", 0.1))
     t = np.arange(2001) * H
     y = np.random.default_rng(0).normal(0, SIGMA, (2001, 10))
     y[:, 0] += 9.80665
-    sc = screen(t, y, IDS, cfg)
-    assert [(f.sensor, f.kind) for f in sc.faults] == [("s1", "saturation")]
+    sc = screen(t, y, solver, cfg)
+    assert [(f.sensor, f.kind, f.handled) for f in sc.faults] == [("m1", "saturation", True)]
     assert (sc.exclusions[0].start, sc.exclusions[0].stop) == (0, 2001)
+    y[1500:, 4] -= 9.5
+    sc = screen(t, y, solver, cfg)
+    assert [(f.sensor, f.handled) for f in sc.faults if f.kind == "saturation"] == [("m1", False), ("m5", False)]
 
 
 def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():

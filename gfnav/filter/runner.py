@@ -410,13 +410,16 @@ class _Stepper:
                 store["nominal"].append([nm[0:3], nm[3:6], nm[6:10], nm[10:13]])
 
 
-def screen(t: np.ndarray, y: np.ndarray, ids: tuple[str, ...], cfg: FilterConfig) -> Screening:
-    """The outputs y (T, N) screened for sensor faults with the configuration's noise, range and ``[faults]``
-    settings (:func:`gfnav.faults.screen_outputs`); nothing found when ``faults.screen`` is false."""
+def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
+    """The outputs y (T, N) of ``solver``'s array screened for sensor faults with the configuration's noise, range
+    and ``[faults]`` settings (:func:`gfnav.faults.screen_outputs`; the array's spare sensors: N less the terms it
+    solves for); nothing found when ``faults.screen`` is false."""
     if not cfg.faults_screen or len(t) < 2:
         return Screening(np.asarray(y, dtype=float))
     sigma = np.full(y.shape[1], cfg.sensors_noise_density / math.sqrt(float(np.median(np.diff(t)))))
-    return screen_outputs(t, y, sigma, ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window)
+    spare = max(solver.array.n - int(solver.observable.sum()), 0)
+    return screen_outputs(t, y, sigma, solver.array.ids, cfg.faults_false_alarm_rate, cfg.sensors_range,
+                          cfg.faults_stuck_window, spare)
 
 
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
