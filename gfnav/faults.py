@@ -35,6 +35,18 @@ allows (a low sample rate for the motion, or ``noise_density`` too small) — it
 and the sensor is listed in ``Screening.untested``: the thresholds would not mean what they say.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
 
+Where the array has spare sensors (more than the terms it solves for, e.g. a 24-sensor MIMU layout), steps too
+small for one sample are found in its **parity space**: with the whitened outputs ỹ = y/σ and Π the projector on the
+complement of the design's columns, ρ = Π ỹ holds no motion; the mean of ρ over ``PARITY_WINDOW`` s less its mean
+over the window before, d, has covariance (2/W) Π, and a step Δ of sensor k moves it by Π eₖ Δ/σₖ.  The GLR of a
+step of sensor k is dₖ²/((2/W) Πₖₖ) (χ²₁ without one), the sensor the largest (by Cauchy–Schwarz the true one
+unless two have parallel columns of Π), the size σₖ dₖ/Πₖₖ with variance σₖ² (2/W)/Πₖₖ, the onset the peak over
+±W.  Sensors with parallel columns (``Fault.alike``: a triad at the centre and one on an arm both see f along an
+axis) look alike here but not to the filter's rate dynamics: the bias of each is re-opened by the step it would be
+(mean unchanged, variance its size² plus its variance) and the filter tells them apart.  Constant biases leave d
+at zero; misalignment and scale errors move it by their share of the output's change over W, which is why W is
+short.
+
 An array without redundancy (paper10, triad12) can lose one sensor at a time (measured, ``gfnav experiment
 faults``): faults whose exclusions overlap exclusions of more other sensors than the array has spare are marked not
 handled (the run's health fails: several sensors saturated at once left σ too small in about 6 % of such runs).
@@ -85,6 +97,8 @@ __all__ = [
     "screen_outputs",
 ]
 
+#: Window (s) of the parity step test: the mean parity residual over it against the one before.
+PARITY_WINDOW = 0.05
 #: The fault kinds, in the order of ``summary.json → faults[].kind``.
 FAULT_KINDS = ("step", "stuck", "spike", "saturation")
 #: The tests that share the false-alarm rate (saturation is not a statistical test).
@@ -104,6 +118,7 @@ class Fault:
     size: float = 0.0
     action: str = ""
     handled: bool = True
+    alike: tuple[str, ...] = ()  # other sensors the test cannot tell from this one (their biases re-opened too)
 
     def as_dict(self) -> dict:
         """The ``summary.json → faults`` entry."""
@@ -202,14 +217,16 @@ def exclusion_psd(y: np.ndarray, h: float, sigma: float, base: float = 0.01) -> 
 
 
 def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...], false_alarm_rate: float,
-                   output_range: float = 0.0, stuck_window: float = 0.2, spare: int = 0) -> Screening:
+                   output_range: float = 0.0, stuck_window: float = 0.2, spare: int = 0,
+                   design: np.ndarray | None = None) -> Screening:
     """Spikes, steps, stuck outputs and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
 
     ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s,
     also the longest gap inside one saturation span.  An exclusion's PSD comes from the 5 s of outputs before
     it (:func:`exclusion_psd`).  ``spare`` is how many sensors the array has beyond the terms it solves for: the
     filter takes one excluded sensor's share from its rate state (measured), so an exclusion that overlaps more
-    than ``spare`` others is a fault not handled.
+    than ``spare`` others is a fault not handled.  ``design`` (N, m), the design-matrix columns of the terms the
+    array solves for, adds the parity test for steps where the array has spare sensors.
     """
     t, y = np.asarray(t, float), np.array(y, dtype=float)
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
@@ -219,6 +236,8 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     found.untested = [sid for sid, ok in zip(ids, testable) if not ok]
     _spikes(found, t, sigma, ids, false_alarm_rate, h, testable)
     _steps(found, t, sigma, ids, false_alarm_rate, h, testable)
+    if design is not None and design.shape[0] > np.linalg.matrix_rank(design):
+        _parity_steps(found, t, sigma, ids, false_alarm_rate, h, design)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
     _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
     _too_many_at_once(found, spare)
@@ -287,6 +306,38 @@ def _steps(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.
         found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
                                   "bias re-estimated"))
         found.jumps.append(BiasJump(int(k), int(j + 1), size, 4.0 * sigma[k] ** 2))
+
+
+def _parity_steps(found: Screening, t, sigma, ids, rate: float, h: float, design: np.ndarray) -> None:
+    """Steps too small for one sample, in the parity space of an array with spare sensors (see module doc)."""
+    from scipy.ndimage import maximum_filter1d
+    from scipy.special import chdtri
+
+    n_s, n = found.outputs.shape
+    w = max(2, int(round(PARITY_WINDOW / h)))
+    if n_s < 2 * w + 1:
+        return
+    basis, _ = np.linalg.qr(design / sigma[:, None])
+    proj = np.eye(n) - basis @ basis.T  # Π: whitened outputs → parity residual
+    c = np.zeros((n_s + 1, n))
+    np.cumsum((found.without_jumps() / sigma) @ proj, axis=0, out=c[1:])
+    d = (c[2 * w:] - 2 * c[w:-w] + c[:-2 * w]) / w  # mean of the w samples from i less the w before, i = w … T − w
+    share = np.diag(proj)  # 0 for a sensor the solution needs whole: no parity test for it
+    stat = np.divide(d**2, 2.0 / w * share, out=np.zeros_like(d), where=share > 1e-9)  # χ²₁ without a step
+    best, worst = np.argmax(stat, axis=1), np.max(stat, axis=1)
+    peak = (worst >= maximum_filter1d(worst, 2 * w + 1, mode="nearest"))
+    limit = chdtri(1, per_test_probability(rate, n / h))
+    cos = proj / np.sqrt(np.maximum(np.outer(share, share), 1e-300))
+    for i in np.flatnonzero(peak & (worst > limit)):
+        k, onset = int(best[i]), int(i) + w
+        alike = [j for j in np.flatnonzero((np.abs(cos[k]) > 0.999) & (share > 1e-9)) if j != k]
+        size = float(sigma[k] * d[i, k] / proj[k, k])
+        found.faults.append(Fault(ids[k], "step", float(t[onset]), float(t[min(onset + w - 1, n_s - 1)]), size,
+                                  "bias re-estimated", alike=tuple(ids[j] for j in alike)))
+        for j in [k, *alike]:  # alike sensors: re-opened by the step each would be, for the filter to tell apart
+            var = float(sigma[j] ** 2 * 2.0 / w / proj[j, j])
+            jump_j = float(sigma[j] * d[i, j] / proj[j, j])
+            found.jumps.append(BiasJump(j, onset, size, var) if not alike else BiasJump(j, onset, 0.0, jump_j**2 + var))
 
 
 def _stuck(found: Screening, t, sigma, ids, rate: float, h: float, window: float, saturated: np.ndarray) -> None:

@@ -13,12 +13,15 @@ from ekf_data import fixes, simulated
 
 from gfnav.cli import main
 from gfnav.experiments.ekf_vs_openloop import rms_norm
-from gfnav.faults import Fault, exclusion_psd, inject_fault, per_test_probability, screen_outputs
+from gfnav.experiments.manoeuvres import MANOEUVRE, START
+from gfnav.faults import PARITY_WINDOW, Fault, exclusion_psd, inject_fault, per_test_probability, screen_outputs
 from gfnav.filter.config import load_filter_config
 from gfnav.filter.health import assess
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter, screen
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array, design_matrix
+from gfnav.sensor_model import SensorErrors
+from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
 from gfnav.strapdown import navigate_open_loop
 
@@ -226,3 +229,71 @@ def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():
     found = screen_outputs(t, y, np.full(3, SIGMA), ("a", "b", "c"), 0.1)
     assert found.untested == ["b"]
     assert [(f.sensor, f.kind) for f in found.faults] == [("c", "spike")]
+
+
+def _triad15():
+    """triad12 and a triad at the centre: 15 sensors for 12 terms, 3 spare (a parity space)."""
+    tri = builtin_array("triad12", 0.1)
+    return SensorArray("triad15", tri.ids + ("c1", "c2", "c3"), np.vstack([tri.positions, np.zeros((3, 3))]),
+                       np.vstack([tri.axes, np.eye(3)]))
+
+
+def test_parity_finds_steps_too_small_for_one_sample():
+    """A redundant array: a 0.1 m/s² step (below the one-sample test's ≈ 0.15 m/s²) of each sensor whose parity column
+    is not parallel to another's is found within PARITY_WINDOW, named, and sized within 4σ of its estimate; no fault
+    in the same logs without the step (sensor errors from the filter's priors: biases leave the parity test blind,
+    misalignments and scale factors barely move it)."""
+    arr = _triad15()
+    solver, cfg = ArraySolver(arr), load_filter_config()
+    rng = np.random.default_rng(12)
+    n = arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
+                                            scale=rng.normal(0, 1e-3, n), noise_density=np.full(n, 5e-4))
+    sim = simulate(arr, errs, MANOEUVRE, START, 20.0, 1000.0, rng)
+    assert screen(sim.truth.t, sim.outputs, solver, cfg).faults == []
+    m = design_matrix(arr.positions, arr.axes)[:, solver.observable]
+    basis, _ = np.linalg.qr(m)
+    proj = np.eye(n) - basis @ basis.T
+    share = np.clip(np.diag(proj), 0.0, None)
+    cos = proj / np.sqrt(np.maximum(np.outer(share, share), 1e-30))
+    tested = np.flatnonzero(share > 1e-9)
+    assert len(tested) >= 6  # the sensors the solution does not need whole
+    for k in tested:
+        twins = {arr.ids[j] for j in range(n) if abs(cos[j, k]) > 0.999}
+        bad = inject_fault(sim.truth.t, sim.outputs, Fault(arr.ids[k], "step", 10.0, size=0.1), arr.ids)
+        found = screen(sim.truth.t, bad, solver, cfg).faults
+        assert len(found) == 1 and found[0].kind == "step", (arr.ids[k], found)
+        assert found[0].sensor in twins and abs(found[0].t_onset - 10.0) < 0.01
+        assert found[0].t_detect - 10.0 <= PARITY_WINDOW + 0.011
+        if len(twins) == 1:
+            sd = SIGMA * math.sqrt(2.0 / (PARITY_WINDOW / H) / proj[k, k])
+            assert abs(found[0].size - 0.1) < 4 * sd, (arr.ids[k], found[0].size, sd)
+
+
+def test_alike_sensors_are_told_apart_by_the_filter():
+    """triad15's t1 and c1 look alike in the parity space (both see f_x): a 0.1 m/s² step of t1 re-opens both biases;
+    the filter's rate dynamics tell them apart (both final biases within 3σ of the truth, t1's with the step), and
+    the position error after the step is the fault-free twin's within 10 %."""
+    arr = _triad15()
+    solver, cfg = ArraySolver(arr), load_filter_config()
+    rng = np.random.default_rng(2)
+    n = arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
+                                            scale=rng.normal(0, 1e-3, n), noise_density=np.full(n, 5e-4))
+    sim = simulate(arr, errs, MANOEUVRE, START, 20.0, 1000.0, rng)
+    fx = fixes(sim.truth, rng)
+    bad = inject_fault(sim.truth.t, sim.outputs, Fault("t1", "step", 10.0, size=0.1), arr.ids)
+    runs = {}
+    for name, y in (("twin", sim.outputs), ("step", bad)):
+        sc = screen(sim.truth.t, y, solver, cfg)
+        res = run_filter(solver, sim.truth.t, sc.outputs, sim.init, cfg, [fx], screening=sc)
+        runs[name] = (sc, res, navigation_errors(res.trajectory, sim.truth))
+    sc, res, err = runs["step"]
+    assert [(f.kind, {f.sensor, *f.alike}) for f in sc.faults] == [("step", {"t1", "c1"})]
+    bias = res.state.unpack_sensors(res.sensor_estimates[-1])["bias"]
+    sigma = res.state.unpack_sensors(res.sensor_sigma[-1])["bias"]
+    true = errs.bias + np.where(np.array(arr.ids) == "t1", 0.1, 0.0)
+    for k in (arr.ids.index("t1"), arr.ids.index("c1")):
+        assert abs(bias[k] - true[k]) < 3 * sigma[k], (arr.ids[k], bias[k], true[k], sigma[k])
+    after = sim.truth.t >= 10.0
+    assert rms_norm(err[after, :3]) < 1.1 * rms_norm(runs["twin"][2][after, :3])

@@ -44,6 +44,7 @@ from gfnav.filter.model import (
     term_noise,
     unsensed_leakage,
 )
+from gfnav.geometry import design_matrix
 from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
 from gfnav.sensor_model import tangent_basis
 from gfnav.solvers import ArraySolver
@@ -417,9 +418,10 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
     if not cfg.faults_screen or len(t) < 2:
         return Screening(np.asarray(y, dtype=float))
     sigma = np.full(y.shape[1], cfg.sensors_noise_density / math.sqrt(float(np.median(np.diff(t)))))
-    spare = max(solver.array.n - int(solver.observable.sum()), 0)
-    return screen_outputs(t, y, sigma, solver.array.ids, cfg.faults_false_alarm_rate, cfg.sensors_range,
-                          cfg.faults_stuck_window, spare)
+    arr = solver.array
+    spare = max(arr.n - int(solver.observable.sum()), 0)
+    return screen_outputs(t, y, sigma, arr.ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
+                          spare, design_matrix(arr.positions, arr.axes)[:, solver.observable])
 
 
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
