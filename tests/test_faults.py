@@ -231,11 +231,16 @@ def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():
     assert [(f.sensor, f.kind) for f in found.faults] == [("c", "spike")]
 
 
-def _triad15():
-    """triad12 and a triad at the centre: 15 sensors for 12 terms, 3 spare (a parity space)."""
+def _triad15_log(seed: int):
+    """triad12 and a triad at the centre (15 sensors for 12 terms, 3 spare: a parity space), 20 s of the manoeuvre
+    with sensor errors from the filter's priors: the array, the errors, the simulation, the random generator."""
     tri = builtin_array("triad12", 0.1)
-    return SensorArray("triad15", tri.ids + ("c1", "c2", "c3"), np.vstack([tri.positions, np.zeros((3, 3))]),
-                       np.vstack([tri.axes, np.eye(3)]))
+    arr = SensorArray("triad15", tri.ids + ("c1", "c2", "c3"), np.vstack([tri.positions, np.zeros((3, 3))]),
+                      np.vstack([tri.axes, np.eye(3)]))
+    rng, n = np.random.default_rng(seed), arr.n
+    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
+                                            scale=rng.normal(0, 1e-3, n), noise_density=np.full(n, 5e-4))
+    return arr, errs, simulate(arr, errs, MANOEUVRE, START, 20.0, 1000.0, rng), rng
 
 
 def test_parity_finds_steps_too_small_for_one_sample():
@@ -243,13 +248,8 @@ def test_parity_finds_steps_too_small_for_one_sample():
     is not parallel to another's is found within PARITY_WINDOW, named, and sized within 4σ of its estimate; no fault
     in the same logs without the step (sensor errors from the filter's priors: biases leave the parity test blind,
     misalignments and scale factors barely move it)."""
-    arr = _triad15()
-    solver, cfg = ArraySolver(arr), load_filter_config()
-    rng = np.random.default_rng(12)
-    n = arr.n
-    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
-                                            scale=rng.normal(0, 1e-3, n), noise_density=np.full(n, 5e-4))
-    sim = simulate(arr, errs, MANOEUVRE, START, 20.0, 1000.0, rng)
+    arr, _errs, sim, _rng = _triad15_log(12)
+    solver, cfg, n = ArraySolver(arr), load_filter_config(), arr.n
     assert screen(sim.truth.t, sim.outputs, solver, cfg).faults == []
     m = design_matrix(arr.positions, arr.axes)[:, solver.observable]
     basis, _ = np.linalg.qr(m)
@@ -274,13 +274,8 @@ def test_alike_sensors_are_told_apart_by_the_filter():
     """triad15's t1 and c1 look alike in the parity space (both see f_x): a 0.1 m/s² step of t1 re-opens both biases;
     the filter's rate dynamics tell them apart (both final biases within 3σ of the truth, t1's with the step), and
     the position error after the step is the fault-free twin's within 10 %."""
-    arr = _triad15()
+    arr, errs, sim, rng = _triad15_log(2)
     solver, cfg = ArraySolver(arr), load_filter_config()
-    rng = np.random.default_rng(2)
-    n = arr.n
-    errs = SensorErrors.none(n).with_values(bias=rng.normal(0, 0.03, n), misalignment=rng.normal(0, 1.5e-3, (n, 2)),
-                                            scale=rng.normal(0, 1e-3, n), noise_density=np.full(n, 5e-4))
-    sim = simulate(arr, errs, MANOEUVRE, START, 20.0, 1000.0, rng)
     fx = fixes(sim.truth, rng)
     bad = inject_fault(sim.truth.t, sim.outputs, Fault("t1", "step", 10.0, size=0.1), arr.ids)
     runs = {}
