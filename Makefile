@@ -16,6 +16,7 @@ demo: $(STAMP)
 	$(BIN)/gfnav experiment paper-section6 --out out/paper_section6
 	$(BIN)/gfnav experiment ekf-vs-openloop --fast --out out/ekf_vs_openloop
 	$(BIN)/gfnav experiment calibration-montecarlo --fast --out out/calibration_montecarlo
+	$(BIN)/gfnav experiment faults --fast --out out/faults
 	@echo "demo results and figures are in out/ (see README)"
 
 test: $(STAMP)
