@@ -17,8 +17,10 @@ with about that probability when the noise is as configured):
 * *stuck* — in windows of ``faults.stuck_window`` s, the W independent differences dⱼ = y₂ⱼ₊₁ − y₂ⱼ of
   a working sensor have Σdⱼ²/(2σ²) ≥ χ²_W (the motion only adds); a window below the lower χ²_W quantile
   shows less noise than the sensor has: stuck (or ``noise_density`` overstated by more than the ratio of
-  that quantile to W, about 2× in variance at the defaults).  Onset: the first sample equal to its
-  predecessor in the run of unchanged outputs that reaches the window, else the window's start.
+  that quantile to W, about 2× in variance at the defaults).  When more than half of the sensors look stuck
+  throughout, the configured noise is what is wrong (single faults are what the tests are for): the stuck test is
+  not made and ``Screening.noise_ratio`` holds the array's noise over the configured one.  Onset: the first sample
+  equal to its predecessor in the run of unchanged outputs that reaches the window, else the window's start.
 * *spike* — the sample's distance from the mean of its neighbours, zᵢ = (yᵢ − (yᵢ₋₁ + yᵢ₊₁)/2)/(σ√1.5),
   above the two-sided normal quantile, larger than both neighbours' |z| (a spike shifts theirs by half),
   and the neighbours consistent with each other (|yᵢ₊₁ − yᵢ₋₁| below the same quantile of σ√2; a step
@@ -156,6 +158,7 @@ class Screening:
     jumps: list[BiasJump] = field(default_factory=list)
     exclusions: list[Exclusion] = field(default_factory=list)
     untested: list[str] = field(default_factory=list)  # sensors whose spike and step tests do not apply
+    noise_ratio: float | None = None  # set when the stuck test was not made: the array's noise / the configured
 
     def without_jumps(self) -> np.ndarray:
         """The outputs with spikes replaced and every step's jump taken out from its sample on (what the open loop,
@@ -355,6 +358,10 @@ def _stuck(found: Screening, t, sigma, ids, rate: float, h: float, window: float
     energy = (d.reshape(windows, pairs, n) ** 2).sum(axis=1) / (2.0 * sigma**2)
     at_range = saturated[:2 * pairs * windows].reshape(windows, 2 * pairs, n).any(axis=1)
     low = chdtri(pairs, 1.0 - per_test_probability(rate, n / (2 * pairs * h)))
+    ratio = np.median(energy, axis=0) / pairs  # each sensor's typical noise variance over the configured one
+    if np.count_nonzero(ratio < low / pairs) > n // 2:  # most sensors "stuck" at once: the configuration is wrong
+        found.noise_ratio = float(np.sqrt(np.median(ratio)))
+        return
     for k in range(n):
         hit = np.flatnonzero((energy[:, k] < low) & ~at_range[:, k])
         if len(hit):

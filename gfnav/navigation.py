@@ -140,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
     for f in screening.faults:
         print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
               f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
+    if screening.noise_ratio is not None:
+        print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density says: no "
+              "stuck-output test (set noise_density to the sensors' noise, e.g. from gfnav noise)", file=sys.stderr)
     if screening.untested:
         print(f"gfnav: warning: no spike or step test for {', '.join(screening.untested)}: their outputs change more "
               "from one sample to the next than sensors.noise_density allows (motion fast for the sample rate, or "
@@ -169,7 +172,9 @@ def run(args: argparse.Namespace) -> int:
         smoothed, smoothed_sigma = smooth_result(result)
     summary = filter_summary(result, array.ids)
     summary["calibration"] = args.calibration
-    summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested}
+    summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
+                                  "stuck_test_not_made": screening.noise_ratio is not None,
+                                  "noise_over_configured": screening.noise_ratio}
     summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
         "source": "init file", "rate": np.asarray(init.angular_rate).tolist(), "sigma": [cfg.initial_rate_sigma] * 3}
     summary["health"] = health.as_dict()

@@ -292,3 +292,14 @@ def test_alike_sensors_are_told_apart_by_the_filter():
         assert abs(bias[k] - true[k]) < 3 * sigma[k], (arr.ids[k], bias[k], true[k], sigma[k])
     after = sim.truth.t >= 10.0
     assert rms_norm(err[after, :3]) < 1.1 * rms_norm(runs["twin"][2][after, :3])
+
+
+def test_an_overstated_noise_density_is_not_a_stuck_array():
+    """Outputs 20× quieter than configured would make every sensor "stuck": the stuck test is not made and the ratio
+    is reported; with one sensor really stuck among honest ones, only that one is."""
+    t, y = noise_log(np.random.default_rng(6), 10.0)
+    found = screen_outputs(t, y, np.full(10, 20 * SIGMA), IDS, 0.1)
+    assert found.faults == [] and found.noise_ratio == pytest.approx(0.05, rel=0.1)
+    bad = inject_fault(t, y, Fault("s7", "stuck", 5.0), IDS)
+    found = screen_outputs(t, bad, np.full(10, SIGMA), IDS, 0.1)
+    assert found.noise_ratio is None and [(f.sensor, f.kind) for f in found.faults] == [("s7", "stuck")]
