@@ -40,7 +40,7 @@ import numpy as np
 from gfnav import validation as check
 from gfnav.exceptions import InputError
 from gfnav.geometry import BUILTIN_ARRAYS, KINEMATIC_TERMS, SensorArray, design_matrix, identifiable_terms
-from gfnav.io import atomic_write
+from gfnav.io import atomic_write, open_input
 
 __all__ = [
     "FORMAT",
@@ -119,11 +119,11 @@ def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
     """Read ``cal.json`` for ``array``; InputError naming the file and key on any problem."""
     path = str(path)
     try:
-        with open(path, encoding="utf-8") as handle:
+        with open_input(path) as handle:
             doc = json.load(handle)
-    except FileNotFoundError:
-        raise InputError("file not found", source=path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except InputError:
+        raise
+    except ValueError as exc:  # JSONDecodeError, or an integer of more digits than Python converts
         raise InputError(f"not a valid JSON file ({exc})", source=path) from None
     try:
         return _from_doc(doc, array)

@@ -41,6 +41,10 @@ def run(args: argparse.Namespace) -> None:
     from gfnav.progress import step
 
     start = time.perf_counter()
+    out = Path(args.out)
+    figure = out.with_name(out.stem + "_report.png")
+    io.check_output(out, directory=False)
+    io.check_output(figure, "--out (its report beside it)", directory=False)
     estimate, explicit = parse_estimate(args.estimate)
     gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
     budget = dict(ERROR_BUDGET)
@@ -59,9 +63,7 @@ def run(args: argparse.Namespace) -> None:
          f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
     result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
     cal = to_calibration(result, schedule_summary(table.t, table.angular_rate, result))
-    out = Path(args.out)
     write_calibration(out, cal, array)
-    figure = out.with_name(out.stem + "_report.png")
     plot_report(result, figure)
     print(text_report(result, cal))
     step(f"wrote {out} and {figure} ({time.perf_counter() - start:.2f} s)")

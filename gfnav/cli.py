@@ -62,6 +62,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     from gfnav.sensor_model import errors_to_dict
     from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
 
+    io.check_output(args.out)
+    if args.seed is not None and args.seed < 0:
+        raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
     seed = args.seed if args.seed is not None else scenario.seed
     step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {scenario.array.name}")
@@ -91,6 +94,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
+    from gfnav import io
+
+    io.check_output(args.out)
     module = importlib.import_module(EXPERIMENTS[args.name])
     module.run(Path(args.out), fast=args.fast)
 

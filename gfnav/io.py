@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import sys
 import tempfile
 import tomllib
 import warnings
@@ -39,8 +40,10 @@ __all__ = [
     "AIDING_COLUMNS",
     "TRAJECTORY_COLUMNS",
     "atomic_write",
+    "check_output",
     "init_from_dict",
     "load_array",
+    "open_input",
     "read_accel_csv",
     "read_aiding_csv",
     "read_init_toml",
@@ -66,6 +69,19 @@ AIDING_COLUMNS = {
 }
 
 
+def _os_problem(exc: OSError) -> str:
+    """An OSError of opening or creating a path as a short predicate (``file name too long``, ...)."""
+    if isinstance(exc, FileNotFoundError):
+        return "file not found"
+    if isinstance(exc, IsADirectoryError):
+        return "is a directory, not a file"
+    if isinstance(exc, NotADirectoryError):
+        return "a part of the path is not a directory"
+    if isinstance(exc, PermissionError):
+        return "permission denied"
+    return (exc.strerror or type(exc).__name__).lower()
+
+
 # --------------------------------------------------------------------------- writing
 
 @contextlib.contextmanager
@@ -82,6 +98,38 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIO
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True) -> None:
+    """Refuse an output ``path`` (a directory, or with ``directory=False`` a file) that cannot be written, before
+    any computation: names too long, an existing non-directory (a directory or a non-regular file such as
+    /dev/null for a file), a place where nothing can be created.  Probes by creating and removing a temporary
+    directory in ``path`` (or its nearest existing ancestor); nothing is left behind.
+    """
+    source = str(path)
+    full = Path(os.path.abspath(path))
+    existing = next(p for p in (full, *full.parents) if os.path.lexists(p))
+    base = existing if os.path.isdir(existing) else existing.parent
+    if (any(len(os.fsencode(part)) > os.pathconf(base, "PC_NAME_MAX") for part in full.parts)
+            or len(os.fsencode(str(full))) >= os.pathconf(base, "PC_PATH_MAX")):
+        raise InputError("file name too long", source=source, where=where)
+    if existing == full:
+        if directory and not os.path.isdir(full):
+            raise InputError("exists and is not a directory", source=source, where=where)
+        if not directory and os.path.isdir(full):
+            raise InputError("is a directory, not a file", source=source, where=where)
+        if not directory and not os.path.isfile(full):
+            raise InputError("exists and is not a regular file", source=source, where=where)
+        probe_in = full if directory else full.parent
+    elif not os.path.isdir(existing):
+        raise InputError(f"cannot create it: {existing} is not a directory", source=source, where=where)
+    else:
+        probe_in = existing
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".gfnav-probe-", dir=probe_in))
+    except OSError as exc:
+        raise InputError(f"cannot create files in {probe_in} ({(exc.strerror or type(exc).__name__).lower()})",
+                         source=source, where=where) from None
 
 
 def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray, fmt: str = "%.15g") -> None:
@@ -119,17 +167,14 @@ def write_toml(path: str | os.PathLike, data: dict, comment: str = "") -> None:
 # --------------------------------------------------------------------------- reading
 
 @contextlib.contextmanager
-def _opened(path: str, mode: str) -> Iterator:
-    """Open a file for reading; a missing, unreadable or binary file becomes an InputError."""
+def open_input(path: str, mode: str = "r") -> Iterator:
+    """Open an input file for reading (text as UTF-8); any OSError (missing, a directory, unreadable, a name too
+    long, ...) or a binary file becomes an InputError naming the file."""
     try:
         with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
             yield handle
-    except FileNotFoundError:
-        raise InputError("file not found", source=path) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a file", source=path) from None
-    except PermissionError:
-        raise InputError("permission denied", source=path) from None
+    except OSError as exc:
+        raise InputError(_os_problem(exc), source=path) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=path) from None
 
@@ -138,7 +183,7 @@ def read_toml(path: str | os.PathLike) -> dict:
     """Parse a TOML file; syntax errors become InputError with the line."""
     path = str(path)
     try:
-        with _opened(path, "rb") as handle:
+        with open_input(path, "rb") as handle:
             return tomllib.load(handle)
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
@@ -147,6 +192,11 @@ def read_toml(path: str | os.PathLike) -> dict:
             msg, _, loc = msg.partition(" (at ")
             where = loc.rstrip(")").split(",")[0] if loc.startswith("line") else "end of file"
         raise InputError(f"invalid TOML: {msg}", source=path, where=where) from None
+    except InputError:
+        raise
+    except ValueError:  # Python refuses to convert integer literals of more than sys.get_int_max_str_digits()
+        raise InputError(f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits",
+                         source=path) from None
 
 
 def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = None,
@@ -158,7 +208,7 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     column (time).  ``required``/``optional`` check the column names.
     """
     path = str(path)
-    with _opened(path, "r") as handle:
+    with open_input(path, "r") as handle:
         header_line = handle.readline()
     header = [h.strip() for h in header_line.strip().split(",")]
     if not header or header == [""]:
