@@ -190,8 +190,8 @@ def _sensor_row(entry: object, where: str, with_position: bool) -> list:
     """bias, bias σ, scale, scale σ, axis, axis σ[, position, position σ] of one sensor entry (σ null → NaN)."""
     check.table(entry, where, what="an object")
 
-    def number(key: str, sigma: bool = False) -> float:
-        value = check.get(entry, key, check.number, where, nullable=sigma, nonnegative=sigma)
+    def number(key: str, sigma: bool = False, limit: tuple[float, str] | None = None) -> float:
+        value = check.get(entry, key, check.number, where, nullable=sigma, nonnegative=sigma, limit=limit)
         return math.nan if value is None else value
 
     def vector(key: str, sigma: bool = False) -> np.ndarray:
@@ -204,8 +204,8 @@ def _sensor_row(entry: object, where: str, with_position: bool) -> list:
     scale = number("scale")
     if scale <= -1.0:
         raise InputError("must be greater than -1", where=f"{where}.scale")
-    row = [number("bias"), number("bias_sigma", True), scale, number("scale_sigma", True), axis,
-           number("axis_sigma", True)]
+    row = [number("bias", limit=check.ACCELERATION), number("bias_sigma", True, check.ACCELERATION), scale,
+           number("scale_sigma", True), axis, number("axis_sigma", True)]
     if with_position:
         row += [vector("position"), vector("position_sigma", True)]
     return row

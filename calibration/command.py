@@ -8,6 +8,7 @@ from pathlib import Path
 
 from gfnav import validation as check
 from gfnav.calibration.model import ERROR_BUDGET
+from gfnav.exceptions import InputError
 
 __all__ = ["add_arguments", "run"]
 
@@ -47,6 +48,8 @@ def run(args: argparse.Namespace) -> None:
     io.check_output(figure, "--out (its report beside it)", directory=False)
     estimate, explicit = parse_estimate(args.estimate)
     gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
+    if np.linalg.norm(gravity) > check.MAX_ACCELERATION:
+        raise InputError(check.beyond(*check.ACCELERATION), where="--gravity")
     budget = dict(ERROR_BUDGET)
     if args.budget is not None:
         budget = dict(zip(ERROR_BUDGET, check.numbers(args.budget, "--budget", size=4, positive=True,

@@ -188,9 +188,7 @@ class TableLog:
 def read_table_csv(path: str | Path) -> TableLog:
     """Read a table log (see module doc); InputError on a bad file."""
     path = str(path)
-    header, data = read_numeric_csv(path, TABLE_COLUMNS, TABLE_OPTIONAL)
-    if header[0] != "t":
-        raise InputError(f"first column must be 't', found {header[0]!r}", source=path, where="line 1")
+    header, data = read_numeric_csv(path, TABLE_COLUMNS, TABLE_OPTIONAL, first="t")
     col = {name: k for k, name in enumerate(header)}
     for group in (("dwx", "dwy", "dwz"), ("ax", "ay", "az")):
         present = [c for c in group if c in col]
@@ -227,8 +225,8 @@ def align_logs(t_accel: np.ndarray, outputs: np.ndarray, table: TableLog, accel_
     if len(in_a) != len(in_t) or np.any(np.abs(t_accel[in_a] - table.t[in_t]) > _TIME_TOL):
         k = _first_mismatch(t_accel[in_a], table.t[in_t])
         raise InputError(f"accel and table sample times do not match (accel sample {in_a[0] + k + 1}: "
-                         f"t = {t_accel[in_a][min(k, len(in_a) - 1)]!r}, table "
-                         f"t = {table.t[in_t][min(k, len(in_t) - 1)]!r}); resample the logs to common times",
+                         f"t = {float(t_accel[in_a][min(k, len(in_a) - 1)])!r}, table "
+                         f"t = {float(table.t[in_t][min(k, len(in_t) - 1)])!r}); resample the logs to common times",
                          source=table_source)
     if len(in_a) < 2:
         raise InputError("accel and table logs share fewer than 2 samples", source=table_source)

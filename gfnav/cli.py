@@ -32,9 +32,10 @@ EXPERIMENTS = {
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # usage errors: one line, exit 2
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+    def error(self, message: str) -> None:
+        """A usage error: the one line ``gfnav: error: COMMAND: message (see gfnav COMMAND --help)``, exit 2."""
+        command = self.prog.removeprefix("gfnav").strip()
+        print(f"gfnav: error: {command + ': ' if command else ''}{message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)
 
 

@@ -194,6 +194,7 @@ def builtin_array(name: str, d: float = 0.1) -> SensorArray:
 
 def array_from_dict(data: dict) -> SensorArray:
     """Array from a parsed TOML document ``{name, sensor = [{id, position, axis}, ...]}``."""
+    check.known_keys(data, ("name", "sensor"))
     sensors = data.get("sensor")
     if not isinstance(sensors, list) or not sensors:
         raise InputError("needs at least one [[sensor]] table", where="sensor")
@@ -201,6 +202,7 @@ def array_from_dict(data: dict) -> SensorArray:
     for k, entry in enumerate(sensors):
         where = f"sensor[{k}]"
         check.table(entry, where, what="a table with id, position and axis")
+        check.known_keys(entry, ("id", "position", "axis"), where)
         sid = check.get(entry, "id", check.string, where)
         if sid in ids:
             raise InputError(f"duplicate sensor id {sid!r}", where=f"{where}.id")

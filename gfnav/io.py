@@ -200,12 +200,13 @@ def read_toml(path: str | os.PathLike) -> dict:
 
 
 def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = None,
-                     optional: Sequence[str] = ()) -> tuple[list[str], np.ndarray]:
+                     optional: Sequence[str] = (), first: str | None = None) -> tuple[list[str], np.ndarray]:
     """Header and float data (rows, cols) of a comma-separated numeric table.
 
-    Checks: a header, every row with the header's number of fields, numbers
-    only, no NaN or infinity, at least one data row, a strictly increasing first
-    column (time).  ``required``/``optional`` check the column names.
+    Checks: a header (whose first column is named ``first`` when given), every row with the header's number of
+    fields, numbers only (no ``#`` comments, no ``1_0`` digit separators), no NaN or infinity, magnitudes at most
+    :data:`gfnav.validation.MAX_MAGNITUDE`, at least one data row, a strictly increasing first column (time).
+    ``required``/``optional`` check the column names.
     """
     path = str(path)
     with open_input(path, "r") as handle:
@@ -216,6 +217,8 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
         raise InputError(f"duplicate column {dup!r}", source=path, where="line 1")
+    if first is not None and header[0] != first:
+        raise InputError(f"first column must be {first!r}, found {header[0]!r}", source=path, where="line 1")
     if required is not None:
         missing = [c for c in required if c not in header]
         if missing:
@@ -234,6 +237,11 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
         row, col = np.argwhere(bad)[0]
         raise InputError(f"column {header[col]!r} is not a finite number ({data[row, col]})",
                          source=path, where=f"line {row + 2}")
+    large = np.abs(data) > check.MAX_MAGNITUDE
+    if large.any():
+        row, col = np.argwhere(large)[0]
+        raise InputError(f"column {header[col]!r}: {check.TOO_LARGE} ({data[row, col]:g})",
+                         source=path, where=f"line {row + 2}")
     t = data[:, 0]
     steps = np.diff(t)
     if np.any(steps <= 0):
@@ -248,7 +256,7 @@ def _parse_fast(path: str, ncol: int) -> np.ndarray | None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data" is handled by the caller
-            data = np.loadtxt(path, delimiter=",", dtype=float, skiprows=1, ndmin=2)
+            data = np.loadtxt(path, delimiter=",", dtype=float, skiprows=1, ndmin=2, comments=None)
     except (ValueError, UnicodeDecodeError):
         return None
     if data.size == 0:
@@ -267,16 +275,17 @@ def _parse_slow(path: str, ncol: int) -> np.ndarray:
             if len(fields) != ncol:
                 raise InputError(f"expected {ncol} fields, found {len(fields)} (truncated or malformed row)",
                                  source=path, where=f"line {number}")
-            try:
-                rows.append([float(f) for f in fields])
-            except ValueError:
-                bad = next(f for f in fields if not _is_float(f))
-                raise InputError(f"not a number: {bad.strip()!r}", source=path,
-                                 where=f"line {number}") from None
+            bad = next((f for f in fields if not _is_float(f)), None)
+            if bad is not None:
+                raise InputError(f"not a number: {bad.strip()!r}", source=path, where=f"line {number}")
+            rows.append([float(f) for f in fields])
     return np.array(rows, dtype=float).reshape(-1, ncol)
 
 
 def _is_float(text: str) -> bool:
+    """A number as a CSV field: Python's float syntax without its digit separators (``1_0`` is not 10)."""
+    if "_" in text:
+        return False
     try:
         float(text)
     except ValueError:
@@ -286,10 +295,8 @@ def _is_float(text: str) -> bool:
 
 def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
     """Times (T,) and outputs (T, N) in the array's sensor order."""
-    header, data = read_numeric_csv(path)
+    header, data = read_numeric_csv(path, first="t")
     path = str(path)
-    if header[0] != "t":
-        raise InputError(f"first column must be 't', found {header[0]!r}", source=path, where="line 1")
     ids = header[1:]
     unknown = [c for c in ids if c not in array.ids]
     if unknown:
@@ -299,6 +306,11 @@ def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndar
     if missing:
         raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where="line 1")
     order = [header.index(sid) for sid in array.ids]
+    big = np.abs(data[:, 1:]) > check.MAX_ACCELERATION
+    if big.any():
+        row, col = np.argwhere(big)[0]
+        raise InputError(f"sensor {ids[col]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
+                         source=path, where=f"line {row + 2}")
     return data[:, 0], data[:, order]
 
 
@@ -324,7 +336,7 @@ def write_trajectory_csv(path: str | os.PathLike, traj: Trajectory, extra: dict[
 
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     """Read a trajectory CSV (extra columns after the standard ones are ignored)."""
-    header, data = read_numeric_csv(path)
+    header, data = read_numeric_csv(path, first="t")
     path = str(path)
     missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
     if missing:
@@ -345,7 +357,7 @@ def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) ->
     unknown columns, text in numbers, σ ≤ 0 and zero or non-unit quaternions.
     """
     columns = AIDING_COLUMNS[kind]
-    header, data = read_numeric_csv(path, required=columns, optional=("sigma",))
+    header, data = read_numeric_csv(path, required=columns, optional=("sigma",), first="t")
     path = str(path)
     values = data[:, [header.index(c) for c in columns[1:]]]
     if "sigma" in header:
@@ -353,7 +365,8 @@ def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) ->
         bad = sigma <= 0
         if bad.any():
             row = int(np.argmax(bad))
-            raise InputError(f"sigma must be positive, found {sigma[row]!r}", source=path, where=f"line {row + 2}")
+            raise InputError(f"sigma must be positive, found {float(sigma[row])!r}", source=path,
+                             where=f"line {row + 2}")
     else:
         sigma = np.full(len(data), float(default_sigma))
     if kind == "attitude":
@@ -381,13 +394,13 @@ def init_from_dict(data: dict, source: str = "init") -> InitialState:
     """Initial state from a parsed init TOML document (see module doc)."""
     check.known_keys(data, ("angular_rate", "attitude", "gravity", "position", "t0", "velocity"), source=source)
 
-    def vector(key: str) -> np.ndarray:
-        return check.get(data, key, check.vector, source=source)
+    def vector(key: str, limit: tuple[float, str] | None = None) -> np.ndarray:
+        return check.get(data, key, check.vector, source=source, limit=limit)
 
-    position, velocity = vector("position"), vector("velocity")
+    position, velocity = vector("position"), vector("velocity", check.SPEED)
     attitude = check.get(data, "attitude", check.unit_quaternion, source=source)
     rate = check.get(data, "angular_rate", check.vector, source=source, default=None)
-    gravity = vector("gravity")
+    gravity = vector("gravity", check.ACCELERATION)
     return InitialState(position, velocity, attitude, rate, gravity,
                         check.get(data, "t0", check.number, source=source, default=0.0))
 

@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     t, y = io.read_accel_csv(args.accel, array)
     step(f"read {len(t)} samples from {args.accel}")
     if abs(t[0] - init.t0) > 1e-9 * max(1.0, abs(t[0])):
-        raise InputError(f"the first accel sample is at t = {t[0]!r} but the initial state is at t0 = {init.t0!r}",
+        raise InputError(f"the first accel sample is at t = {float(t[0])!r} but the initial state is at "
+                         f"t0 = {float(init.t0)!r}",
                          source=args.init, where="t0")
     truth = _read_truth(args.truth, t) if args.truth else None
     bias_sigma, mis_sigma, scale_sigma = None, None, None

@@ -169,7 +169,7 @@ def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | 
     random = check.get(data, "random", check.table, default=None)
     if random is not None:
         check.known_keys(random, ("bias", "scale", "misalignment", "seed"), "random")
-        seed = check.get(random, "seed", check.number, "random", default=None, integer=True)
+        seed = check.get(random, "seed", check.number, "random", default=None, integer=True, nonnegative=True)
         gen = np.random.default_rng(seed) if seed is not None else rng
         if gen is None:
             raise InputError("random draws need a seed", where="random.seed")

@@ -154,7 +154,7 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     if spec.endswith(".toml") and not os.path.isabs(spec):
         spec = os.path.join(base_dir, spec)
     array = load_array(spec, check.get(arr, "d", check.number, "array", default=0.1, positive=True))
-    seed = check.get(data, "seed", check.number, default=None, integer=True)
+    seed = check.get(data, "seed", check.number, default=None, integer=True, nonnegative=True)
     errors_table = data.get("errors", {})
     if isinstance(errors_table, str):
         path = errors_table if os.path.isabs(errors_table) else os.path.join(base_dir, errors_table)
@@ -177,10 +177,10 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     check.known_keys(initial, ("position", "velocity", "attitude", "t0"), "initial")
     zero = [0.0, 0.0, 0.0]
     init = InitialState(check.get(initial, "position", check.vector, "initial", default=zero),
-                        check.get(initial, "velocity", check.vector, "initial", default=zero),
+                        check.get(initial, "velocity", check.vector, "initial", default=zero, limit=check.SPEED),
                         check.get(initial, "attitude", check.unit_quaternion, "initial",
-                                  default=[1.0, 0.0, 0.0, 0.0], tol=None),
-                        np.zeros(3), check.get(data, "gravity", check.vector),
+                                  default=[1.0, 0.0, 0.0, 0.0]),
+                        np.zeros(3), check.get(data, "gravity", check.vector, limit=check.ACCELERATION),
                         check.get(initial, "t0", check.number, "initial", default=0.0))
     aiding = check.get(data, "aiding", check.table, default={}, what="a table of [aiding.<kind>] tables")
     check.known_keys(aiding, AIDING_KINDS, "aiding")

@@ -33,7 +33,14 @@ import numpy as np
 from gfnav.exceptions import InputError
 
 __all__ = [
+    "ACCELERATION",
+    "MAX_ACCELERATION",
+    "MAX_MAGNITUDE",
+    "MAX_SPEED",
     "REQUIRED",
+    "SPEED",
+    "TOO_LARGE",
+    "beyond",
     "boolean",
     "get",
     "known_keys",
@@ -50,11 +57,32 @@ __all__ = [
 
 #: Default of :func:`get` for a key that must be present.
 REQUIRED = object()
+#: The largest magnitude of any number in an input: larger ones overflow (to inf, then NaN) once squared and
+#: multiplied, e.g. a σ in a covariance (1.8e308 is the largest float).
+MAX_MAGNITUDE = 1e100
+TOO_LARGE = f"must be at most {MAX_MAGNITUDE:g} in magnitude"
+#: Physical bounds (the ``limit`` of :func:`number` and :func:`vector`): an input beyond them is a mistake, never a
+#: motion to integrate.  Accelerations (sensor outputs, biases, gravity) in m/s²: 10⁵ g, beyond shock-rated
+#: accelerometers; speeds in m/s: about 9 times the Earth's escape velocity.
+MAX_ACCELERATION = 1e6
+MAX_SPEED = 1e5
+ACCELERATION = (MAX_ACCELERATION, "m/s²")  # the ``limit`` arguments
+SPEED = (MAX_SPEED, "m/s")
+
+
+def beyond(limit: float, unit: str) -> str:
+    """The message for a value beyond a physical ``limit``: ``beyond the physical limit 1e+06 m/s²``."""
+    return f"beyond the physical limit {limit:g} {unit}"
 _ZERO_NORM = 1e-9  # a quaternion shorter than this is "zero"
 
 
 def _is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _too_large(value: int | float) -> bool:
+    """Beyond :data:`MAX_MAGNITUDE` (compared exactly: an integer literal of 400 digits is no float)."""
+    return abs(value) > MAX_MAGNITUDE and not (isinstance(value, float) and math.isinf(value))
 
 
 def get(data: dict, key: str, check: Callable, where: str = "", source: str | None = None,
@@ -88,18 +116,22 @@ def known_keys(data: dict, keys: Iterable[str], where: str = "", source: str | N
 
 def number(value: object, where: str, source: str | None = None, *, positive: bool = False,
            nonnegative: bool = False, integer: bool = False, finite: bool = True,
-           nullable: bool = False) -> float | int | None:
+           nullable: bool = False, limit: tuple[float, str] | None = None) -> float | int | None:
     """A number: float, or int with ``integer``; None stays None with ``nullable`` (for a σ "not estimated").
 
-    ``finite=False`` admits ±inf (never NaN).
+    ``finite=False`` admits ±inf (never NaN); a float's magnitude is at most :data:`MAX_MAGNITUDE`, or with
+    ``limit = (bound, unit)`` at most that physical bound.
     """
     if nullable and value is None:
         return None
     if integer:
-        if not isinstance(value, int) or isinstance(value, bool) or (positive and value <= 0):
-            raise InputError("must be a positive integer" if positive else "must be an integer",
-                             source=source, where=where)
+        if (not isinstance(value, int) or isinstance(value, bool) or (positive and value <= 0)
+                or (nonnegative and value < 0)):
+            kind = "a positive integer" if positive else "a non-negative integer" if nonnegative else "an integer"
+            raise InputError(f"must be {kind}", source=source, where=where)
         return value
+    if _is_number(value) and _too_large(value):
+        raise InputError(TOO_LARGE, source=source, where=where)
     if not _is_number(value) or (finite and not math.isfinite(value)):
         what = "a finite number" if finite else "a number"
         raise InputError(f"must be {what}" + (" or null" if nullable else ""), source=source, where=where)
@@ -109,6 +141,8 @@ def number(value: object, where: str, source: str | None = None, *, positive: bo
         raise InputError("must be positive", source=source, where=where)
     if nonnegative and value < 0:
         raise InputError("cannot be negative", source=source, where=where)
+    if limit is not None and abs(value) > limit[0]:
+        raise InputError(beyond(*limit), source=source, where=where)
     return float(value)
 
 
@@ -141,29 +175,34 @@ def tables(value: object, where: str, source: str | None = None, what: str = "an
 
 
 def vector(value: object, where: str, source: str | None = None, *, size: int = 3, nullable: bool = False,
-           nonnegative: bool = False) -> np.ndarray:
-    """A list of ``size`` finite numbers as a float array (null elements NaN with ``nullable``)."""
+           nonnegative: bool = False, limit: tuple[float, str] | None = None) -> np.ndarray:
+    """A list of ``size`` finite numbers as a float array (null elements NaN with ``nullable``); each of
+    magnitude at most :data:`MAX_MAGNITUDE`, with ``limit = (bound, unit)`` its length at most that bound."""
     if (not isinstance(value, list) or len(value) != size
             or not all(_is_number(v) or (nullable and v is None) for v in value)):
         raise InputError(f"must be a list of {size} numbers" + (" or nulls" if nullable else ""),
                          source=source, where=where)
+    if any(v is not None and _too_large(v) for v in value):
+        raise InputError(TOO_LARGE, source=source, where=where)
     out = np.array([math.nan if v is None else v for v in value], dtype=float)
     given = ~np.isnan(out) if nullable else np.ones(size, dtype=bool)
     if not np.isfinite(out[given]).all():
         raise InputError("must be finite numbers", source=source, where=where)
     if nonnegative and np.any(out[given] < 0):
         raise InputError("cannot be negative", source=source, where=where)
+    if limit is not None and np.linalg.norm(out[given]) > limit[0]:
+        raise InputError(beyond(*limit), source=source, where=where)
     return out
 
 
 def number_or_pair(value: object, where: str, source: str | None = None, what: str = "two numbers") -> np.ndarray:
     """A pair (2,) from ``[a, b]`` or from one number for both; ±inf allowed, NaN not."""
-    if isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value):
-        out = np.array(value, dtype=float)
-    elif _is_number(value):
-        out = np.array([value, value], dtype=float)
-    else:
+    pair = value if isinstance(value, list) else [value, value]
+    if len(pair) != 2 or not all(_is_number(v) for v in pair):
         raise InputError(f"must be {what} (or one number for both)", source=source, where=where)
+    if any(_too_large(v) for v in pair):
+        raise InputError(TOO_LARGE, source=source, where=where)
+    out = np.array(pair, dtype=float)
     if np.isnan(out).any():
         raise InputError("must not be NaN", source=source, where=where)
     return out
@@ -211,4 +250,6 @@ def numbers(text: str, where: str, source: str | None = None, *, size: int | Non
         kind = "positive numbers" if positive else "numbers"
         raise InputError(f"must be {count}comma-separated {kind}" + (f" {what}" if what else "") + f", got {text!r}",
                          source=source, where=where)
+    if any(_too_large(v) for v in values):
+        raise InputError(f"{TOO_LARGE}, got {text!r}", source=source, where=where)
     return values

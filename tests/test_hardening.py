@@ -153,3 +153,195 @@ def test_simulate_negative_seed(sim, capsys):
                    "--seed", "-1")
     assert line == "gfnav: error: --seed: must be a non-negative integer"
     assert not (sim.parent / "s2").exists()
+
+
+# ---------------------------------------------------------------- 3. numbers too large, extreme values, seeds
+
+BIG = "1" * 401  # an integer literal no float can hold
+
+INIT = """t0 = {t0}
+position = [{position}, 0.0, 0.0]
+velocity = [{velocity}, 0.0, 0.0]
+attitude = [1.0, 0.0, 0.0, 0.0]
+gravity = [0.0, 0.0, -9.81]
+"""
+
+
+def init_file(tmp_path: Path, t0="0.0", position="0.0", velocity="0.0") -> str:
+    path = tmp_path / "init.toml"
+    path.write_text(INIT.format(t0=t0, position=position, velocity=velocity))
+    return str(path)
+
+
+def navigate_with(sim: Path, tmp_path: Path, **files: str) -> list[str]:
+    """navigate of the simulated log with some files replaced (``init``, ``accel``) or added (``filter``, ...)."""
+    paths = {"accel": str(sim / "accel.csv"), "init": str(sim / "init.toml"), **files}
+    argv = ["navigate", "--array", paths.pop("array", "paper10"), "--out", str(tmp_path / "nav")]
+    for key, value in paths.items():
+        argv += [f"--{key}", value]
+    return argv
+
+
+@pytest.mark.parametrize("field, where", [("t0", "t0"), ("position", "position")])
+def test_init_integer_too_large(sim, capsys, tmp_path, field, where):
+    path = init_file(tmp_path, **{field: BIG})
+    line = refused(capsys, *navigate_with(sim, tmp_path, init=path))
+    assert line == f"gfnav: error: {path}: {where}: must be at most 1e+100 in magnitude"
+
+
+def test_filter_integer_too_large(sim, capsys, tmp_path):
+    path = tmp_path / "filter.toml"
+    path.write_text(f"[sensors]\nbias_sigma = {BIG}\n")
+    line = refused(capsys, *navigate_with(sim, tmp_path, filter=str(path)))
+    assert line == f"gfnav: error: {path}: sensors.bias_sigma: must be at most 1e+100 in magnitude"
+
+
+def test_filter_noise_density_whose_square_overflows(sim, capsys, tmp_path):
+    path = tmp_path / "filter.toml"
+    path.write_text("[sensors]\nnoise_density = 1e308\n")
+    line = refused(capsys, *navigate_with(sim, tmp_path, filter=str(path)))
+    assert line == f"gfnav: error: {path}: sensors.noise_density: must be at most 1e+100 in magnitude"
+
+
+def test_array_axis_integer_too_large(capsys, tmp_path):
+    path = tmp_path / "array.toml"
+    path.write_text(f'[[sensor]]\nid = "m1"\nposition = [0.1, 0.0, 0.0]\naxis = [{BIG}, 0.0, 0.0]\n')
+    assert refused(capsys, "geometry", str(path)) == (f"gfnav: error: {path}: sensor[0].axis: must be at most "
+                                                       "1e+100 in magnitude")
+
+
+@pytest.mark.parametrize("given, value, message", [
+    ("duration = 0.2", f"duration = {BIG}", "duration: must be at most 1e+100 in magnitude"),
+    ("seed = 11", "seed = -1", "seed: must be a non-negative integer"),
+])
+def test_scenario_numbers(capsys, tmp_path, given, value, message):
+    path = tmp_path / "scenario.toml"
+    path.write_text(SCENARIO.replace(given, value))
+    line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
+    assert line == f"gfnav: error: {path}: {message}"
+
+
+def test_velocity_fix_sigma_whose_square_overflows(sim, capsys, tmp_path):
+    path = tmp_path / "velocity.csv"
+    path.write_text("t,vx,vy,vz,sigma\n0.05,0.5,0.0,0.0,0.01\n0.1,0.5,0.0,0.0,1e308\n")
+    line = refused(capsys, *navigate_with(sim, tmp_path, velocity=str(path)))
+    assert line == f"gfnav: error: {path}: line 3: column 'sigma': must be at most 1e+100 in magnitude (1e+308)"
+
+
+@pytest.mark.parametrize("gravity, message", [
+    ("0,0,1e308", "must be at most 1e+100 in magnitude, got '0,0,1e308'"),
+    ("0,0,1e7", "beyond the physical limit 1e+06 m/s²"),
+])
+def test_calibrate_gravity_refused(sim, capsys, tmp_path, gravity, message):
+    line = refused(capsys, "calibrate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--table",
+                   str(sim / "table.csv"), "--gravity", gravity, "--out", str(tmp_path / "cal.json"))
+    assert line == f"gfnav: error: --gravity: {message}"
+
+
+def _calibration_file(tmp_path: Path, bias: str) -> str:
+    """A valid cal.json for paper10 (zero errors) with sensor m1's bias written as the literal ``bias``."""
+    import numpy as np
+
+    from gfnav.calibration.calfile import Calibration, write_calibration
+    from gfnav.geometry import builtin_array
+
+    array = builtin_array("paper10", 0.1)
+    zero, sigma = np.zeros(array.n), np.full(array.n, 1e-3)
+    path = tmp_path / "cal.json"
+    write_calibration(path, Calibration(array.ids, zero + 0.125, sigma, zero, sigma, array.axes, sigma), array)
+    text = path.read_text()
+    path.write_text(text.replace('"bias": 0.125', f'"bias": {bias}', 1))
+    assert path.read_text() != text
+    return str(path)
+
+
+@pytest.mark.parametrize("bias, message", [
+    (BIG, "must be at most 1e+100 in magnitude"),
+    ("1e308", "must be at most 1e+100 in magnitude"),
+    ("2e6", "beyond the physical limit 1e+06 m/s²"),
+])
+def test_calibration_bias_refused(sim, capsys, tmp_path, bias, message):
+    path = _calibration_file(tmp_path, bias)
+    line = refused(capsys, *navigate_with(sim, tmp_path, calibration=path))
+    assert line == f"gfnav: error: {path}: sensors.m1.bias: {message}"
+
+
+# ---------------------------------------------------------------- 4. no silent acceptance
+
+@pytest.mark.parametrize("velocity, message", [
+    ("1e308", "must be at most 1e+100 in magnitude"),
+    ("2e5", "beyond the physical limit 100000 m/s"),
+])
+def test_init_velocity_beyond_physical(sim, capsys, tmp_path, velocity, message):
+    path = init_file(tmp_path, velocity=velocity)
+    line = refused(capsys, *navigate_with(sim, tmp_path, init=path))
+    assert line == f"gfnav: error: {path}: velocity: {message}"
+
+
+def _edited_accel(sim: Path, tmp_path: Path, line_number: int, field: int, text: str) -> str:
+    """The simulated accel CSV with field ``field`` of line ``line_number`` (1 = header) replaced by ``text``."""
+    lines = (sim / "accel.csv").read_text().splitlines()
+    fields = lines[line_number - 1].split(",")
+    fields[field] = text
+    lines[line_number - 1] = ",".join(fields)
+    path = tmp_path / "accel.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+@pytest.mark.parametrize("line_number, field, text, message", [
+    (3, 1, "2e6", "line 3: sensor m1: 2e+06 is beyond the physical limit 1e+06 m/s²"),
+    (4, 0, "#0.01", "line 4: not a number: '#0.01'"),
+    (5, 2, "1_0", "line 5: not a number: '1_0'"),
+    (1, 0, "m1", "line 1: duplicate column 'm1'"),
+])
+def test_accel_values_refused(sim, capsys, tmp_path, line_number, field, text, message):
+    path = _edited_accel(sim, tmp_path, line_number, field, text)
+    assert refused(capsys, *navigate_with(sim, tmp_path, accel=path)) == f"gfnav: error: {path}: {message}"
+
+
+def test_array_unknown_key(capsys, tmp_path):
+    path = tmp_path / "array.toml"
+    path.write_text('[[sensor]]\nid = "m1"\nposition = [0.1, 0.0, 0.0]\naxiss = [1.0, 0.0, 0.0]\n')
+    assert refused(capsys, "geometry", str(path)) == (f"gfnav: error: {path}: sensor[0].axiss: unknown key "
+                                                       "(expected id, position, axis)")
+    path.write_text('nam = "x"\n[[sensor]]\nid = "m1"\nposition = [0.1, 0.0, 0.0]\naxis = [1.0, 0.0, 0.0]\n')
+    assert refused(capsys, "geometry", str(path)) == f"gfnav: error: {path}: nam: unknown key (expected name, sensor)"
+
+
+def test_scenario_attitude_not_unit(capsys, tmp_path):
+    path = tmp_path / "scenario.toml"
+    path.write_text(SCENARIO.replace("attitude = [1.0, 0.0, 0.0, 0.0]", "attitude = [2.0, 0.0, 0.0, 0.0]"))
+    line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
+    assert line == f"gfnav: error: {path}: initial.attitude: quaternion is not unit length (norm 2)"
+
+
+def test_gate_probability_above_one(sim, capsys, tmp_path):
+    path = tmp_path / "filter.toml"
+    path.write_text("[aiding]\ngate_probability = 2.0\n")
+    line = refused(capsys, *navigate_with(sim, tmp_path, filter=str(path)))
+    assert line == f"gfnav: error: {path}: aiding.gate_probability: must be a probability, at most 1"
+
+
+# ---------------------------------------------------------------- 5. messages
+
+def test_time_must_be_the_first_accel_column(sim, capsys, tmp_path):
+    lines = (sim / "accel.csv").read_text().splitlines()
+    swapped = [",".join([f[1], f[0], *f[2:]]) for f in (line.split(",") for line in lines)]
+    path = tmp_path / "accel.csv"
+    path.write_text("\n".join(swapped) + "\n")
+    line = refused(capsys, *navigate_with(sim, tmp_path, accel=str(path)))
+    assert line == f"gfnav: error: {path}: line 1: first column must be 't', found 'm1'"
+
+
+def test_unknown_experiment_has_the_prefix(capsys):
+    line = refused(capsys, "experiment", "paper-section7", "--out", "x")
+    assert line.startswith("gfnav: error: experiment: argument name: invalid choice: 'paper-section7' (choose from ")
+    assert line.endswith("(see gfnav experiment --help)")
+
+
+def test_no_numpy_reprs(sim, capsys, tmp_path):
+    path = init_file(tmp_path, t0="1.5")
+    line = refused(capsys, *navigate_with(sim, tmp_path, init=path))
+    assert line == (f"gfnav: error: {path}: t0: the first accel sample is at t = 0.0 but the initial state is at "
+                    "t0 = 1.5")

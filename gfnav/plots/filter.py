@@ -42,12 +42,13 @@ def plot_tracks(path: Path, openloop: Trajectory, ekf: Trajectory, truth: Trajec
               xlabel=pos.axis("x"), ylabel=pos.axis("y"))
     if truth is not None:
         for _label, traj, style in [*estimates, ("open loop", openloop, open_style)]:
-            err.semilogy(traj.t, np.linalg.norm(traj.position - truth.position, axis=1), nonpositive="mask",
+            err.semilogy(traj.t, np.linalg.norm(traj.position - truth.position[:len(traj.t)], axis=1),
+                         nonpositive="mask",
                          **style)
         err.set(title="Position error against the truth", ylabel=pos.axis("|position error|"))
     else:
-        err.semilogy(ekf.t, np.linalg.norm(openloop.position - ekf.position, axis=1), nonpositive="mask",
-                     **open_style)
+        err.semilogy(ekf.t, np.linalg.norm(openloop.position[:len(ekf.t)] - ekf.position, axis=1),
+                     nonpositive="mask", **open_style)  # a diverged filter stops early
         err.set(title="Open loop's distance from the EKF solution", ylabel=pos.axis("|open loop − EKF|"))
     err.set_xlabel(UNITS["time"].axis())
     log_floor(err)
