@@ -8,33 +8,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_cli_foundation import SCENARIO as FOUNDATION_SCENARIO
 
 from gfnav.cli import main
 
-SCENARIO = """duration = 0.2
-sample_rate = 200.0
-gravity = [0.0, 0.0, -9.81]
-array = "paper10"
-seed = 11
-
-[initial]
-position = [1.0, 2.0, 3.0]
-velocity = [0.5, 0.0, 0.0]
-attitude = [1.0, 0.0, 0.0, 0.0]
-
-[motion]
-type = "harmonic"
-
-[motion.rate]
-constant = [1.0, 2.0, 0.3]
-
-[motion.specific_force]
-constant = [5.0, 1.0, 9.81]
-
-[errors.default]
-bias = 0.002
-noise_density = 1e-5
-"""
+SCENARIO = FOUNDATION_SCENARIO.replace("duration = 2.0", "duration = 0.2")  # 0.2 s at 500 Hz
 
 TOO_LONG = "a" * 300  # longer than any file system's NAME_MAX (255)
 
@@ -213,8 +191,10 @@ def test_array_axis_integer_too_large(capsys, tmp_path):
 @pytest.mark.parametrize("given, value, message", [
     ("duration = 0.2", f"duration = {BIG}", "duration: must be at most 1e+100 in magnitude"),
     ("seed = 11", "seed = -1", "seed: must be a non-negative integer"),
+    ("attitude = [1.0, 0.0, 0.0, 0.0]", "attitude = [2.0, 0.0, 0.0, 0.0]",
+     "initial.attitude: quaternion is not unit length (norm 2)"),  # before, silently normalised
 ])
-def test_scenario_numbers(capsys, tmp_path, given, value, message):
+def test_scenario_refused(capsys, tmp_path, given, value, message):
     path = tmp_path / "scenario.toml"
     path.write_text(SCENARIO.replace(given, value))
     line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
@@ -307,13 +287,6 @@ def test_array_unknown_key(capsys, tmp_path):
                                                        "(expected id, position, axis)")
     path.write_text('nam = "x"\n[[sensor]]\nid = "m1"\nposition = [0.1, 0.0, 0.0]\naxis = [1.0, 0.0, 0.0]\n')
     assert refused(capsys, "geometry", str(path)) == f"gfnav: error: {path}: nam: unknown key (expected name, sensor)"
-
-
-def test_scenario_attitude_not_unit(capsys, tmp_path):
-    path = tmp_path / "scenario.toml"
-    path.write_text(SCENARIO.replace("attitude = [1.0, 0.0, 0.0, 0.0]", "attitude = [2.0, 0.0, 0.0, 0.0]"))
-    line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
-    assert line == f"gfnav: error: {path}: initial.attitude: quaternion is not unit length (norm 2)"
 
 
 def test_gate_probability_above_one(sim, capsys, tmp_path):
