@@ -32,9 +32,10 @@ EXPERIMENTS = {
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # usage errors: one line, exit 2
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+    def error(self, message: str) -> None:
+        """A usage error: the one line ``gfnav: error: COMMAND: message (see gfnav COMMAND --help)``, exit 2."""
+        command = self.prog.removeprefix("gfnav").strip()
+        print(f"gfnav: error: {command + ': ' if command else ''}{message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)
 
 
@@ -62,6 +63,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     from gfnav.sensor_model import errors_to_dict
     from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
 
+    io.check_output(args.out)
+    if args.seed is not None and args.seed < 0:
+        raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
     seed = args.seed if args.seed is not None else scenario.seed
     step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {scenario.array.name}")
@@ -91,6 +95,9 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
+    from gfnav import io
+
+    io.check_output(args.out)
     module = importlib.import_module(EXPERIMENTS[args.name])
     module.run(Path(args.out), fast=args.fast)
 
