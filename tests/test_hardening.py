@@ -167,18 +167,12 @@ def test_init_integer_too_large(sim, capsys, tmp_path, field, where):
     assert line == f"gfnav: error: {path}: {where}: must be at most 1e+100 in magnitude"
 
 
-def test_filter_integer_too_large(sim, capsys, tmp_path):
-    path = tmp_path / "filter.toml"
-    path.write_text(f"[sensors]\nbias_sigma = {BIG}\n")
+@pytest.mark.parametrize("key, value", [("bias_sigma", BIG), ("noise_density", "1e308")])  # an integer too large
+def test_filter_value_too_large(sim, capsys, tmp_path, key, value):                       # for a float; a square
+    path = tmp_path / "filter.toml"                                                        # that overflows
+    path.write_text(f"[sensors]\n{key} = {value}\n")
     line = refused(capsys, *navigate_with(sim, tmp_path, filter=str(path)))
-    assert line == f"gfnav: error: {path}: sensors.bias_sigma: must be at most 1e+100 in magnitude"
-
-
-def test_filter_noise_density_whose_square_overflows(sim, capsys, tmp_path):
-    path = tmp_path / "filter.toml"
-    path.write_text("[sensors]\nnoise_density = 1e308\n")
-    line = refused(capsys, *navigate_with(sim, tmp_path, filter=str(path)))
-    assert line == f"gfnav: error: {path}: sensors.noise_density: must be at most 1e+100 in magnitude"
+    assert line == f"gfnav: error: {path}: sensors.{key}: must be at most 1e+100 in magnitude"
 
 
 def test_array_axis_integer_too_large(capsys, tmp_path):
