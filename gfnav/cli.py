@@ -13,6 +13,7 @@ one_thread_by_default()
 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
+import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -53,6 +54,11 @@ def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, de
     p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
 
 
+#: Every file ``simulate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
+SIMULATE_FILES = ("accel.csv", "truth.csv", "init.toml", "table.csv", "position.csv", "velocity.csv", "attitude.csv",
+                  "sensor_errors.toml")
+
+
 def _cmd_simulate(args: argparse.Namespace) -> None:
     import numpy as np
 
@@ -78,20 +84,21 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
         step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
     out = Path(args.out)
-    io.write_accel_csv(out / "accel.csv", sim.array, sim.truth.t, outputs)
-    io.write_trajectory_csv(out / "truth.csv", sim.truth)
-    io.write_init_toml(out / "init.toml", sim.init)
-    if isinstance(scenario.motion, TableSchedule):
-        io.write_csv(out / "table.csv", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
-                     np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
-                                      sim.truth.angular_accel]))
-    rng = np.random.default_rng(None if seed is None else seed + 1)
-    for kind, (rate, sigma) in scenario.aiding.items():
-        io.write_csv(out / f"{kind}.csv", ("t", *AIDING_KINDS[kind], "sigma"),
-                     simulated_fixes(sim.truth, kind, rate, sigma, rng))
-    io.write_toml(out / "sensor_errors.toml", errors_to_dict(sim.errors, sim.array),
-                  "true sensor errors of this simulation (see README: sensor error model)")
-    step(f"wrote {len(sim.truth.t)} samples to {out}")
+    with io.run_outputs(out, SIMULATE_FILES) as stage:
+        io.write_accel_csv(stage / "accel.csv", sim.array, sim.truth.t, outputs)
+        io.write_trajectory_csv(stage / "truth.csv", sim.truth)
+        io.write_init_toml(stage / "init.toml", sim.init)
+        if isinstance(scenario.motion, TableSchedule):
+            io.write_csv(stage / "table.csv", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
+                         np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
+                                          sim.truth.angular_accel]))
+        rng = np.random.default_rng(None if seed is None else seed + 1)
+        for kind, (rate, sigma) in scenario.aiding.items():
+            io.write_csv(stage / f"{kind}.csv", ("t", *AIDING_KINDS[kind], "sigma"),
+                         simulated_fixes(sim.truth, kind, rate, sigma, rng))
+        io.write_toml(stage / "sensor_errors.toml", errors_to_dict(sim.errors, sim.array),
+                      "true sensor errors of this simulation (see README: sensor error model)")
+        step(f"wrote {len(sim.truth.t)} samples to {out}")
 
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
@@ -161,8 +168,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(_signum, _frame) -> None:
+    """SIGTERM ends a run like Ctrl-C: staged outputs are removed and nothing half-written is left."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
+    signal.signal(signal.SIGTERM, _terminated)
     args = build_parser().parse_args(argv)
     try:
         code = args.func(args)

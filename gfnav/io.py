@@ -38,6 +38,7 @@ from gfnav.state import InitialState, Trajectory
 
 __all__ = [
     "AIDING_COLUMNS",
+    "RUN_MANIFEST",
     "TRAJECTORY_COLUMNS",
     "atomic_write",
     "check_output",
@@ -51,6 +52,7 @@ __all__ = [
     "read_toml",
     "read_trajectory_csv",
     "read_zupt_csv",
+    "run_outputs",
     "to_toml",
     "trajectory_table",
     "write_accel_csv",
@@ -98,6 +100,68 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIO
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+#: The record of the files a run put into its ``--out`` directory (:func:`run_outputs`).
+RUN_MANIFEST = ".gfnav-run.json"
+
+
+@contextlib.contextmanager
+def run_outputs(out: str | os.PathLike, previous: Sequence[str] = ()) -> Iterator[Path]:
+    """A run's output directory whose files appear together or not at all.
+
+    Yields a hidden staging directory beside ``out`` to write every file into.  While the block runs, a lock beside
+    ``out`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends normally the
+    staged files replace the previous run's — the files its :data:`RUN_MANIFEST` lists, else those of ``previous``
+    (the names the command writes) that exist — with SIGINT and SIGTERM held, and the manifest records the new ones;
+    files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the staging directory
+    is removed and ``out`` is untouched.
+    """
+    import fcntl
+    import shutil
+    import signal
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = open(out.parent / f".{out.name}.gfnav-lock", "w")  # noqa: SIM115 (held for the whole block)
+    try:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError("another gfnav run is writing this directory; wait for it or choose another --out",
+                             source=str(out), where="--out") from None
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.gfnav-", dir=out.parent))
+        try:
+            yield stage
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            try:
+                _put_in_place(stage, out, previous)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+    finally:
+        lock.close()
+
+
+def _put_in_place(stage: Path, out: Path, previous: Sequence[str]) -> None:
+    """Move the staged files into ``out``, removing the previous run's files this one does not write."""
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = out / RUN_MANIFEST
+    try:
+        old = json.loads(manifest.read_text("utf-8"))["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        old = [name for name in previous if (out / name).is_file()]
+    new = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
+    for name in set(old) - set(new):
+        with contextlib.suppress(OSError):
+            (out / name).unlink()
+    for name in new:
+        os.replace(stage / name, out / name)
+    with atomic_write(manifest) as handle:
+        json.dump({"files": new}, handle)
 
 
 def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True) -> None:

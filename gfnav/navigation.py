@@ -27,6 +27,9 @@ __all__ = ["SIGMA_COLUMNS", "add_arguments", "run", "sensor_error_columns"]
 SIGMA_COLUMNS = ("sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",
                  "sigma_ax", "sigma_ay", "sigma_az")
 INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3")
+#: Every file ``navigate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
+OUTPUT_FILES = ("openloop.csv", "ekf.csv", "smoothed.csv", "sensor_errors.csv", "innovations.csv", "summary.json",
+                "openloop_vs_ekf.png", "sensor_errors.png", "errors_3sigma.png")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -136,82 +139,85 @@ def run(args: argparse.Namespace) -> int:
     else:
         solver = ArraySolver(array)
 
-    # ---- compute
-    screening = screen(t, y, solver, cfg)
-    y = screening.outputs
-    for f in screening.faults:
-        print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
-              f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
-    if screening.noise_ratio is not None:
-        print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density says: no "
-              "stuck-output test (set noise_density to the sensors' noise, e.g. from gfnav noise)", file=sys.stderr)
-    if screening.untested:
-        print(f"gfnav: warning: no spike or step test for {', '.join(screening.untested)}: their outputs change more "
-              "from one sample to the next than sensors.noise_density allows (motion fast for the sample rate, or "
-              "the noise density too small)", file=sys.stderr)
-    init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
-    step(f"open-loop navigation over {len(t)} samples ({solver.method})")
-    openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
+    # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)
-    if not aided:
-        io.write_trajectory_csv(out / "openloop.csv", openloop)
-        step(f"wrote {out / 'openloop.csv'}")
-        return 0
-    from gfnav.filter.health import assess
-    from gfnav.filter.report import filter_summary
-    from gfnav.filter.runner import run_filter
+    with io.run_outputs(out, OUTPUT_FILES) as stage:
+        screening = screen(t, y, solver, cfg)
+        y = screening.outputs
+        for f in screening.faults:
+            print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
+                  f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
+        if screening.noise_ratio is not None:
+            print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density "
+                  "says: no stuck-output test (set noise_density to the sensors' noise)", file=sys.stderr)
+        if screening.untested:
+            print(f"gfnav: warning: no spike or step test for {', '.join(screening.untested)}: their outputs change "
+                  "more from one sample to the next than sensors.noise_density allows (motion fast for the sample "
+                  "rate, or the noise density too small)", file=sys.stderr)
+        init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
+        step(f"open-loop navigation over {len(t)} samples ({solver.method})")
+        openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
+        if not aided:
+            io.write_trajectory_csv(stage / "openloop.csv", openloop)
+            step(f"writing {out / 'openloop.csv'}")
+            return 0
+        from gfnav.filter.health import assess
+        from gfnav.filter.report import filter_summary
+        from gfnav.filter.runner import run_filter
 
-    step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
-    result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
-                        smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov,
-                        screening=screening)
-    health = assess(result, cfg.health_limits())
-    smoothed = None
-    if args.smooth and result.smoother is not None:
-        from gfnav.filter.smoother import smooth_result
+        step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
+        result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
+                            smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov,
+                            screening=screening)
+        health = assess(result, cfg.health_limits())
+        smoothed = None
+        if args.smooth and result.smoother is not None:
+            from gfnav.filter.smoother import smooth_result
 
-        step("RTS smoother")
-        smoothed, smoothed_sigma = smooth_result(result)
-    summary = filter_summary(result, array.ids)
-    summary["calibration"] = args.calibration
-    summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
-                                  "stuck_test_not_made": screening.noise_ratio is not None,
-                                  "noise_over_configured": screening.noise_ratio}
-    summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
-        "source": "init file", "rate": np.asarray(init.angular_rate).tolist(), "sigma": [cfg.initial_rate_sigma] * 3}
-    summary["health"] = health.as_dict()
-    if truth is not None:
-        runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}
+            step("RTS smoother")
+            smoothed, smoothed_sigma = smooth_result(result)
+        summary = filter_summary(result, array.ids)
+        summary["calibration"] = args.calibration
+        summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
+                                      "stuck_test_not_made": screening.noise_ratio is not None,
+                                      "noise_over_configured": screening.noise_ratio}
+        summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
+            "source": "init file", "rate": np.asarray(init.angular_rate).tolist(),
+            "sigma": [cfg.initial_rate_sigma] * 3}
+        summary["health"] = health.as_dict()
+        if truth is not None:
+            runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}
+            if smoothed is not None:
+                runs["smoother"] = (smoothed, smoothed_sigma)
+            summary["truth"] = _truth_stats(truth, runs)
+
+        # ---- write
+        from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
+
+        io.write_trajectory_csv(stage / "openloop.csv", openloop)
+        io.write_trajectory_csv(stage / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
         if smoothed is not None:
-            runs["smoother"] = (smoothed, smoothed_sigma)
-        summary["truth"] = _truth_stats(truth, runs)
-
-    # ---- write
-    from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
-
-    io.write_trajectory_csv(out / "openloop.csv", openloop)
-    io.write_trajectory_csv(out / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
-    if smoothed is not None:
-        io.write_trajectory_csv(out / "smoothed.csv", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)))
-    io.write_csv(out / "sensor_errors.csv", sensor_error_columns(result.state, array.ids), _sensor_error_table(result))
-    rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
-            for t_m, code, dim, nis, ok, nu, std in result.innovations]
-    io.write_csv(out / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
-    io.write_json(out / "summary.json", summary)
-    plot_tracks(out / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
-    plot_sensor_errors(out / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                       result.state, array.ids, faults=screening.faults)
-    if truth is not None:
-        plot_errors(out / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
-                    result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
-    step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
-         f"innovations.csv, summary.json and plots to {out}")
-    for check in health.problems():
-        if check.name == "faults":  # one line per fault above
-            continue
-        print(f"gfnav: warning: {check.name} ({check.status}): {check.message}", file=sys.stderr)
-    if health.status == "failed":
-        print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates and "
-              "σ cannot be trusted", file=sys.stderr)
-        return 3
-    return 0
+            io.write_trajectory_csv(stage / "smoothed.csv", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)))
+        io.write_csv(stage / "sensor_errors.csv", sensor_error_columns(result.state, array.ids),
+                     _sensor_error_table(result))
+        rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
+                for t_m, code, dim, nis, ok, nu, std in result.innovations]
+        io.write_csv(stage / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
+        io.write_json(stage / "summary.json", summary)
+        plot_tracks(stage / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
+        plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
+                           result.state, array.ids, faults=screening.faults)
+        if truth is not None:
+            plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
+                        result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
+        step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
+             f"innovations.csv, summary.json and plots to {out}")
+        for check in health.problems():
+            if check.name == "faults":  # one line per fault above
+                continue
+            print(f"gfnav: warning: {check.name} ({check.status}): {check.message}", file=sys.stderr)
+        if health.status == "failed":
+            print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates "
+                  "and σ cannot be trusted", file=sys.stderr)
+            return 3
+        return 0

@@ -162,3 +162,37 @@ def test_output_files_read_back_equal_the_run(logged, tmp_path):
                **{f"nu{j + 1}": nu[j] for j in range(3)}, **{f"std{j + 1}": std[j] for j in range(3)}}
         for key, value in row.items():
             np.testing.assert_allclose(col[key][i], value, rtol=1e-14, atol=1e-300, err_msg=f"innovations: {key}")
+
+
+def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, capsys, monkeypatch):
+    """A run's files appear together (staged, then put in place) and replace the previous run's: an open-loop run
+    into a directory of an aided run leaves no stale ekf.csv; a file of the user's own stays; a run interrupted while
+    writing leaves the previous run whole and nothing half-written; a second run on a locked --out is refused."""
+    import fcntl
+
+    from gfnav.plots import filter as filter_plots
+
+    d = logged[0]
+    out = tmp_path / "out"
+    assert main(args(d, out, "--position", str(d / "pos.csv"))) == 0
+    (out / "notes.txt").write_text("mine")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert json.loads((out / io.RUN_MANIFEST).read_text())["files"] == sorted(
+        n for n in before if n not in ("notes.txt", io.RUN_MANIFEST))
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(filter_plots, "plot_tracks", interrupted)  # after every CSV is written, before the plots
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--smooth")) == 130
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no smoothed.csv, nothing changed
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out.gfnav-") and p.is_dir()] == []
+    monkeypatch.undo()
+
+    assert main(args(d, out)) == 0  # open loop only
+    assert sorted(p.name for p in out.iterdir()) == [io.RUN_MANIFEST, "notes.txt", "openloop.csv"]
+
+    with open(tmp_path / ".out.gfnav-lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(args(d, out)) == 2
+    assert "another gfnav run is writing this directory" in capsys.readouterr().err
