@@ -11,4 +11,8 @@ Data flow: array (:mod:`gfnav.geometry`) + errors (:mod:`gfnav.sensor_model`)
 results.  Importing gfnav loads only numpy.
 """
 
+from gfnav.compile_cache import ensure_cache_dir
+
 __version__ = "0.1.0"
+
+ensure_cache_dir()  # before numba loads: a cache directory it can write to

@@ -84,7 +84,8 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
         step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
     out = Path(args.out)
-    with io.run_outputs(out, SIMULATE_FILES) as stage:
+    with io.run_outputs(out, SIMULATE_FILES, [args.scenario]) as staged:
+        stage, staged.record["exit_status"] = staged.dir, 0
         io.write_accel_csv(stage / "accel.csv", sim.array, sim.truth.t, outputs)
         io.write_trajectory_csv(stage / "truth.csv", sim.truth)
         io.write_init_toml(stage / "init.toml", sim.init)
@@ -168,9 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: ends a run like Ctrl-C (staged outputs removed, nothing half-written), exit 143."""
+
+
 def _terminated(_signum, _frame) -> None:
-    """SIGTERM ends a run like Ctrl-C: staged outputs are removed and nothing half-written is left."""
-    raise KeyboardInterrupt
+    raise Terminated
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -182,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"gfnav: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("gfnav: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("gfnav: interrupted", file=sys.stderr)
         return 130

@@ -25,6 +25,7 @@ import tempfile
 import tomllib
 import warnings
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,7 @@ __all__ = [
     "AIDING_COLUMNS",
     "RUN_MANIFEST",
     "TRAJECTORY_COLUMNS",
+    "StagedRun",
     "atomic_write",
     "check_output",
     "init_from_dict",
@@ -92,6 +94,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIO
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file 0600; the output honours the umask like open() does
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -102,20 +105,31 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIO
         raise
 
 
-#: The record of the files a run put into its ``--out`` directory (:func:`run_outputs`).
-RUN_MANIFEST = ".gfnav-run.json"
+#: The record of the run that wrote an ``--out`` directory (:func:`run_outputs`).
+RUN_MANIFEST = "run.json"
+
+
+@dataclass
+class StagedRun:
+    """Where a run writes its files (``dir``, hidden beside ``--out``) and its record (``run.json``): the caller sets
+    ``record["exit_status"]`` (and may add entries)."""
+
+    dir: Path
+    record: dict
 
 
 @contextlib.contextmanager
-def run_outputs(out: str | os.PathLike, previous: Sequence[str] = ()) -> Iterator[Path]:
+def run_outputs(out: str | os.PathLike, previous: Sequence[str] = (), inputs: Sequence[str] = ()
+                ) -> Iterator[StagedRun]:
     """A run's output directory whose files appear together or not at all.
 
-    Yields a hidden staging directory beside ``out`` to write every file into.  While the block runs, a lock beside
-    ``out`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends normally the
-    staged files replace the previous run's — the files its :data:`RUN_MANIFEST` lists, else those of ``previous``
-    (the names the command writes) that exist — with SIGINT and SIGTERM held, and the manifest records the new ones;
-    files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the staging directory
-    is removed and ``out`` is untouched.
+    Yields a :class:`StagedRun` whose hidden staging directory beside ``out`` takes every file.  While the block runs,
+    a lock beside ``out`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends
+    normally the staged files replace the previous run's — the files its :data:`RUN_MANIFEST` lists, else those of
+    ``previous`` (the names the command writes) that exist — with SIGINT and SIGTERM held, and ``run.json`` records
+    the run: command line, gfnav version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601),
+    exit status and the files it wrote.  Files of other origin in ``out`` are left alone.  On any exception (an
+    interrupt included) the staging directory is removed and ``out`` is untouched.
     """
     import fcntl
     import shutil
@@ -131,11 +145,13 @@ def run_outputs(out: str | os.PathLike, previous: Sequence[str] = ()) -> Iterato
             raise InputError("another gfnav run is writing this directory; wait for it or choose another --out",
                              source=str(out), where="--out") from None
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.gfnav-", dir=out.parent))
+        run = StagedRun(stage, _run_record(inputs))
         try:
-            yield stage
+            yield run
+            run.record["end"] = _now()
             held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
             try:
-                _put_in_place(stage, out, previous)
+                _put_in_place(run, out, previous)
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
         finally:
@@ -144,10 +160,35 @@ def run_outputs(out: str | os.PathLike, previous: Sequence[str] = ()) -> Iterato
         lock.close()
 
 
-def _put_in_place(stage: Path, out: Path, previous: Sequence[str]) -> None:
+def _now() -> str:
+    """The time now, UTC, ISO 8601 to the second."""
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _run_record(inputs: Sequence[str]) -> dict:
+    """The start of a run's record: command line, version, input hashes, start time."""
+    import hashlib
+
+    from gfnav import __version__
+
+    hashes = {}
+    for path in inputs:
+        digest = hashlib.sha256()
+        with open_input(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+        hashes[str(path)] = digest.hexdigest()
+    return {"command": ["gfnav", *sys.argv[1:]], "gfnav_version": __version__, "inputs_sha256": hashes,
+            "start": _now(), "exit_status": None}
+
+
+def _put_in_place(run: StagedRun, out: Path, previous: Sequence[str]) -> None:
     """Move the staged files into ``out``, removing the previous run's files this one does not write."""
     import json
 
+    stage = run.dir
     out.mkdir(parents=True, exist_ok=True)
     manifest = out / RUN_MANIFEST
     try:
@@ -161,7 +202,14 @@ def _put_in_place(stage: Path, out: Path, previous: Sequence[str]) -> None:
     for name in new:
         os.replace(stage / name, out / name)
     with atomic_write(manifest) as handle:
-        json.dump({"files": new}, handle)
+        json.dump({**run.record, "files": new}, handle, indent=1)
+
+
+def _umask() -> int:
+    """The process's file-creation mask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True) -> None:

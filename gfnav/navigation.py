@@ -141,7 +141,10 @@ def run(args: argparse.Namespace) -> int:
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)
-    with io.run_outputs(out, OUTPUT_FILES) as stage:
+    inputs = [path for path in (args.accel, args.init, args.position, args.velocity, args.attitude, args.zupt,
+                                args.filter, args.calibration, args.truth) if path]
+    with io.run_outputs(out, OUTPUT_FILES, inputs) as staged:
+        stage = staged.dir
         screening = screen(t, y, solver, cfg)
         y = screening.outputs
         for f in screening.faults:
@@ -160,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
         if not aided:
             io.write_trajectory_csv(stage / "openloop.csv", openloop)
             step(f"writing {out / 'openloop.csv'}")
+            staged.record["exit_status"] = 0
             return 0
         from gfnav.filter.health import assess
         from gfnav.filter.report import filter_summary
@@ -219,5 +223,5 @@ def run(args: argparse.Namespace) -> int:
         if health.status == "failed":
             print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates "
                   "and σ cannot be trusted", file=sys.stderr)
-            return 3
-        return 0
+        staged.record["exit_status"] = 3 if health.status == "failed" else 0
+        return staged.record["exit_status"]

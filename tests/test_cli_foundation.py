@@ -81,8 +81,8 @@ def test_help_exits_zero_as_a_process():
 
 def test_simulate_then_navigate_reproduces_the_in_memory_run(simulated, capsys):
     sim_dir, nav_dir = simulated / "sim", simulated / "nav"
-    assert sorted(p.name for p in sim_dir.iterdir()) == [io.RUN_MANIFEST, "accel.csv", "init.toml",
-                                                         "sensor_errors.toml", "truth.csv"]
+    assert sorted(p.name for p in sim_dir.iterdir()) == sorted([io.RUN_MANIFEST, "accel.csv", "init.toml",
+                                                                "sensor_errors.toml", "truth.csv"])
     code, _, err = run_cli(capsys, "navigate", "--array", "paper10", "--accel", str(sim_dir / "accel.csv"),
                            "--init", str(sim_dir / "init.toml"), "--out", str(nav_dir))
     assert code == 0, err

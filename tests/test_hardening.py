@@ -5,6 +5,7 @@ Every case fails at argument-check or reading time, so each test runs in well un
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -312,3 +313,24 @@ def test_no_numpy_reprs(sim, capsys, tmp_path):
     line = refused(capsys, *navigate_with(sim, tmp_path, init=path))
     assert line == (f"gfnav: error: {path}: t0: the first accel sample is at t = 0.0 but the initial state is at "
                     "t0 = 1.5")
+
+
+def test_numba_cache_falls_back_when_the_package_is_read_only(tmp_path, monkeypatch):
+    """A package directory that cannot be written and no NUMBA_CACHE_DIR: the cache goes to ~/.cache/gfnav, or
+    without a home to a per-user temporary directory; a user's own NUMBA_CACHE_DIR is kept."""
+    from gfnav import compile_cache
+
+    read_only = tmp_path / "pkg"
+    read_only.mkdir()
+    monkeypatch.setattr(compile_cache.os, "access", lambda p, mode: str(p) != str(read_only) and os.path.isdir(p))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert compile_cache.ensure_cache_dir(read_only) == str(tmp_path / "home" / ".cache" / "gfnav")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.delenv("HOME")
+    monkeypatch.setattr(compile_cache.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    assert compile_cache.ensure_cache_dir(read_only) == str(tmp_path / "tmp" / f"gfnav-numba-{os.getuid()}")
+    assert os.environ["NUMBA_CACHE_DIR"] == str(tmp_path / "tmp" / f"gfnav-numba-{os.getuid()}")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/mine")
+    assert compile_cache.ensure_cache_dir(read_only) is None and os.environ["NUMBA_CACHE_DIR"] == "/mine"

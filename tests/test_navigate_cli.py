@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 
 import numpy as np
 import pytest
@@ -174,11 +176,21 @@ def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, 
 
     d = logged[0]
     out = tmp_path / "out"
-    assert main(args(d, out, "--position", str(d / "pos.csv"))) == 0
+    umask = os.umask(0o027)
+    try:
+        assert main(args(d, out, "--position", str(d / "pos.csv"))) == 0
+    finally:
+        os.umask(umask)
+    umask = 0o027
     (out / "notes.txt").write_text("mine")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    assert json.loads((out / io.RUN_MANIFEST).read_text())["files"] == sorted(
-        n for n in before if n not in ("notes.txt", io.RUN_MANIFEST))
+    record = json.loads((out / io.RUN_MANIFEST).read_text())
+    assert record["files"] == sorted(n for n in before if n not in ("notes.txt", io.RUN_MANIFEST))
+    assert record["exit_status"] == 0 and record["command"][:2] == ["gfnav", *record["command"][1:2]]
+    assert set(record["inputs_sha256"]) == {str(d / "accel.csv"), str(d / "init.toml"), str(d / "pos.csv")}
+    assert record["inputs_sha256"][str(d / "accel.csv")] == hashlib.sha256((d / "accel.csv").read_bytes()).hexdigest()
+    assert record["start"] <= record["end"]
+    assert all((out / n).stat().st_mode & 0o777 == 0o666 & ~umask for n in record["files"])  # the umask honoured
 
     def interrupted(*_args, **_kwargs):
         raise KeyboardInterrupt
@@ -190,9 +202,30 @@ def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, 
     monkeypatch.undo()
 
     assert main(args(d, out)) == 0  # open loop only
-    assert sorted(p.name for p in out.iterdir()) == [io.RUN_MANIFEST, "notes.txt", "openloop.csv"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([io.RUN_MANIFEST, "notes.txt", "openloop.csv"])
 
     with open(tmp_path / ".out.gfnav-lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         assert main(args(d, out)) == 2
     assert "another gfnav run is writing this directory" in capsys.readouterr().err
+
+
+def test_sigterm_leaves_nothing_half_written(tmp_path):
+    """SIGTERM during a long simulate: exit 143, one line, no --out directory and no staging directory left."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    scenario = tmp_path / "long.toml"
+    scenario.write_text('duration = 600.0\nsample_rate = 1000.0\ngravity = [0.0, 0.0, 9.80665]\n[motion]\n'
+                        'type = "constant"\nspecific_force = [0.0, 0.0, -9.80665]\nangular_rate = [0.1, 0.2, 0.3]\n'
+                        '[errors.default]\nnoise_density = 5e-4\n')
+    proc = subprocess.Popen([sys.executable, "-m", "gfnav.cli", "simulate", str(scenario), "--out",
+                             str(tmp_path / "sim")], stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and err.strip().endswith("gfnav: terminated"), (proc.returncode, err)
+    assert not (tmp_path / "sim").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.is_dir()] == []

@@ -1,0 +1,37 @@
+"""Where numba caches gfnav's compiled kernels: beside the sources when they are writable, else a user directory.
+
+numba caches a compiled function next to its source (``__pycache__``), else in the user's cache directory (which
+needs a home); with neither it refuses to compile a cached function ("cannot cache function …: no locator
+available").  :func:`ensure_cache_dir`, run when gfnav is imported, sets ``NUMBA_CACHE_DIR`` when the package
+directory is not writable and the user has not set it: ``$XDG_CACHE_HOME/gfnav`` or ``~/.cache/gfnav`` when that
+can be created, else ``<temp dir>/gfnav-numba-<uid>``.  This module imports nothing beyond the standard library.
+"""
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["ensure_cache_dir"]
+
+
+def _writable(path: Path) -> bool:
+    """Whether files can be created in ``path`` (creating it if needed)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK | os.X_OK)
+
+
+def ensure_cache_dir(package_dir: Path = Path(__file__).parent) -> str | None:
+    """Set ``NUMBA_CACHE_DIR`` if numba could not cache beside ``package_dir``; the directory set, or None."""
+    if "NUMBA_CACHE_DIR" in os.environ or os.access(package_dir, os.W_OK):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or (os.path.join(os.environ["HOME"], ".cache") if "HOME" in os.environ
+                                                 else None)
+    candidates = ([Path(base) / "gfnav"] if base else []) + [Path(tempfile.gettempdir()) / f"gfnav-numba-{os.getuid()}"]
+    for place in candidates:
+        if _writable(place):
+            os.environ["NUMBA_CACHE_DIR"] = str(place)
+            return str(place)
+    return None
