@@ -13,6 +13,7 @@ one_thread_by_default()
 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
+import os  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -54,6 +55,9 @@ def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, de
     p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
 
 
+#: Peak memory of ``gfnav simulate`` per sample (bytes; measured: 9.5 GB for the 3.6·10⁶ samples of an hour of
+#: paper10 at 1 kHz, issue 13); a scenario that would need more than the machine's memory is refused.
+SIMULATION_BYTES_PER_SAMPLE = 2700
 #: Every file ``simulate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
 SIMULATE_FILES = ("accel.csv", "truth.csv", "init.toml", "table.csv", "position.csv", "velocity.csv", "attitude.csv",
                   "sensor_errors.toml")
@@ -73,6 +77,13 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     if args.seed is not None and args.seed < 0:
         raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
+    samples = scenario.duration * scenario.sample_rate
+    need, have = samples * SIMULATION_BYTES_PER_SAMPLE, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have:
+        raise InputError(f"{scenario.duration:g} s at {scenario.sample_rate:g} Hz is {samples:.3g} samples: the "
+                         f"simulation would need about {need / 2**30:.3g} GiB of memory, more than this machine's "
+                         f"{have / 2**30:.3g} GiB (shorten the scenario or lower sample_rate)", source=args.scenario,
+                         where="duration")
     seed = args.seed if args.seed is not None else scenario.seed
     step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {scenario.array.name}")
     sim = simulate(scenario.array, scenario.errors, scenario.motion, scenario.init, scenario.duration,
