@@ -216,6 +216,9 @@ def run(args: argparse.Namespace) -> int:
                         result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
         step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
              f"innovations.csv, summary.json and plots to {out}")
+        if result.log.unused_aiding:
+            print(f"gfnav: warning: {result.log.unused_aiding} aiding value(s) (fixes, ZUPT intervals) lie outside the "
+                  f"log's time span [{t[0]:.6g}, {t[-1]:.6g}] s and were not used", file=sys.stderr)
         for check in health.problems():
             if check.name == "faults":  # one line per fault above
                 continue

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_cli_foundation import SCENARIO as FOUNDATION_SCENARIO
 
@@ -342,3 +343,36 @@ def test_a_simulation_larger_than_the_memory_is_refused(capsys, tmp_path):
     line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
     assert line.startswith(f"gfnav: error: {path}: duration: 1e+09 s at ") and "GiB of memory, more than" in line
     assert not (tmp_path / "sim").exists()
+
+
+def test_zupt_samples_equal_the_plain_schedule_and_stay_bounded():
+    """The ZUPT update samples equal the plain rule's (every ``interval`` from t0, each on its nearest sample inside
+    [t0 − h/2, t1 + h/2]) on random cases, while an interval of 10⁹ s or a step of 10⁻⁹ s allocates no more than the
+    log has samples."""
+    from gfnav.filter.runner import _zupt_samples
+
+    def plain(t, t0, t1, interval, h):
+        times = np.arange(t0, t1 + 1e-12, interval)
+        idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(len(t)))).astype(int), 0, len(t) - 1))
+        return idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+
+    rng = np.random.default_rng(3)
+    for _ in range(400):
+        h = float(rng.choice([1e-3, 0.016]))
+        t = rng.uniform(-5, 5) + np.arange(int(rng.integers(2, 2000))) * h
+        t0 = rng.uniform(t[0] - 2, t[-1] + 1)
+        t1, interval = t0 + rng.uniform(0, 3), float(rng.choice([0.1, 0.5, h, 1.5 * h, 0.003, 1e-4]))
+        assert np.array_equal(_zupt_samples(t, t0, t1, interval, h), plain(t, t0, t1, interval, h))
+    t = np.arange(600001) / 1000.0
+    assert len(_zupt_samples(t, 4.5, 1e9, 0.1, 1e-3)) == 5956  # the ZUPT row 4.5,1e9 of a 600 s log
+    assert len(_zupt_samples(t, 10.0, 11.0, 1e-9, 1e-3)) == 1001
+    assert len(_zupt_samples(t, 700.0, 800.0, 0.1, 1e-3)) == 0  # outside the log: counted as unused aiding
+
+
+def test_aiding_outside_the_log_is_reported(sim, capsys, tmp_path):
+    """Fixes after the log's end and a ZUPT interval before it are not used, and the run says so."""
+    (tmp_path / "pos.csv").write_text("t,px,py,pz,sigma\n0.1,0,0,0,1.0\n50.0,0,0,0,1.0\n60.0,0,0,0,1.0\n")
+    (tmp_path / "zupt.csv").write_text("t_start,t_end\n-9.0,-8.0\n")
+    code = main(navigate_with(sim, tmp_path, position=str(tmp_path / "pos.csv"), zupt=str(tmp_path / "zupt.csv")))
+    err = capsys.readouterr().err
+    assert code in (0, 3) and "3 aiding value(s) (fixes, ZUPT intervals) lie outside the log's time span" in err

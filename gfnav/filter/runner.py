@@ -103,6 +103,27 @@ class FilterResult:
     log: FilterLog
 
 
+def _zupt_samples(t: np.ndarray, t0: float, t1: float, interval: float, h: float) -> np.ndarray:
+    """Sample indices (sorted, unique) of the zero-velocity updates of the interval [t0, t1] (s): the times
+    t0 + k·interval, each on its nearest sample, kept where that sample lies in [t0 − h/2, t1 + h/2].  Only the
+    times near the log are made (one beyond it at each end, which lands on the first or last sample), and with an
+    interval below the sample step h every sample within h/2 of the times' span is one, so no input allocates more
+    than the log has samples."""
+    lo, hi = np.searchsorted(t, t0 - h / 2), np.searchsorted(t, t1 + h / 2, side="right") - 1
+    if hi < lo:
+        return np.zeros(0, dtype=int)
+    k_lo = max(0, int(np.ceil((t[lo] - h / 2 - t0) / interval)) - 1)
+    k_hi = min(int(np.floor((t1 + 1e-12 - t0) / interval)), int(np.floor((t[hi] + h / 2 - t0) / interval)) + 1)
+    if interval < h:  # denser than the samples: every sample within h/2 of the times' span [t0, t_last] is one
+        t_last = t0 + np.floor((t1 + 1e-12 - t0) / interval) * interval
+        j = np.arange(lo, hi + 1)
+        return j[(t[j] >= t0 - h / 2) & (t[j] <= t_last + h / 2)]
+    times = t0 + np.arange(k_lo, k_hi + 1) * interval
+    times = times[times < t1 + 1e-12]
+    idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(len(t)))).astype(int), 0, len(t) - 1))
+    return idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+
+
 def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray,
                     screening: Screening | None = None):
     """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample.  With a
@@ -124,9 +145,8 @@ def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries]
             updates.setdefault(int(near[k]), []).append((series.kind, series.values[k], float(series.sigma[k]),
                                                          float(series.t[k] - t[near[k]])))
     for t0, t1 in zupts:
-        times = np.arange(t0, t1 + 1e-12, cfg.aiding_zupt_interval)
-        idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(n))).astype(int), 0, n - 1))
-        idx = idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+        idx = _zupt_samples(t, t0, t1, cfg.aiding_zupt_interval, h)
+        unused += int(len(idx) == 0)
         for k in idx:
             lst = updates.setdefault(int(k), [])
             lst.append(("zero_velocity", np.zeros(3), cfg.aiding_zupt_velocity_sigma, 0.0))
