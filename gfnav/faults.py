@@ -11,8 +11,9 @@ arrays paper10 and triad12 do not have).
 
 **Tests** (σ = the configured white-noise σ per sample, h the sample step; the thresholds follow from
 ``faults.false_alarm_rate``, false alarms per hour of log, shared equally by the stuck, spike and step
-tests and spread over every test one of them makes, so a fault-free log of an hour raises a false alarm
-with about that probability when the noise is as configured):
+tests — on an array with spare sensors the parity test takes half of the step share — and spread over every
+test one of them makes, so a fault-free log of an hour raises a false alarm with about that probability when the
+noise is as configured):
 
 * *stuck* — in windows of ``faults.stuck_window`` s, the W independent differences dⱼ = y₂ⱼ₊₁ − y₂ⱼ of
   a working sensor have Σdⱼ²/(2σ²) ≥ χ²_W (the motion only adds); a window below the lower χ²_W quantile
@@ -220,16 +221,17 @@ def exclusion_psd(y: np.ndarray, h: float, sigma: float, base: float = 0.01) -> 
 
 
 def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[str, ...], false_alarm_rate: float,
-                   output_range: float = 0.0, stuck_window: float = 0.2, spare: int = 0,
+                   output_range: float = 0.0, stuck_window: float = 0.2,
                    design: np.ndarray | None = None) -> Screening:
     """Spikes, steps, stuck outputs and saturation of outputs y (T, N) at times t (T,) with noise σ (N,) per sample.
 
     ``false_alarm_rate`` per hour of log (all detectors); ``output_range`` m/s² (0: none); ``stuck_window`` s,
     also the longest gap inside one saturation span.  An exclusion's PSD comes from the 5 s of outputs before
-    it (:func:`exclusion_psd`).  ``spare`` is how many sensors the array has beyond the terms it solves for: the
-    filter takes one excluded sensor's share from its rate state (measured), so an exclusion that overlaps more
-    than ``spare`` others is a fault not handled.  ``design`` (N, m), the design-matrix columns of the terms the
-    array solves for, adds the parity test for steps where the array has spare sensors.
+    it (:func:`exclusion_psd`).  ``design`` (N, m) holds the design-matrix columns of the terms the array solves
+    for; its spare sensors (N less its rank) give the parity test for steps (which then shares the step test's
+    part of the false-alarm rate with the one-sample test), and the filter takes one excluded sensor's share
+    from its rate state (measured), so an exclusion that overlaps exclusions of more other sensors than there
+    are spare is a fault not handled.  Without ``design`` no sensor is spare.
     """
     t, y = np.asarray(t, float), np.array(y, dtype=float)
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
@@ -237,10 +239,11 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     saturated = np.abs(y) >= output_range if output_range > 0 else np.zeros(y.shape, dtype=bool)
     testable = _per_sample_tests_apply(y, sigma)
     found.untested = [sid for sid, ok in zip(ids, testable) if not ok]
+    spare = design.shape[0] - int(np.linalg.matrix_rank(design)) if design is not None else 0
     _spikes(found, t, sigma, ids, false_alarm_rate, h, testable)
-    _steps(found, t, sigma, ids, false_alarm_rate, h, testable)
-    if design is not None and design.shape[0] > np.linalg.matrix_rank(design):
-        _parity_steps(found, t, sigma, ids, false_alarm_rate, h, design)
+    _steps(found, t, sigma, ids, false_alarm_rate / (2 if spare else 1), h, testable)
+    if spare:
+        _parity_steps(found, t, sigma, ids, false_alarm_rate / 2, h, design)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
     _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
     _too_many_at_once(found, spare)

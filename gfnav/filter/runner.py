@@ -433,15 +433,14 @@ class _Stepper:
 
 def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
     """The outputs y (T, N) of ``solver``'s array screened for sensor faults with the configuration's noise, range
-    and ``[faults]`` settings (:func:`gfnav.faults.screen_outputs`; the array's spare sensors: N less the terms it
+    and ``[faults]`` settings (:func:`gfnav.faults.screen_outputs`, given the design columns of the terms the solver
     solves for); nothing found when ``faults.screen`` is false."""
     if not cfg.faults_screen or len(t) < 2:
         return Screening(np.asarray(y, dtype=float))
     sigma = np.full(y.shape[1], cfg.sensors_noise_density / math.sqrt(float(np.median(np.diff(t)))))
     arr = solver.array
-    spare = max(arr.n - int(solver.observable.sum()), 0)
     return screen_outputs(t, y, sigma, arr.ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
-                          spare, design_matrix(arr.positions, arr.axes)[:, solver.observable])
+                          design_matrix(arr.positions, arr.axes)[:, solver.observable])
 
 
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
