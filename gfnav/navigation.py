@@ -149,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
         y = screening.outputs
         for f in screening.faults:
             print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
-                  f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}", file=sys.stderr)
+                  f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}"
+                  + ("" if f.handled else ", NOT HANDLED (more sensors excluded at once than the array can spare)"),
+                  file=sys.stderr)
         if screening.noise_ratio is not None:
             print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density "
                   "says: no stuck-output test (set noise_density to the sensors' noise)", file=sys.stderr)
@@ -220,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"gfnav: warning: {result.log.unused_aiding} aiding value(s) (fixes, ZUPT intervals) lie outside the "
                   f"log's time span [{t[0]:.6g}, {t[-1]:.6g}] s and were not used", file=sys.stderr)
         for check in health.problems():
-            if check.name == "faults":  # one line per fault above
+            if check.name == "faults" and check.status == "warning":  # one line per fault above
                 continue
             print(f"gfnav: warning: {check.name} ({check.status}): {check.message}", file=sys.stderr)
         if health.status == "failed":

@@ -303,3 +303,23 @@ def test_an_overstated_noise_density_is_not_a_stuck_array():
     bad = inject_fault(t, y, Fault("s7", "stuck", 5.0), IDS)
     found = screen_outputs(t, bad, np.full(10, SIGMA), IDS, 0.1)
     assert found.noise_ratio is None and [(f.sensor, f.kind) for f in found.faults] == [("s7", "stuck")]
+
+
+def test_two_stuck_sensors_of_a_square_array_fail_loudly(tmp_path, capsys):
+    """paper10 has no spare sensor: two stuck at once are not handled — the fault lines say so, the health check
+    ``faults`` is failed and named on stderr, exit 3."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('duration = 12.0\nsample_rate = 1000.0\ngravity = [0.0, 0.0, 9.80665]\narray = "paper10"\n'
+                        'seed = 3\n[motion]\ntype = "harmonic"\n[motion.rate]\nconstant = [0.3, 1.0, -0.5]\n'
+                        'amplitude = [2.0, 1.5, 1.5]\nfrequency = [0.05, 0.07, 0.11]\n[motion.nav_acceleration]\n'
+                        'amplitude = [1.0, 1.0, 0.5]\nfrequency = [0.03, 0.05, 0.08]\n[errors.default]\n'
+                        'noise_density = 5e-4\n[aiding.position]\nrate = 1.0\nsigma = 1.0\n'
+                        '[[faults]]\nsensor = "m8"\nkind = "stuck"\nt = 6.0\n'
+                        '[[faults]]\nsensor = "m2"\nkind = "stuck"\nt = 7.0\n')
+    assert main(["simulate", str(scenario), "--out", str(tmp_path / "sim")]) == 0
+    sim = tmp_path / "sim"
+    code = main(["navigate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--init", str(sim / "init.toml"),
+                 "--position", str(sim / "position.csv"), "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == 3
+    assert err.count("NOT HANDLED") == 2 and "gfnav: warning: faults (failed): 2 of 2 sensor faults not handled" in err
