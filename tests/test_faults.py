@@ -162,21 +162,27 @@ def test_a_stuck_sensor_is_excluded_and_navigation_continues(manoeuvre):
     assert assess(res, cfg.health_limits()).status == "warning"
 
 
+def _navigate_faulty_log(tmp_path, duration: float, faults: str) -> int:
+    """Simulate ``duration`` s of a paper10 manoeuvre with 1 Hz fixes and the ``[[faults]]`` tables ``faults``,
+    navigate it into tmp_path/run; the exit code."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f'duration = {duration}\nsample_rate = 1000.0\ngravity = [0.0, 0.0, 9.80665]\n'
+                        'array = "paper10"\nseed = 3\n[motion]\ntype = "harmonic"\n[motion.rate]\n'
+                        'constant = [0.3, 1.0, -0.5]\namplitude = [2.0, 1.5, 1.5]\nfrequency = [0.05, 0.07, 0.11]\n'
+                        '[motion.nav_acceleration]\namplitude = [1.0, 1.0, 0.5]\nfrequency = [0.03, 0.05, 0.08]\n'
+                        '[errors.default]\nnoise_density = 5e-4\n[aiding.position]\nrate = 1.0\nsigma = 1.0\n'
+                        + faults)
+    assert main(["simulate", str(scenario), "--out", str(tmp_path / "sim")]) == 0
+    sim = tmp_path / "sim"
+    return main(["navigate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--init", str(sim / "init.toml"),
+                 "--position", str(sim / "position.csv"), "--out", str(tmp_path / "run")])
+
+
 def test_navigate_reports_each_fault(tmp_path, capsys):
     """The contract: summary.json → faults entries with sensor, kind, t_detect, t_onset, action; one stderr line
     per fault; health warning with the check ``faults``; exit 0."""
-    scenario = (tmp_path / "s.toml")
-    scenario.write_text('duration = 20.0\nsample_rate = 1000.0\ngravity = [0.0, 0.0, 9.80665]\narray = "paper10"\n'
-                        'seed = 3\n[motion]\ntype = "harmonic"\n[motion.rate]\nconstant = [0.3, 1.0, -0.5]\n'
-                        'amplitude = [2.0, 1.5, 1.5]\nfrequency = [0.05, 0.07, 0.11]\n[motion.nav_acceleration]\n'
-                        'amplitude = [1.0, 1.0, 0.5]\nfrequency = [0.03, 0.05, 0.08]\n[errors.default]\n'
-                        'noise_density = 5e-4\n[aiding.position]\nrate = 1.0\nsigma = 1.0\n'
-                        '[[faults]]\nsensor = "m2"\nkind = "spike"\nt = 5.0\nsize = 0.4\n'
-                        '[[faults]]\nsensor = "m5"\nkind = "stuck"\nt = 12.0\n')
-    assert main(["simulate", str(scenario), "--out", str(tmp_path / "sim")]) == 0
-    sim = tmp_path / "sim"
-    code = main(["navigate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--init", str(sim / "init.toml"),
-                 "--position", str(sim / "position.csv"), "--out", str(tmp_path / "run")])
+    code = _navigate_faulty_log(tmp_path, 20.0, '[[faults]]\nsensor = "m2"\nkind = "spike"\nt = 5.0\nsize = 0.4\n'
+                                               '[[faults]]\nsensor = "m5"\nkind = "stuck"\nt = 12.0\n')
     assert code == 0
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert [(f["sensor"], f["kind"], f["action"]) for f in summary["faults"]] == [("m2", "spike", "flagged"),
@@ -308,18 +314,8 @@ def test_an_overstated_noise_density_is_not_a_stuck_array():
 def test_two_stuck_sensors_of_a_square_array_fail_loudly(tmp_path, capsys):
     """paper10 has no spare sensor: two stuck at once are not handled — the fault lines say so, the health check
     ``faults`` is failed and named on stderr, exit 3."""
-    scenario = tmp_path / "s.toml"
-    scenario.write_text('duration = 12.0\nsample_rate = 1000.0\ngravity = [0.0, 0.0, 9.80665]\narray = "paper10"\n'
-                        'seed = 3\n[motion]\ntype = "harmonic"\n[motion.rate]\nconstant = [0.3, 1.0, -0.5]\n'
-                        'amplitude = [2.0, 1.5, 1.5]\nfrequency = [0.05, 0.07, 0.11]\n[motion.nav_acceleration]\n'
-                        'amplitude = [1.0, 1.0, 0.5]\nfrequency = [0.03, 0.05, 0.08]\n[errors.default]\n'
-                        'noise_density = 5e-4\n[aiding.position]\nrate = 1.0\nsigma = 1.0\n'
-                        '[[faults]]\nsensor = "m8"\nkind = "stuck"\nt = 6.0\n'
-                        '[[faults]]\nsensor = "m2"\nkind = "stuck"\nt = 7.0\n')
-    assert main(["simulate", str(scenario), "--out", str(tmp_path / "sim")]) == 0
-    sim = tmp_path / "sim"
-    code = main(["navigate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--init", str(sim / "init.toml"),
-                 "--position", str(sim / "position.csv"), "--out", str(tmp_path / "run")])
+    code = _navigate_faulty_log(tmp_path, 12.0, '[[faults]]\nsensor = "m8"\nkind = "stuck"\nt = 6.0\n'
+                                               '[[faults]]\nsensor = "m2"\nkind = "stuck"\nt = 7.0\n')
     err = capsys.readouterr().err
     assert code == 3
     assert err.count("NOT HANDLED") == 2 and "gfnav: warning: faults (failed): 2 of 2 sensor faults not handled" in err
