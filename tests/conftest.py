@@ -15,6 +15,7 @@ one_thread_by_default()  # as the command line
 
 from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -97,6 +98,20 @@ def rotation_distance(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     q1, q2 = np.asarray(q1, dtype=float), np.asarray(q2, dtype=float)
     chord = np.minimum(np.linalg.norm(q1 - q2, axis=-1), np.linalg.norm(q1 + q2, axis=-1))
     return 4 * np.arcsin(np.clip(chord / 2, 0.0, 1.0))
+
+
+#: The real array logs beside the repository (../shared/data, see its README); the held-out experiments exp_6 … exp_9
+#: are never used in tests.
+MIMU4444_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mimu4444-bcd"
+DEVELOPMENT_EXPERIMENTS = ("exp_1", "exp_2", "exp_3", "exp_4", "exp_5")
+
+
+@pytest.fixture(scope="session")
+def mimu4444_data() -> Path:
+    """The MIMU4444 log folder; a test that needs it fails (never skips) when it is missing."""
+    if not all((MIMU4444_DATA / name / "data.bin").is_file() for name in DEVELOPMENT_EXPERIMENTS):
+        pytest.fail(f"the real logs are missing: expected {MIMU4444_DATA}/exp_1 … exp_5/data.bin (../shared/data)")
+    return MIMU4444_DATA
 
 
 @pytest.fixture
