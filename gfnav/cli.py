@@ -1,4 +1,4 @@
-"""Command-line interface: ``gfnav simulate | navigate | calibrate | schedule | experiment | geometry``.
+"""Command-line interface: ``gfnav simulate | navigate | calibrate | schedule | noise | experiment | geometry``.
 
 Bad input ends with one line ``gfnav: error: FILE: WHERE: what is wrong`` on
 standard error and exit code 2; nothing is written then.
@@ -18,7 +18,7 @@ import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from gfnav import navigation  # noqa: E402
+from gfnav import navigation, noise_cli  # noqa: E402
 from gfnav.calibration import command, schedule  # noqa: E402
 from gfnav.exceptions import InputError  # noqa: E402
 
@@ -41,17 +41,19 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, default: str | None = None) -> None:
+def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, default: str | None = None,
+                        optional: str | None = None) -> None:
     """The array options of a command: ``--array`` (or the positional ``array``) and ``--d``.
 
-    ``--array`` is required unless it has a ``default``; read them with ``io.load_array(args.array, args.d)``.
+    ``--array`` is required unless it has a ``default`` or is ``optional`` (the text says what it adds then); read
+    them with ``io.load_array(args.array, args.d)``.
     """
     what = "built-in array name or array TOML file"
     if positional:
         p.add_argument("array", help=what)
     else:
-        p.add_argument("--array", required=default is None, default=default,
-                       help=what + (f" (default {default})" if default else ""))
+        p.add_argument("--array", required=default is None and optional is None, default=default,
+                       help=what + (f" (default {default})" if default else f" ({optional})" if optional else ""))
     p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
 
 
@@ -165,6 +167,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_array_arguments(p, default="paper10")
     schedule.add_arguments(p)
     p.set_defaults(func=schedule.run)
+
+    p = sub.add_parser("noise", help="identify the sensors' noise from the static intervals of a log",
+                       description="Allan deviation of every sensor over the static intervals of a log (found "
+                                   "from the outputs alone), its white-noise density, bias instability and bias "
+                                   "random walk with 95 % confidence intervals: DIR/noise.json, DIR/allan.png and "
+                                   "DIR/filter_noise.toml, the per-sensor [sensors] noise_density for gfnav "
+                                   "navigate --filter.")
+    add_array_arguments(p, optional="optional: checks the CSV's sensor ids and orders the outputs")
+    noise_cli.add_arguments(p)
+    p.set_defaults(func=noise_cli.run)
 
     p = sub.add_parser("experiment", help="run a named experiment",
                        description="Run a named experiment; results.json and figures go to --out.")

@@ -405,11 +405,21 @@ def _is_float(text: str) -> bool:
     return True
 
 
+def read_accel_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Sensor ids (N) as in the header, times (T,) and outputs (T, N) of an accel CSV read without an array."""
+    header, data = read_numeric_csv(path, first="t")
+    big = np.abs(data[:, 1:]) > check.MAX_ACCELERATION
+    if big.any():
+        row, col = np.argwhere(big)[0]
+        raise InputError(f"sensor {header[col + 1]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
+                         source=str(path), where=f"line {row + 2}")
+    return header[1:], data[:, 0], data[:, 1:]
+
+
 def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
     """Times (T,) and outputs (T, N) in the array's sensor order."""
-    header, data = read_numeric_csv(path, first="t")
+    ids, t, y = read_accel_table(path)
     path = str(path)
-    ids = header[1:]
     unknown = [c for c in ids if c not in array.ids]
     if unknown:
         raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}",
@@ -417,13 +427,7 @@ def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndar
     missing = [c for c in array.ids if c not in ids]
     if missing:
         raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where="line 1")
-    order = [header.index(sid) for sid in array.ids]
-    big = np.abs(data[:, 1:]) > check.MAX_ACCELERATION
-    if big.any():
-        row, col = np.argwhere(big)[0]
-        raise InputError(f"sensor {ids[col]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
-                         source=path, where=f"line {row + 2}")
-    return data[:, 0], data[:, order]
+    return t, y[:, [ids.index(sid) for sid in array.ids]]
 
 
 def write_accel_csv(path: str | os.PathLike, array: SensorArray, t: np.ndarray, outputs: np.ndarray) -> None:

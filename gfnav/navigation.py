@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.filter.initial_rate import with_initial_rate
     from gfnav.filter.runner import screen
     from gfnav.progress import Progress, step
-    from gfnav.solvers import ArraySolver
+    from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver
     from gfnav.strapdown import navigate_open_loop
 
     # ---- read and check everything first
@@ -108,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
     array = io.load_array(args.array, args.d)
     init = io.read_init_toml(args.init)
     cfg = load_filter_config(args.filter)
+    # Unequal noise densities: the open loop's weighted least squares (equal ones: its default, unweighted solver).
+    density = cfg.noise_density(array.ids)
+    weighting = {} if np.all(density == density[0]) else {
+        "noise_std": DEFAULT_NOISE_STD * density / density.max(), "method": "least-squares"}
     aiding = [io.read_aiding_csv(getattr(args, kind), kind, getattr(cfg, f"aiding_{kind}_sigma"))
               for kind in ("position", "velocity", "attitude") if getattr(args, kind)]
     zupts = io.read_zupt_csv(args.zupt) if args.zupt else None
@@ -132,12 +136,12 @@ def run(args: argparse.Namespace) -> int:
 
         nav_array, correct = apply_calibration(array, cal)
         y = correct(y)
-        solver = ArraySolver(nav_array, nominal=array)
+        solver = ArraySolver(nav_array, nominal=array, **weighting)
         bias_sigma = np.where(np.isfinite(cal.bias_sigma), cal.bias_sigma, cfg.sensors_bias_sigma)
         mis_sigma = np.where(np.isfinite(cal.axis_sigma), cal.axis_sigma, cfg.sensors_misalignment_sigma)
         scale_sigma = np.where(np.isfinite(cal.scale_sigma), cal.scale_sigma, cfg.sensors_scale_sigma)
     else:
-        solver = ArraySolver(array)
+        solver = ArraySolver(array, **weighting)
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)

@@ -13,8 +13,9 @@ term's slope (white noise before the minimum, random walk after it).  The fixed-
 edf-weighted mean of log(σ τ^{−slope}) over the region.  Its confidence interval is the χ² interval of the
 region's single best point (the most degrees of freedom): the estimates at neighbouring τ are strongly
 correlated, so the region adds little information to that point, and the interval errs on the wide side.
-A curve with no flat minimum (still falling at the longest τ, as on ~20 s static poses) gives only an upper
-bound of the bias instability: σ at the longest τ / 0.664 (``bias_instability_kind`` ``"upper bound"``).
+A curve with no flat minimum (the lowest point at the longest τ, or where the local slope is not flat: still
+falling, as on ~20 s static poses) gives only an upper bound of the bias instability: σ there / 0.664
+(``bias_instability_kind`` ``"upper bound"``).
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ def _sensor_terms(ad: AllanDeviation, j: int, slopes: np.ndarray, edf: dict[int,
         white_density=w[0], white_interval=w[1], white_tau=w[2], white_slope=w[3],
         bias_instability=b_value / BIAS_INSTABILITY_FACTOR,
         bias_instability_interval=[v / BIAS_INSTABILITY_FACTOR for v in b_interval],
-        bias_instability_tau=b_tau, bias_instability_kind="upper bound" if k_min == last else "minimum",
+        bias_instability_tau=b_tau, bias_instability_kind="minimum" if near[0.0][k_min] and k_min < last else "upper bound",
         random_walk=rw[0], random_walk_interval=rw[1], random_walk_tau=rw[2], sample_sigma=float(sample_sigma))
 
 

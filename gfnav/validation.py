@@ -16,7 +16,7 @@ API:
   looks a key up (``missing key`` at ``where.key`` unless a default is given;
   a default of None returns None) and runs the check at ``where.key``;
 * :func:`known_keys` refuses keys outside a list (a misspelt key would
-  otherwise be silently ignored);
+  otherwise be silently ignored); :func:`sensor_ids` wants exactly an array's ids;
 * :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a CSV file.
 
 Messages are short predicates ("must be positive", "missing key", "cannot be
@@ -47,6 +47,7 @@ __all__ = [
     "number",
     "number_or_pair",
     "numbers",
+    "sensor_ids",
     "string",
     "table",
     "tables",
@@ -112,6 +113,20 @@ def known_keys(data: dict, keys: Iterable[str], where: str = "", source: str | N
         if key not in keys:
             raise InputError(f"unknown {what} (expected {', '.join(keys)})", source=source,
                              where=f"{where}.{key}" if where else key)
+
+
+def sensor_ids(given: Iterable[str], ids: Iterable[str], where: str, source: str | None = None) -> None:
+    """Refuse ``given`` unless it holds every id of ``ids`` and no other: ``unknown sensor id(s) …`` or
+    ``no value for sensor(s) …`` at ``where``."""
+    given, ids = list(given), list(ids)
+    unknown = [g for g in given if g not in ids]
+    if unknown:
+        raise InputError(f"unknown sensor id(s) {', '.join(unknown)} (the array's ids: {', '.join(ids)})",
+                         source=source, where=where)
+    missing = [i for i in ids if i not in given]
+    if missing:
+        raise InputError(f"no value for sensor(s) {', '.join(missing)} (give every sensor one, or one number)",
+                         source=source, where=where)
 
 
 def number(value: object, where: str, source: str | None = None, *, positive: bool = False,

@@ -2,12 +2,14 @@
 
 The shipped file is the one source of the defaults (and documents every key); a user
 file (``--filter FILE``) needs only the keys it changes.  Unknown keys and bad values
-are InputErrors naming the file and the key.
+are InputErrors naming the file and the key.  ``sensors.noise_density`` is one number or a table
+sensor id → density (:class:`PerSensor`, checked against the array's ids by :meth:`FilterConfig.noise_density`).
 """
 
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 
@@ -18,7 +20,7 @@ from gfnav.exceptions import InputError
 from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.health import HealthLimits
 
-__all__ = ["FilterConfig", "load_filter_config"]
+__all__ = ["FilterConfig", "PerSensor", "load_filter_config"]
 
 #: Settings that must be strictly positive (the others are non-negative or booleans).
 #: Settings that are probabilities (at most 1; a gate probability of 1 disables the gate).
@@ -30,11 +32,29 @@ _POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_
              "faults_stuck_window")
 
 
+#: Settings that may be a table sensor id → value instead of one number.
+_PER_SENSOR = ("sensors_noise_density",)
+
+
+@dataclass(frozen=True)
+class PerSensor:
+    """A setting given per sensor: ``values`` (id, value) pairs as in the filter TOML ``source``."""
+
+    values: tuple[tuple[str, float], ...]
+    source: str
+
+    def for_ids(self, ids: Sequence[str], where: str) -> np.ndarray:
+        """The values (N,) in the order of ``ids``; InputError at ``where`` unless the ids are exactly ``ids``."""
+        table = dict(self.values)
+        check.sensor_ids(table, ids, where, self.source)
+        return np.array([table[i] for i in ids], dtype=float)
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """Filter settings, ``<section>_<key>`` of the filter TOML (meaning and units: filter_default.toml)."""
 
-    sensors_noise_density: float
+    sensors_noise_density: float | PerSensor
     sensors_bias_sigma: float
     sensors_misalignment_sigma: float
     sensors_bias_random_walk: float
@@ -85,6 +105,14 @@ class FilterConfig:
         return HealthLimits(recover_after=int(self.aiding_recover_after), gate_probability=self.aiding_gate_probability,
                             **values)
 
+    def noise_density(self, ids: Sequence[str]) -> np.ndarray:
+        """White-noise density (N,) of the sensors ``ids``, (m/s²)/√Hz (``sensors.noise_density``: one number for
+        all, or a table per id, whose ids must be ``ids``: InputError naming the file and the key otherwise)."""
+        value = self.sensors_noise_density
+        if isinstance(value, PerSensor):
+            return value.for_ids(ids, "sensors.noise_density")
+        return np.full(len(ids), value)
+
     def error_state(self, n: int) -> ErrorState:
         """The error state of a run with ``n`` sensors: every per-sensor block, but the scale factors
         only when ``sensors.scale_sigma`` > 0."""
@@ -131,8 +159,13 @@ def _settings(data: dict, source: str) -> dict:
         check.known_keys(entries, [n.partition("_")[2] for n in kinds if n.startswith(section + "_")], section, source)
         for key, value in entries.items():
             name, where = f"{section}_{key}", f"{section}.{key}"
-            values[name] = (check.boolean(value, where, source) if kinds[name] == "bool" else
-                            check.number(value, where, source, nonnegative=True, positive=name in _POSITIVE))
+            if name in _PER_SENSOR and isinstance(value, dict):
+                values[name] = PerSensor(tuple((sid, check.number(v, f"{where}.{sid}", source, positive=True))
+                                               for sid, v in value.items()), source)
+            elif kinds[name] == "bool":
+                values[name] = check.boolean(value, where, source)
+            else:
+                values[name] = check.number(value, where, source, nonnegative=True, positive=name in _POSITIVE)
             if name in _PROBABILITIES and values[name] > 1.0:
                 raise InputError("must be a probability, at most 1", source=source, where=where)
     return values

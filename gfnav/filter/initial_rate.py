@@ -203,7 +203,7 @@ class _Log:
         self.h = float(np.median(np.diff(t)))
         state = cfg.error_state(solver.array.n)
         self.state = state
-        sigma_y = np.full(state.n, cfg.sensors_noise_density / math.sqrt(self.h))
+        sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
         self.sigma_y = sigma_y
         self.umix = compensation(solver, state, np.zeros(state.dim - NAV_DIM), sigma_y)[1]  # (12, N)
         obs = solver.observable

@@ -178,9 +178,9 @@ class _Stepper:
         self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
         self.epochs, self.screening = epochs, screening
         self.propagate = kernel.propagate_stretch if propagator is None else propagator
-        n, dim = state.n, state.dim
+        dim = state.dim
         self.h = float(np.median(np.diff(t)))
-        self.sigma_y = np.full(n, cfg.sensors_noise_density / math.sqrt(self.h))
+        self.sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
         observable = solver.observable
         self.unobserved_accel = ~observable[0:3]
         obs = np.flatnonzero(observable[6:12]) + 6
@@ -437,7 +437,7 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
     solves for); nothing found when ``faults.screen`` is false."""
     if not cfg.faults_screen or len(t) < 2:
         return Screening(np.asarray(y, dtype=float))
-    sigma = np.full(y.shape[1], cfg.sensors_noise_density / math.sqrt(float(np.median(np.diff(t)))))
+    sigma = cfg.noise_density(solver.array.ids) / math.sqrt(float(np.median(np.diff(t))))
     arr = solver.array
     return screen_outputs(t, y, sigma, arr.ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
                           design_matrix(arr.positions, arr.axes)[:, solver.observable])
