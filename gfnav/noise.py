@@ -125,7 +125,8 @@ def _sensor_terms(ad: AllanDeviation, j: int, slopes: np.ndarray, edf: dict[int,
         white_density=w[0], white_interval=w[1], white_tau=w[2], white_slope=w[3],
         bias_instability=b_value / BIAS_INSTABILITY_FACTOR,
         bias_instability_interval=[v / BIAS_INSTABILITY_FACTOR for v in b_interval],
-        bias_instability_tau=b_tau, bias_instability_kind="minimum" if near[0.0][k_min] and k_min < last else "upper bound",
+        bias_instability_tau=b_tau,
+        bias_instability_kind="minimum" if near[0.0][k_min] and k_min < last else "upper bound",
         random_walk=rw[0], random_walk_interval=rw[1], random_walk_tau=rw[2], sample_sigma=float(sample_sigma))
 
 
