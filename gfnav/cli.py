@@ -30,6 +30,7 @@ EXPERIMENTS = {
     "consistency": "gfnav.experiments.consistency",
     "oracle": "gfnav.experiments.oracle",
     "faults": "gfnav.experiments.faults",
+    "noise-coverage": "gfnav.experiments.noise_coverage",
 }
 
 

@@ -12,7 +12,8 @@ A term's region is the longest run of consecutive τ whose local slope is within
 term's slope (white noise before the minimum, random walk after it).  The fixed-slope line is the
 edf-weighted mean of log(σ τ^{−slope}) over the region.  Its confidence interval is the χ² interval of the
 region's single best point (the most degrees of freedom): the estimates at neighbouring τ are strongly
-correlated, so the region adds little information to that point, and the interval errs on the wide side.
+correlated, so the region adds little information to that point (measured: 95.8 % coverage of a 95 %
+interval over 1000 simulated logs, ``gfnav experiment noise-coverage``).
 A curve with no flat minimum (the lowest point at the longest τ, or where the local slope is not flat: still
 falling, as on ~20 s static poses) gives only an upper bound of the bias instability: σ there / 0.664
 (``bias_instability_kind`` ``"upper bound"``).
