@@ -17,7 +17,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from gfnav.allan import allan_deviation, chi2_interval
 from gfnav.io import write_json
@@ -59,7 +58,8 @@ def _figure(path: Path, res: dict) -> None:
     from gfnav.plots import COLORS, UNITS, new_figure, save_figure
 
     n = res["runs"] * len(DENSITIES)
-    band = stats.binom.ppf([0.025, 0.975], n, LEVEL) / n
+    half = 1.96 * np.sqrt(LEVEL * (1 - LEVEL) / n)  # binomial share of n intervals, normal approximation
+    band = (LEVEL - half, LEVEL + half)
     fig, axes = new_figure(1, 1, (7.0, 4.0), f"Coverage of the 95 % intervals over {res['runs']} simulations "
                                              f"({POSES} poses × {POSE_SAMPLES / RATE:g} s at {RATE:g} Hz)")
     ax = axes[0, 0]

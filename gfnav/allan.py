@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 __all__ = ["AllanDeviation", "allan_deviation", "averaging_factors", "chi2_interval", "edf_simple"]
 
@@ -53,10 +52,11 @@ def edf_simple(n_phase: np.ndarray, m: np.ndarray, alpha: int) -> np.ndarray:
 def chi2_interval(value: np.ndarray, edf: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Two-sided ``level`` confidence interval (low, high) of a deviation estimated as ``value`` with ``edf``
     degrees of freedom: σ̂² edf/σ² is χ²(edf)."""
+    from scipy.special import chdtri  # χ² quantile from the upper tail: chdtri(k, p) = χ²_{1−p}(k)
+
     edf = np.asarray(edf, float)
     tail = 0.5 * (1.0 - level)
-    return (value * np.sqrt(edf / stats.chi2.ppf(1.0 - tail, edf)),
-            value * np.sqrt(edf / stats.chi2.ppf(tail, edf)))
+    return value * np.sqrt(edf / chdtri(edf, tail)), value * np.sqrt(edf / chdtri(edf, 1.0 - tail))
 
 
 @dataclass(frozen=True)

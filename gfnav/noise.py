@@ -9,10 +9,10 @@ curve has that slope:
 
 The local slope at each τ is the least-squares slope of log σ on log τ over ±:data:`SLOPE_HALF_WIDTH` decades.
 A term's region is the longest run of consecutive τ whose local slope is within :data:`SLOPE_TOLERANCE` of the
-term's slope (white noise before the minimum, random walk after it).  The fixed-slope line is the
-edf-weighted mean of log(σ τ^{−slope}) over the region.  Its confidence interval is the χ² interval of the
-region's single best point (the most degrees of freedom): the estimates at neighbouring τ are strongly
-correlated, so the region adds little information to that point (measured: 95.8 % coverage of a 95 %
+term's slope (white noise before the minimum, random walk after it), of at least :data:`MIN_REGION` τ.  The
+fixed-slope line is the edf-weighted mean of log(σ τ^{−slope}) over the region.  Its confidence interval is the
+χ² interval of the region's single best point (the most degrees of freedom): the estimates at neighbouring τ are
+strongly correlated, so the region adds little information to that point (measured: 95.8 % coverage of a 95 %
 interval over 1000 simulated logs, ``gfnav experiment noise-coverage``).
 A curve with no flat minimum (the lowest point at the longest τ, or where the local slope is not flat: still
 falling, as on ~20 s static poses) gives only an upper bound of the bias instability: σ there / 0.664
@@ -35,6 +35,9 @@ BIAS_INSTABILITY_FACTOR = float(np.sqrt(2.0 * np.log(2.0) / np.pi))
 SLOPE_HALF_WIDTH = 0.3
 #: How far a local slope may be from a term's slope inside the term's region.
 SLOPE_TOLERANCE = 0.1
+#: Fewest averaging times of a region (0.2 decade at 10 per decade): a lone point of the right slope inside a
+#: disturbance is no noise term.
+MIN_REGION = 3
 #: Confidence level of the intervals.
 LEVEL = 0.95
 #: Noise type α (S_y ∝ f^α) of each term's edf, by slope.
@@ -112,8 +115,8 @@ def _sensor_terms(ad: AllanDeviation, j: int, slopes: np.ndarray, edf: dict[int,
     sigma, s, last = ad.adev[:, j], slopes[:, j], len(ad.tau) - 1
     k_min = int(np.argmin(sigma))
     near = {slope: np.abs(s - slope) <= SLOPE_TOLERANCE for slope in _ALPHA}
-    white = _runs(near[-0.5][:k_min + 1])
-    walk = [slice(r.start + k_min, r.stop + k_min) for r in _runs(near[0.5][k_min:])]
+    white = [r for r in _runs(near[-0.5][:k_min + 1]) if r.stop - r.start >= MIN_REGION]
+    walk = [slice(r.start + k_min, r.stop + k_min) for r in _runs(near[0.5][k_min:]) if r.stop - r.start >= MIN_REGION]
     flat = [r for r in _runs(near[0.0]) if r.start <= k_min < r.stop] or [slice(k_min, k_min + 1)]
     longest = {-0.5: max(white, key=lambda r: r.stop - r.start, default=None),
                0.5: max(walk, key=lambda r: r.stop - r.start, default=None)}

@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
                       f"({len(pieces)} static interval(s), {lengths.sum() * tau0:.0f} s): for gfnav navigate --filter")
         plot_allan(stage / "allan.png", ad, ids, terms, f"Allan deviation at rest: {Path(args.accel).name}, "
                    f"{len(pieces)} static interval(s), {lengths.sum() * tau0:.0f} s")
-        step(f"white-noise density {_format_spread(density)} (m/s²)/√Hz; wrote {out}")
+        step(f"noise density for the filter: {_format_spread(density)} (m/s²)/√Hz; wrote {out}")
     return 0
 
 
