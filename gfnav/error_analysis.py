@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gfnav.geometry import SensorArray
+from gfnav.geometry import SensorArray, design_matrix
 from gfnav.rotation import quat_rotate
 from gfnav.sensor_model import SensorErrors, specific_force_at_sensors, tangent_basis
 from gfnav.solvers import ArraySolver, integrate_trapezoid
@@ -29,6 +29,7 @@ __all__ = [
     "output_sensitivities",
     "paper10_bias_errors",
     "propagate_first_order",
+    "rate_cramer_rao",
     "solver_jacobian",
 ]
 
@@ -94,3 +95,29 @@ def propagate_first_order(truth: Trajectory, specific_force: np.ndarray, delta_f
     dv = integrate_trapezoid(truth.t, quat_rotate(q, delta_f) + np.cross(phi, quat_rotate(q, specific_force)))
     dp = integrate_trapezoid(truth.t, dv)
     return phi, dv, dp
+
+
+def rate_cramer_rao(array: SensorArray, angular_rate: np.ndarray, noise_std) -> np.ndarray:
+    """Cramér–Rao bound (T, 3) on ω (rad/s, body frame) from one sample of the outputs, f and ω̇ unknown.
+
+    The information the array's N outputs (white noise ``noise_std``, m/s², scalar or (N,)) carry about
+    θ = (ω̇, f, ω) at the rates ``angular_rate`` (T, 3): J = Hᵀ R⁻¹ H with H = ∂y/∂θ. The quadratic terms
+    [ωx², ωy², ωz², ωxωy, ωxωz, ωyωz] enter through the design matrix M (N, 12), so H = [M₀:₆, M₆:₁₂ D(ω)] with D
+    the (6, 3) derivative of those terms. The bound is √diag of J⁻¹'s ω block (inf where J is singular, e.g.
+    at ω = 0 where the quadratic terms carry no first-order information). A single-sample bound: an estimator that
+    also uses the continuity of ω (the sensed ω̇) can do better.
+    """
+    w = np.atleast_2d(np.asarray(angular_rate, dtype=float))
+    sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), (array.n,))
+    m = design_matrix(array.positions, array.axes) / sigma[:, None]  # whitened (N, 12)
+    x, y, z = w[:, 0], w[:, 1], w[:, 2]
+    zero = np.zeros_like(x)
+    d = np.stack([np.stack(row, axis=-1) for row in (  # (T, 6, 3): ∂(ωiωj)/∂ω
+        (2 * x, zero, zero), (zero, 2 * y, zero), (zero, zero, 2 * z),
+        (y, x, zero), (z, zero, x), (zero, z, y))], axis=1)
+    h = np.concatenate([np.broadcast_to(m[:, 0:6], (len(w),) + m[:, 0:6].shape), m[:, 6:12] @ d], axis=2)
+    info = np.einsum("tni,tnj->tij", h, h)
+    bound = np.full((len(w), 3), np.inf)
+    full_rank = np.linalg.matrix_rank(info) == 9
+    bound[full_rank] = np.sqrt(np.diagonal(np.linalg.inv(info[full_rank]), axis1=1, axis2=2)[:, 6:9])
+    return bound

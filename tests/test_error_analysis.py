@@ -8,11 +8,12 @@ from gfnav.error_analysis import (
     output_sensitivities,
     paper10_bias_errors,
     propagate_first_order,
+    rate_cramer_rao,
     solver_jacobian,
 )
 from gfnav.geometry import builtin_array, kinematic_vector
 from gfnav.motion import ConstantMotion, rotation_integrals
-from gfnav.sensor_model import SensorErrors, sensor_outputs
+from gfnav.sensor_model import SensorErrors, sensor_outputs, specific_force_at_sensors
 from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState
@@ -115,3 +116,22 @@ def test_first_order_propagation_matches_full_simulation_for_small_errors():
     _, _, dp = propagate_first_order(truth, truth.specific_force, df, dw)
     numerical = nav.position[-1] - truth.position[-1]
     assert np.all(np.abs(numerical - dp[-1]) < 0.01 * np.abs(dp[-1]).max())
+
+
+def test_rate_cramer_rao_against_finite_differences_of_the_sensor_model(rng):
+    """The bound from the design matrix equals √diag((HᵀH)⁻¹)σ with H by central differences of the vector model."""
+    array = builtin_array("triad12", 0.1)
+    f, dw, w = rng.normal(0, 3, 3), rng.normal(0, 2, 3), rng.normal(0, 2, 3)
+    theta = np.concatenate([dw, f, w])
+
+    def outputs(th):
+        a = specific_force_at_sensors(array, th[3:6], th[0:3], th[6:9])
+        return np.sum(a * array.axes, axis=-1).ravel()
+
+    h = np.column_stack([(outputs(theta + e) - outputs(theta - e)) / 2e-6 for e in 1e-6 * np.eye(9)])
+    sigma = 0.02
+    expected = sigma * np.sqrt(np.diag(np.linalg.inv(h.T @ h))[6:9])
+    assert rate_cramer_rao(array, w, sigma)[0] == pytest.approx(expected, rel=1e-6)
+    # The bound scales with the noise and falls as 1/|ω| when the rate grows along its own direction.
+    assert rate_cramer_rao(array, 10 * w, 2 * sigma)[0] == pytest.approx(expected / 5, rel=1e-6)
+    assert np.all(np.isinf(rate_cramer_rao(array, np.zeros(3), sigma)))
