@@ -1,4 +1,4 @@
-"""Command-line interface: ``gfnav simulate | navigate | calibrate | schedule | experiment | geometry``.
+"""Command-line interface: ``gfnav simulate | navigate | calibrate | schedule | import | experiment | geometry``.
 
 Bad input ends with one line ``gfnav: error: FILE: WHERE: what is wrong`` on
 standard error and exit code 2; nothing is written then.
@@ -21,6 +21,7 @@ from pathlib import Path  # noqa: E402
 from gfnav import navigation  # noqa: E402
 from gfnav.calibration import command, schedule  # noqa: E402
 from gfnav.exceptions import InputError  # noqa: E402
+from gfnav.importers import command as import_command  # noqa: E402
 
 #: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
 EXPERIMENTS = {
@@ -165,6 +166,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_array_arguments(p, default="paper10")
     schedule.add_arguments(p)
     p.set_defaults(func=schedule.run)
+
+    p = sub.add_parser("import", help="import a real array log (packets) into accel, gyro and array files",
+                       description="Decode a real array log (FORMAT: packet format, --board: the layout) into "
+                                   "DIR/accel.csv (m/s², each accelerometer a<k><axis> along its own axis), "
+                                   "DIR/gyro.csv (rad/s, g<k><axis> in each IMU's own axes, for comparison only), "
+                                   "DIR/array.toml (the board's nominal layout) and DIR/import.json (packets, "
+                                   "skipped bytes, checksum failures, counter gaps, time-stamp wraps, sample "
+                                   "intervals, outputs at range). t = 0 is the first packet's time stamp. Bad "
+                                   "packets are skipped and counted; a file with no valid packet is an error.")
+    import_command.add_arguments(p)
+    p.set_defaults(func=import_command.run)
 
     p = sub.add_parser("experiment", help="run a named experiment",
                        description="Run a named experiment; results.json and figures go to --out.")

@@ -26,6 +26,7 @@ __all__ = [
     "KINEMATIC_TERMS",
     "SensorArray",
     "array_from_dict",
+    "array_to_dict",
     "builtin_array",
     "cross",
     "design_matrix",
@@ -213,6 +214,13 @@ def array_from_dict(data: dict) -> SensorArray:
             raise InputError("zero sensitive axis", where=f"{where}.axis")
     name = check.get(data, "name", check.string, default="custom")
     return SensorArray(name, tuple(ids), positions, axes)
+
+
+def array_to_dict(array: SensorArray) -> dict:
+    """The array TOML document of ``array`` (read back by :func:`array_from_dict`)."""
+    return {"name": array.name,
+            "sensor": [{"id": sid, "position": position.tolist(), "axis": axis.tolist()}
+                       for sid, position, axis in zip(array.ids, array.positions, array.axes)]}
 
 
 # --------------------------------------------------------------------------- observability

@@ -1,0 +1,67 @@
+"""The ``gfnav import FORMAT DATA --board BOARD --out DIR`` command: a real array log → gfnav's files.
+
+Writes, as one set (:func:`gfnav.io.run_outputs`): ``accel.csv`` (m/s², each accelerometer along its own axis),
+``gyro.csv`` (rad/s, each IMU's own axes; for comparison only), ``array.toml`` (the board's nominal layout) and
+``import.json`` (the report of :func:`gfnav.importers.stream.assemble` with the format, board and file).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gfnav.exceptions import InputError
+from gfnav.importers import BOARDS, FORMATS
+
+__all__ = ["OUTPUT_FILES", "add_arguments", "run"]
+
+#: Every file ``import`` writes into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
+OUTPUT_FILES = ("accel.csv", "gyro.csv", "array.toml", "import.json")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``gfnav import``."""
+    p.add_argument("format", choices=sorted(FORMATS), metavar="FORMAT",
+                   help="log format: " + "; ".join(f"{name}: {module.DESCRIPTION}"
+                                                   for name, module in sorted(FORMATS.items())))
+    p.add_argument("data", metavar="DATA", help="the log file (binary)")
+    p.add_argument("--board", required=True, choices=sorted(BOARDS), metavar="BOARD",
+                   help="board layout: " + "; ".join(f"{name}: {board.description}"
+                                                     for name, board in sorted(BOARDS.items())))
+    p.add_argument("--out", required=True,
+                   help="output directory: accel.csv, gyro.csv, array.toml, import.json (and run.json)")
+
+
+def run(args: argparse.Namespace) -> None:
+    """Run ``gfnav import``: decode, check, write the four files together, print one summary line."""
+    import numpy as np
+
+    from gfnav import io
+    from gfnav.geometry import array_to_dict
+    from gfnav.importers.stream import assemble
+    from gfnav.progress import step
+
+    io.check_output(args.out)
+    board = BOARDS[args.board]
+    with io.open_input(args.data, "rb") as handle:
+        data = handle.read()
+    step(f"decoding {len(data)} bytes of {args.data} ({args.format}, board {board.name})")
+    packets = FORMATS[args.format].decode(data, board.imus)
+    if not len(packets.counter):
+        raise InputError(f"no valid {args.format} packet for board {board.name} ({board.imus} IMUs) in its "
+                         f"{len(data)} bytes", source=args.data)
+    log = assemble(packets, board)
+    report = {"format": args.format, "board": board.name, "file": str(args.data), **log.report}
+    with io.run_outputs(Path(args.out), OUTPUT_FILES, [args.data]) as staged:
+        stage, staged.record["exit_status"] = staged.dir, 0
+        io.write_accel_csv(stage / "accel.csv", board.array(), log.t, log.accel)
+        io.write_csv(stage / "gyro.csv", ("t", *board.gyro_ids), np.column_stack([log.t, log.gyro]))
+        io.write_toml(stage / "array.toml", array_to_dict(board.array()),
+                      f"nominal layout of board {board.name} (gfnav import): positions in m and sensitive axes, "
+                      "array frame")
+        io.write_json(stage / "import.json", report)
+    gaps = report["counter_gaps"]
+    step(f"imported {report['samples']} samples ({report['duration_s']:.1f} s) into {args.out}; skipped "
+         f"{report['bytes_skipped']} bytes ({report['checksum_failures']} checksum failures, "
+         f"{report['truncated_packets']} truncated packets), {gaps['count']} counter gaps "
+         f"({gaps['missing_packets']} missing packets)")
