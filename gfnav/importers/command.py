@@ -45,7 +45,6 @@ def run(args: argparse.Namespace) -> None:
     board = BOARDS[args.board]
     with io.open_input(args.data, "rb") as handle:
         data = handle.read()
-    step(f"decoding {len(data)} bytes of {args.data} ({args.format}, board {board.name})")
     packets = FORMATS[args.format].decode(data, board.imus)
     if not len(packets.counter):
         raise InputError(f"no valid {args.format} packet for board {board.name} ({board.imus} IMUs) in its "
