@@ -56,15 +56,16 @@ def decode(data: bytes, imus: int) -> Packets:
     sized = headers[headers + 3 < n]
     headers = np.concatenate([sized[raw[sized + 3] == payload], headers[headers + 3 >= n]])
     whole = headers[headers + size <= n]
-    total = np.concatenate([[0], np.cumsum(raw, dtype=np.int64)])
-    checksum = (raw[whole + size - 2].astype(np.int64) << 8) | raw[whole + size - 1]
-    valid = whole[(total[whole + size - _CHECKSUM] - total[whole]) % 65536 == checksum]
+    running = np.concatenate([np.zeros(1, np.uint32), np.cumsum(raw, dtype=np.uint32)])  # wraps mod 2³², 2¹⁶ | 2³²
+    total = (running[whole + size - _CHECKSUM] - running[whole]) % 65536
+    valid = whole[total == (raw[whole + size - 2].astype(np.uint32) << 8) | raw[whole + size - 1]]
     taken, place, failures, truncated = [], 0, 0, 0
     for start in valid.tolist():
         if start < place:
             continue
-        f, t = _frames(headers, place, start, size)
-        failures, truncated = failures + f, truncated + t
+        if start > place:
+            f, t = _frames(headers, place, start, size)
+            failures, truncated = failures + f, truncated + t
         taken.append(start)
         place = start + size
     f, t = _frames(headers, place, n, size)
