@@ -26,6 +26,7 @@ HEADER = 0xAA
 #: Time-stamp ticks per second.
 TICK_RATE = 64e6
 _PREFIX = 4       # header, counter (2), payload size
+_SIZE_AT = 3      # offset of the payload size
 _STAMP = 4        # the payload's time stamp
 _CHECKSUM = 2
 
@@ -53,12 +54,13 @@ def decode(data: bytes, imus: int) -> Packets:
     n, size = len(raw), packet_size(imus)
     payload = size - _PREFIX - _CHECKSUM
     headers = np.flatnonzero(raw == HEADER)
-    sized = headers[headers + 3 < n]
-    headers = np.concatenate([sized[raw[sized + 3] == payload], headers[headers + 3 >= n]])
+    sized = headers[headers + _SIZE_AT < n]
+    headers = np.concatenate([sized[raw[sized + _SIZE_AT] == payload], headers[headers + _SIZE_AT >= n]])
     whole = headers[headers + size <= n]
     running = np.concatenate([np.zeros(1, np.uint32), np.cumsum(raw, dtype=np.uint32)])  # wraps mod 2³², 2¹⁶ | 2³²
     total = (running[whole + size - _CHECKSUM] - running[whole]) % 65536
-    valid = whole[total == (raw[whole + size - 2].astype(np.uint32) << 8) | raw[whole + size - 1]]
+    end = whole + size - _CHECKSUM
+    valid = whole[total == (raw[end].astype(np.uint32) << 8) | raw[end + 1]]
     taken, place, failures, truncated = [], 0, 0, 0
     for start in valid.tolist():
         if start < place:
