@@ -67,3 +67,30 @@ def test_means_and_slices_agree(rng):
     means = static.means(y)
     assert means.shape == (6, 6)
     assert means[2] == pytest.approx(y[static.slices()[2]].mean(axis=0))
+
+
+def test_the_poses_of_the_real_logs(mimu4444_data):
+    """exp_1 … exp_5: about 20 poses held ~20 s each, then ~100 s of hand-spun motion (data README).
+
+    Each rest found lies in the pose phase, and its triads read gravity: |mean| within 0.8 m/s² of 9.818 (the
+    uncalibrated triads are off by 0.06–0.58 m/s² RMS over the poses, issue 12; the largest single pose here is
+    0.77) — a window of hand motion taken for rest would be off by more.
+    """
+    from conftest import DEVELOPMENT_EXPERIMENTS
+
+    from gfnav.importers import openshoe
+    from gfnav.importers.boards import BOARDS
+    from gfnav.importers.stream import assemble
+
+    board = BOARDS["mimu4444-corners"]
+    for name in DEVELOPMENT_EXPERIMENTS:
+        log = assemble(openshoe.decode((mimu4444_data / name / "data.bin").read_bytes(), board.imus), board)
+        static = find_static_intervals(log.t, log.accel)
+        durations = log.t[static.stop - 1] - log.t[static.start]
+        assert 19 <= static.count <= 22, name
+        assert np.median(durations) > 20.0 and durations.sum() > 400.0, name
+        assert log.t[static.stop[-1] - 1] < log.t[-1] - 80.0, name  # none in the hand-spun phase
+        triads = np.linalg.norm(static.means(log.accel).reshape(static.count, board.imus, 3), axis=2)
+        assert np.all(np.abs(triads - 9.818) < 0.8), name
+        # The noise at rest, per sample at 62.5 Hz: 35–120 mm/s² as the issue says (a few noisier sensors).
+        assert np.all((static.noise_sigma > 0.025) & (static.noise_sigma < 0.15)), name
