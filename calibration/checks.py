@@ -35,7 +35,8 @@ from gfnav.calibration.schedule import REST_ACCEL, REST_RATE
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 
-__all__ = ["GROSS", "RESIDUAL_LIMIT", "Rest", "check_columns", "check_fit", "check_rest", "rest_poses"]
+__all__ = ["GROSS", "RESIDUAL_LIMIT", "Rest", "check_columns", "check_fit", "check_rest", "rest_poses",
+           "sensed_magnitude"]
 
 #: A deviation beyond this many budget σ is a gross error (2·10⁻⁹ two-sided for a Gaussian budget).
 GROSS = 6.0
@@ -154,6 +155,13 @@ def _sensed_force(axes: np.ndarray, mean: np.ndarray, sigma: np.ndarray) -> tupl
         unit = sensed[j] / max(float(np.linalg.norm(sensed[j])), 1e-300)
         size_sigma[j] = np.sqrt(unit @ np.linalg.inv(weighted.T @ weighted) @ unit)
     return sensed, size_sigma
+
+
+def sensed_magnitude(axes: np.ndarray, rest: Rest, budget: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose the magnitude (P,) m/s² of the specific force the whole array senses through its nominal ``axes``
+    (least squares weighted by the budget σ of each mean output) and its budget σ (P,); ``budget`` (7,) θ order."""
+    sensed, size_sigma = _sensed_force(axes, rest.mean, _rest_sigma(axes, rest, budget))
+    return np.linalg.norm(sensed, axis=1), size_sigma
 
 
 def check_fit(array: SensorArray, residuals: np.ndarray, rest: Rest, positions_estimated: bool) -> str | None:

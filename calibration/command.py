@@ -16,10 +16,17 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav calibrate`` (the array options come from ``gfnav.cli``)."""
     p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
-    p.add_argument("--table", required=True,
-                   help="table CSV: t,qw,qx,qy,qz,wx,wy,wz[,dwx,dwy,dwz][,ax,ay,az] (body->navigation attitude, "
-                        "body rate rad/s, angular acceleration rad/s², origin acceleration m/s² navigation frame)")
-    p.add_argument("--gravity", required=True, help="gravity vector GX,GY,GZ in m/s² (navigation frame)")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--table",
+                        help="table CSV: t,qw,qx,qy,qz,wx,wy,wz[,dwx,dwy,dwz][,ax,ay,az] (body->navigation attitude, "
+                             "body rate rad/s, angular acceleration rad/s², origin acceleration m/s² navigation "
+                             "frame); with --gravity")
+    source.add_argument("--static", action="store_true",
+                        help="no table: calibrate from the poses at rest found in the accel log; with "
+                             "--gravity-magnitude")
+    gravity = p.add_mutually_exclusive_group(required=True)
+    gravity.add_argument("--gravity", help="gravity vector GX,GY,GZ in m/s² (navigation frame; with --table)")
+    gravity.add_argument("--gravity-magnitude", help="local gravity magnitude G in m/s² (with --static)")
     p.add_argument("--out", required=True, help="calibration file to write (cal.json); the report PNG goes beside it")
     p.add_argument("--estimate", help="parameter classes to estimate: comma list of bias,scale,axis,position "
                                       "(default bias,scale,axis; a requested class the schedule cannot "
@@ -28,10 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                     "1, rad, m (default " + ",".join(f"{v:.3g}" for v in ERROR_BUDGET.values())
                                     + "); the tolerance of the set-up checks and the prior of the parameters the "
                                     "schedule cannot identify")
+    p.set_defaults(usage_error=p.error)
 
 
 def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav calibrate``: writes cal.json and <stem>_report.png, prints a short report."""
+    """Run ``gfnav calibrate`` (from a table log, or ``--static`` from poses at rest): writes cal.json and
+    <stem>_report.png, prints a short report."""
     import numpy as np
 
     from gfnav import io
@@ -41,32 +50,40 @@ def run(args: argparse.Namespace) -> None:
     from gfnav.calibration.solver import calibrate, model_inputs, parse_estimate
     from gfnav.progress import step
 
+    if args.static == (args.gravity_magnitude is None):
+        args.usage_error("--static goes with --gravity-magnitude, --table with --gravity")
     start = time.perf_counter()
     out = Path(args.out)
     figure = out.with_name(out.stem + "_report.png")
     io.check_output(out, directory=False)
     io.check_output(figure, "--out (its report beside it)", directory=False)
     estimate, explicit = parse_estimate(args.estimate)
-    gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
-    if np.linalg.norm(gravity) > check.MAX_ACCELERATION:
-        raise InputError(check.beyond(*check.ACCELERATION), where="--gravity")
     budget = dict(ERROR_BUDGET)
     if args.budget is not None:
         budget = dict(zip(ERROR_BUDGET, check.numbers(args.budget, "--budget", size=4, positive=True,
                                                       what="BIAS,SCALE,AXIS,POSITION")))
     array = io.load_array(args.array, args.d)
-    step(f"reading {args.accel} and {args.table}")
-    t, y = io.read_accel_csv(args.accel, array)
-    table = read_table_csv(args.table)
-    n_accel, n_table = len(t), len(table.t)
-    y, table = align_logs(t, y, table, args.accel, args.table)
-    kin = model_inputs(table, gravity)
-    segment, labels = segment_log(table, kin[:, 0:3])
-    step(f"calibrating {', '.join(estimate)} of {array.n} sensors from the {len(table.t)} common samples "
-         f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
-    result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
-    cal = to_calibration(result, schedule_summary(table.t, table.angular_rate, result))
+    if args.static:
+        from gfnav.calibration.static_command import calibrate_log, pose_lines
+
+        fit, cal = calibrate_log(array, args.accel, args.gravity_magnitude, estimate, budget)
+        result, poses = fit.result, pose_lines(fit) + "\n"
+    else:
+        gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
+        if np.linalg.norm(gravity) > check.MAX_ACCELERATION:
+            raise InputError(check.beyond(*check.ACCELERATION), where="--gravity")
+        step(f"reading {args.accel} and {args.table}")
+        t, y = io.read_accel_csv(args.accel, array)
+        table = read_table_csv(args.table)
+        n_accel, n_table = len(t), len(table.t)
+        y, table = align_logs(t, y, table, args.accel, args.table)
+        kin = model_inputs(table, gravity)
+        segment, labels = segment_log(table, kin[:, 0:3])
+        step(f"calibrating {', '.join(estimate)} of {array.n} sensors from the {len(table.t)} common samples "
+             f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
+        result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
+        cal, poses = to_calibration(result, schedule_summary(table.t, table.angular_rate, result)), ""
     write_calibration(out, cal, array)
     plot_report(result, figure)
-    print(text_report(result, cal))
+    print(poses + text_report(result, cal))
     step(f"wrote {out} and {figure} ({time.perf_counter() - start:.2f} s)")

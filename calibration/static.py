@@ -45,9 +45,10 @@ from gfnav.calibration.solver import CalibrationResult, free_mask, identifiabili
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 from gfnav.sensor_model import misaligned_axes, tangent_basis
+from gfnav.static_intervals import StaticIntervals
 
-__all__ = ["GAUGES", "POSITION_NOTE", "StaticFit", "StaticLeastSquares", "calibrate_static", "gauge_basis",
-           "poses_at_rest"]
+__all__ = ["GAUGES", "POSITION_NOTE", "StaticFit", "StaticLeastSquares", "calibrate_static", "check_classes",
+           "check_setup", "gauge_basis", "pose_bases", "poses_at_rest"]
 
 #: What fixes the array frame of a static calibration (written to cal.json ``gauges``).
 GAUGES = ("array frame = the nominal axes' frame: the calibrated axes have no common rotation from the nominal ones "
@@ -58,14 +59,15 @@ POSITION_NOTE = "positions are not identifiable from poses at rest (ω = 0): kep
 #: The solver's unit of a pose-direction correction (rad).
 POSE_SCALE = 1e-2
 _NULL_TOL = 1e-8
+_RESOLUTION = 1e-10  # relative to the largest output: the noise floor of noise-free (simulated) outputs
 
 
-def poses_at_rest(t: np.ndarray, outputs: np.ndarray, intervals: np.ndarray, axes: np.ndarray,
+def poses_at_rest(t: np.ndarray, outputs: np.ndarray, intervals: StaticIntervals, axes: np.ndarray,
                   gravity_magnitude: float) -> checks.Rest:
-    """The poses of static ``intervals`` (K, 2) sample ranges [start, stop): rows, labels, mean outputs (P, N),
+    """The poses of static ``intervals`` (:mod:`gfnav.static_intervals`): rows, labels, mean outputs (P, N),
     the nominal array's specific force G·u0_p (P, 3, array frame: least squares over the nominal ``axes``) and the
     pooled scatter σ (N,) at rest.  Times ``t`` (T,) s, outputs (T, N) m/s²."""
-    rows = [np.arange(a, b) for a, b in np.asarray(intervals, dtype=int).reshape(-1, 2)]
+    rows = [np.arange(a, b) for a, b in zip(intervals.start, intervals.stop)]
     labels = [f"pose {p + 1}: static {t[r[0]]:.1f}-{t[r[-1]]:.1f} s" for p, r in enumerate(rows)]
     mean = np.array([outputs[r].mean(axis=0) for r in rows]).reshape(-1, outputs.shape[1])
     sensed = np.linalg.lstsq(axes, mean.T, rcond=None)[0].T
@@ -151,7 +153,7 @@ class StaticLeastSquares:
     def parameters(self, rest: checks.Rest, gravity_magnitude: float) -> np.ndarray:
         """The NLP parameter vector of a pose set (its nominal directions are the linearisation points)."""
         counts = np.array([len(r) for r in rest.rows], dtype=float)
-        weight = np.sqrt(counts)[:, None] / rest.noise[None, :]
+        weight = np.sqrt(counts)[:, None] / np.maximum(rest.noise, _RESOLUTION * np.max(np.abs(rest.mean)))[None, :]
         u0 = rest.force / np.linalg.norm(rest.force, axis=1, keepdims=True)
         e1, e2 = tangent_basis(u0)
         return np.concatenate([m.ravel(order="F") for m in (rest.mean, weight, u0, e1, e2)] + [[gravity_magnitude]])
@@ -192,6 +194,30 @@ class StaticFit:
     chi2_dof: float
 
 
+def check_classes(classes: tuple[str, ...]) -> None:
+    """Refuse classes a static calibration cannot estimate (positions)."""
+    if "position" in classes:
+        raise InputError(f"--estimate position with --static: {POSITION_NOTE}")
+
+
+def check_setup(array: SensorArray, rest: checks.Rest, outputs: np.ndarray, gravity_magnitude: float,
+                budget: np.ndarray) -> None:
+    """Before the fit: a dead or stuck sensor (:func:`gfnav.calibration.checks.check_columns`, against the nominal
+    array's specific force), and per pose the magnitude the array senses through its nominal axes against
+    ``gravity_magnitude`` within ``checks.GROSS`` budget σ; ``budget`` (7,) θ order."""
+    rows = np.concatenate(rest.rows)
+    force = np.concatenate([np.repeat(f[None], len(r), axis=0) for f, r in zip(rest.force, rest.rows)])
+    checks.check_columns(array, np.hstack([force, np.zeros((len(rows), 6))]), outputs[rows], budget)
+    size, size_sigma = checks.sensed_magnitude(array.axes, rest, budget)
+    off = np.abs(size - gravity_magnitude) / size_sigma
+    if np.max(off) > checks.GROSS:
+        p = int(np.argmax(off))
+        raise InputError(f"wrong gravity magnitude? at rest the array senses |f| = {size[p]:.4f} m/s² in "
+                         f"'{rest.labels[p]}', not {gravity_magnitude:.4f} (the sensor error budget allows "
+                         f"±{checks.GROSS * size_sigma[p]:.2g}; if the sensors are worse, say so with --budget)",
+                         where="--gravity-magnitude")
+
+
 def _check_identifiable(problem: StaticLeastSquares, params: np.ndarray, budget: np.ndarray) -> None:
     """Refuse a pose set whose Jacobian at the prior, with the gauge rows, leaves a sensor parameter in a null
     direction (module doc), or that has fewer mean outputs than unknowns."""
@@ -226,20 +252,20 @@ def pose_bases(params: np.ndarray, n_sensors: int, n_poses: int) -> list[np.ndar
     return [params[start + 3 * n_poses * i:start + 3 * n_poses * (i + 1)].reshape(3, n_poses).T for i in range(3)]
 
 
-def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, intervals: np.ndarray,
+def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, intervals: StaticIntervals,
                      gravity_magnitude: float, classes: tuple[str, ...] = ("bias", "scale", "axis"),
                      budget: dict[str, float] = ERROR_BUDGET) -> StaticFit:
-    """Calibrate bias, scale and axis (``classes``) from the static ``intervals`` (K, 2) [start, stop) of a log:
+    """Calibrate bias, scale and axis (``classes``) from the static ``intervals`` of a log (poses, in time order):
     times ``t`` (T,) s, outputs (T, N) m/s², ``gravity_magnitude`` m/s².  InputError for a position request, a pose
     set that cannot identify the parameters, or a fit that does not match the model (module doc)."""
     clock = {"start": time.perf_counter()}
-    if "position" in classes:
-        raise InputError(f"--estimate position: {POSITION_NOTE}")
+    check_classes(classes)
     rest = poses_at_rest(t, outputs, intervals, array.axes, gravity_magnitude)
     if len(rest.rows) < 2 or np.any(np.array([len(r) for r in rest.rows]) < 2):
         raise InputError(f"{len(rest.rows)} static pose(s) of two or more samples found: at least six with gravity "
                          "along well-spread directions are needed")
     prior = budget_sigma(budget)
+    check_setup(array, rest, outputs, gravity_magnitude, prior)
     mask = free_mask(array.n, classes)
     problem = StaticLeastSquares(array, len(rest.rows), mask)
     params = problem.parameters(rest, gravity_magnitude)
