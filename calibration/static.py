@@ -293,7 +293,7 @@ def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, int
     segment = np.concatenate([np.full(len(r), p) for p, r in enumerate(rest.rows)])
     residuals = outputs[rows] - predicted[segment]
     note = checks.check_fit(array, residuals, fitted, False)
-    messages = [POSITION_NOTE] + ([note] if note else [])
+    messages = [POSITION_NOTE] + ([note] if note else []) + _scatter_note(chi2, dof)
     sigma = np.sqrt(np.maximum(np.diagonal(covariance, axis1=1, axis2=2), 0.0))
     vague = [f"{array.ids[k]}.{PARAMS[j]}" for k, j in zip(*np.nonzero(mask & (sigma >= prior)))]
     if vague:
@@ -306,6 +306,17 @@ def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, int
                                list(rest.labels), condition, messages, int(stats.get("iter_count", 0)), timings,
                                dict(budget))
     return StaticFit(result, fitted, directions, direction_sigma, chi2 / max(dof, 1))
+
+
+def _scatter_note(chi2: float, dof: int) -> list[str]:
+    """A message when the pose means scatter more than the noise at rest predicts (χ² beyond its 0.1 % point)."""
+    from scipy.special import chdtri
+
+    if dof < 1 or chi2 <= chdtri(dof, 1e-3):
+        return []
+    return [f"the pose means scatter {np.sqrt(chi2 / dof):.2f}x more than the noise at rest predicts (chi2/dof "
+            f"{chi2 / dof:.2f}, {dof} dof): the σ may be optimistic by that factor (bias drift during the log, or "
+            "effects the model lacks)"]
 
 
 def _condition(problem: StaticLeastSquares, x: np.ndarray, params: np.ndarray, sensor: int) -> float:
