@@ -63,7 +63,7 @@ from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 
 __all__ = ["CalibrationResult", "Compressed", "Estimate", "Factors", "LeastSquares", "calibrate", "estimate",
-           "free_mask", "free_parameters", "identifiability", "model_inputs", "parse_estimate"]
+           "free_mask", "free_parameters", "gauss_newton_solver", "identifiability", "model_inputs", "parse_estimate"]
 
 DEFAULT_ESTIMATE = ("bias", "scale", "axis")
 _NULL_TOL = 1e-8  # singular values below this fraction of the largest are null directions
@@ -153,6 +153,21 @@ def identifiability(jacobians: np.ndarray, mask: np.ndarray,
     return bad, fix
 
 
+def gauss_newton_solver(name: str, x, p, residuals, max_iter: int):
+    """Ipopt minimising ½|r(x; p)|² with the Gauss–Newton Hessian JᵀJ (upper triangle) as ``hess_lag``; ``x``, ``p``
+    and ``residuals`` are CasADi MX (variables, parameters, residual vector)."""
+    import casadi as ca
+
+    jac = ca.jacobian(residuals, x)
+    sigma = ca.MX.sym("sigma")
+    hess = ca.Function("nlp_hess_l", {"x": x, "p": p, "lam_f": sigma,
+                                      "hess_gamma_x_x": sigma * ca.triu(ca.mtimes(jac.T, jac))},
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    opts = {"hess_lag": hess, "print_time": False, "error_on_fail": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": max_iter}}
+    return ca.nlpsol(name, "ipopt", {"x": x, "p": p, "f": 0.5 * ca.sumsqr(residuals)}, opts)
+
+
 class LeastSquares:
     """The CasADi Gauss–Newton NLP for N sensors with n_f features and a fixed free-parameter mask.
 
@@ -187,14 +202,7 @@ class LeastSquares:
         theta = theta0 + ca.mtimes(select, x)
         res = ca.vec(emap(ca.reshape(theta, 7, n_sensors), consts, rs, zs, ws))
         p = ca.vertcat(theta0, ca.vec(consts), ca.vec(rs), ca.vec(zs), ca.vec(ws))
-        jac = ca.jacobian(res, x)
-        sigma = ca.MX.sym("sigma")
-        hess = ca.Function("nlp_hess_l", {"x": x, "p": p, "lam_f": sigma,
-                                          "hess_gamma_x_x": sigma * ca.triu(ca.mtimes(jac.T, jac))},
-                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"hess_lag": hess, "print_time": False, "error_on_fail": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 50}}
-        self.solver = ca.nlpsol("calibration", "ipopt", {"x": x, "p": p, "f": 0.5 * ca.sumsqr(res)}, opts)
+        self.solver = gauss_newton_solver("calibration", x, p, res, max_iter=50)
         self.free = free
         self.scale = scale
 

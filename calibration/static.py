@@ -41,7 +41,7 @@ from gfnav.calibration.model import (
     coefficient_functions,
     sensor_constants,
 )
-from gfnav.calibration.solver import CalibrationResult, free_mask, identifiability
+from gfnav.calibration.solver import CalibrationResult, free_mask, gauss_newton_solver, identifiability
 from gfnav.exceptions import InputError
 from gfnav.geometry import SensorArray
 from gfnav.sensor_model import misaligned_axes, tangent_basis
@@ -136,15 +136,8 @@ class StaticLeastSquares:
         self.jacobian = ca.Function("dr", [x, params], [ca.densify(ca.jacobian(res, x))])
         z = ca.MX.sym("z", self.basis.shape[1])
         p = ca.MX.sym("p", params.shape[0])
-        rz = self.residual(ca.mtimes(ca.DM(self.basis), z), p)
-        jz = ca.jacobian(rz, z)
-        sigma = ca.MX.sym("sigma")
-        hess = ca.Function("nlp_hess_l", {"x": z, "p": p, "lam_f": sigma,
-                                          "hess_gamma_x_x": sigma * ca.triu(ca.mtimes(jz.T, jz))},
-                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"hess_lag": hess, "print_time": False, "error_on_fail": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 100}}
-        self.solver = ca.nlpsol("static_calibration", "ipopt", {"x": z, "p": p, "f": 0.5 * ca.sumsqr(rz)}, opts)
+        self.solver = gauss_newton_solver("static_calibration", z, p,
+                                          self.residual(ca.mtimes(ca.DM(self.basis), z), p), max_iter=100)
 
     @property
     def n_sensor_variables(self) -> int:
