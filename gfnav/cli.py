@@ -150,9 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
     navigation.add_arguments(p)
     p.set_defaults(func=navigation.run)
 
-    p = sub.add_parser("calibrate", help="calibrate the array from rotation-table logs",
+    p = sub.add_parser("calibrate", help="calibrate the array from rotation-table logs or poses at rest",
                        description="Estimate each sensor's bias, scale factor and misalignment (with "
-                                   "uncertainties) from rotation-table logs; writes cal.json and a report.")
+                                   "uncertainties) from rotation-table logs (--table), or with --static from the "
+                                   "poses at rest in the accel log; writes cal.json and a report.")
     add_array_arguments(p)
     command.add_arguments(p)
     p.set_defaults(func=command.run)
