@@ -202,3 +202,28 @@ def test_calibrate_static_bad_options(tmp_path, capsys, extra, expected):
         code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and expected in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("name", ["exp_1", "exp_2", "exp_3", "exp_4", "exp_5"])
+def test_real_logs_held_out_poses_agree_after_static_calibration(mimu4444_data, name):
+    """The issue's target on the real logs: calibrated on the first two thirds of the poses, on the rest the median
+    over the 24 sensors of the RMS residual against the common specific force ≤ 10 mm/s² (before: about 200) and the
+    |f| spread ≤ 5 mm/s², on per-pose means.  Measured: 1.3–2.1 and 0.5–2.1 mm/s² (exp_1 … exp_5)."""
+    from gfnav.importers import openshoe
+    from gfnav.importers.boards import BOARDS
+    from gfnav.importers.stream import assemble
+    from gfnav.static_intervals import find_static_intervals
+
+    board = BOARDS["mimu4444-corners"]
+    array = board.array()
+    log = assemble(openshoe.decode((mimu4444_data / name / "data.bin").read_bytes(), board.imus), board)
+    static = find_static_intervals(log.t, log.accel)
+    n_fit = int(np.ceil(2 * static.count / 3))
+    fitted, held = (StaticIntervals(static.start[part], static.stop[part], static.noise_sigma)
+                    for part in (slice(None, n_fit), slice(n_fit, None)))
+    fit = calibrate_static(array, log.t, log.accel, fitted, G, budget=BUDGET)
+    means = poses_at_rest(log.t, log.accel, held, array.axes, G).mean
+    before = rest_agreement(array, means, G)
+    after = rest_agreement(array, means, G, to_calibration(fit.result, {}))
+    assert 0.15 < before.median_residual < 0.25
+    assert after.median_residual <= 0.010 and after.magnitude_spread <= 0.005
