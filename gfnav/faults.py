@@ -32,10 +32,17 @@ noise is as configured):
   (0.15 m/s² at the defaults); the size is that jump.  Valid while the motion's change per sample ẏh
   stays below σ away from its local trend.
 
-Where that does not hold — a sensor whose spike or step statistic has a robust spread (1.4826 × its median absolute
-value) above twice its noise-only value, the outputs changing faster from sample to sample than the configured noise
-allows (a low sample rate for the motion, or ``noise_density`` too small) — its spike and step tests are not made
-and the sensor is listed in ``Screening.untested``: the thresholds would not mean what they say.
+Where that does not hold, the thresholds would not mean what they say, and the test is not made, for every sensor:
+in every block of ``VALIDITY_BLOCK`` s (at least ``VALIDITY_SAMPLES`` samples) where the 90th percentile of one
+sensor's |statistic| (z, standard normal for noise alone) is above twice its noise-only value 1.645, and in the
+blocks next to it (a move's slow start and end). That is where the outputs change faster from sample to sample
+than the configured noise allows: a fast move for the sample rate (a hand move at 62.5 Hz, which the step test's
+20-sample trend cannot follow), or ``noise_density`` too small throughout. The motion is the body's: a sensor whose
+axis sees little of a move (or of the knock when the array is set down) would otherwise test a sample the others
+show moving. A fault's few samples (a spike moves three values of the spike statistic, a step one of the step
+statistic) stay above that percentile; a move of a tenth of the block does not. With white noise alone no block of
+32 samples in 37 497 went above the limit. ``Screening.untested`` lists the sensors with such blocks and
+``Screening.untested_s`` the seconds of log without one of the two tests, per sensor.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
 
 Where the array has spare sensors (more than the terms it solves for, e.g. a 24-sensor MIMU layout), steps too
@@ -100,6 +107,8 @@ __all__ = [
     "screen_outputs",
 ]
 
+#: Block (s, and at least samples) over which the validity of the spike and step tests is judged.
+VALIDITY_BLOCK, VALIDITY_SAMPLES = 0.1, 32
 #: Window (s) of the parity step test: the mean parity residual over it against the one before.
 PARITY_WINDOW = 0.05
 #: The fault kinds, in the order of ``summary.json → faults[].kind``.
@@ -158,7 +167,8 @@ class Screening:
     faults: list[Fault] = field(default_factory=list)
     jumps: list[BiasJump] = field(default_factory=list)
     exclusions: list[Exclusion] = field(default_factory=list)
-    untested: list[str] = field(default_factory=list)  # sensors whose spike and step tests do not apply
+    untested: list[str] = field(default_factory=list)  # sensors whose spike and step tests did not apply somewhere
+    untested_s: dict[str, float] = field(default_factory=dict)  # for those, the seconds of log without the tests
     noise_ratio: float | None = None  # set when the stuck test was not made: the array's noise / the configured
 
     def without_jumps(self) -> np.ndarray:
@@ -237,11 +247,14 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     h = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     found = Screening(y)
     saturated = np.abs(y) >= output_range if output_range > 0 else np.zeros(y.shape, dtype=bool)
-    testable = _per_sample_tests_apply(y, sigma)
-    found.untested = [sid for sid, ok in zip(ids, testable) if not ok]
+    untested = np.zeros(y.shape, dtype=bool)
+    block = max(VALIDITY_SAMPLES, int(round(VALIDITY_BLOCK / h)))
     spare = design.shape[0] - int(np.linalg.matrix_rank(design)) if design is not None else 0
-    _spikes(found, t, sigma, ids, false_alarm_rate, h, testable)
-    _steps(found, t, sigma, ids, false_alarm_rate / (2 if spare else 1), h, testable)
+    untested |= ~_spikes(found, t, sigma, ids, false_alarm_rate, h, block)
+    untested[1:] |= ~_steps(found, t, sigma, ids, false_alarm_rate / (2 if spare else 1), h, block)
+    untested_s = untested.sum(axis=0) * h
+    found.untested = [sid for sid, s in zip(ids, untested_s) if s > 0]
+    found.untested_s = {sid: float(s) for sid, s in zip(ids, untested_s) if s > 0}
     if spare:
         _parity_steps(found, t, sigma, ids, false_alarm_rate / 2, h, design)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
@@ -262,25 +275,33 @@ def _too_many_at_once(found: Screening, spare: int) -> None:
             found.faults[k] = replace(found.faults[k], handled=False)
 
 
-def _per_sample_tests_apply(y: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """(N,) whether each sensor's outputs y (T, N) vary from sample to sample as little as their noise σ (N,) does:
-    the robust spread of the neighbour statistic yᵢ − (yᵢ₋₁ + yᵢ₊₁)/2 at most twice σ√1.5 (its noise-only value)."""
-    if len(y) < 3:
-        return np.ones(y.shape[1], dtype=bool)
-    spread = 1.4826 * np.median(np.abs(y[1:-1] - 0.5 * (y[:-2] + y[2:])), axis=0)
-    return spread <= 2.0 * sigma * math.sqrt(1.5)
+def _where_valid(z: np.ndarray, block: int) -> np.ndarray:
+    """(T, N) where a per-sample test statistic z (T, N), standard normal for noise alone, means what it says: in
+    blocks of ``block`` samples, the 90th percentile of |z| at most twice its noise-only value 1.645 for every
+    sensor, in the block and in both its neighbours (module doc)."""
+    a, n = np.abs(z), z.shape[1]
+    whole = len(a) // block * block
+    quantiles = [np.quantile(a[:whole].reshape(-1, block, n), 0.9, axis=1)] if whole else []
+    if whole < len(a):
+        quantiles.append(np.quantile(a[whole:], 0.9, axis=0, keepdims=True))
+    ok = np.concatenate(quantiles) <= 2.0 * 1.645  # (blocks, N)
+    fine = ok.all(axis=1)  # the motion is the body's: where one sensor shows it, every sensor's test is off
+    fine[1:] &= ok.all(axis=1)[:-1]
+    fine[:-1] &= ok.all(axis=1)[1:]
+    return np.repeat(np.broadcast_to(fine[:, None], ok.shape), block, axis=0)[: len(a)]
 
 
-def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.ndarray) -> None:
-    """Replace and report the spikes of ``found.outputs`` (in place)."""
+def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, block: int) -> np.ndarray:
+    """Replace and report the spikes of ``found.outputs`` (in place); (T, N) where the test was made."""
     from scipy.special import ndtri
 
     y = found.outputs.copy()
     n_s, n = y.shape
     if n_s < 3:
-        return
+        return np.ones(y.shape, dtype=bool)
     z = np.zeros((n_s, n))
     z[1:-1] = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) / (sigma * math.sqrt(1.5))
+    testable = _where_valid(z, block)
     limit = -ndtri(0.5 * per_test_probability(rate, n / h))
     a = np.abs(z)
     peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
@@ -290,28 +311,32 @@ def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, testable: np
         found.outputs[i, k] = 0.5 * (y[i - 1, k] + y[i + 1, k])
         found.faults.append(Fault(ids[k], "spike", float(t[i]), float(t[i + 1]), float(y[i, k] - found.outputs[i, k]),
                                   "flagged"))
+    return testable
 
 
-def _steps(found: Screening, t, sigma, ids, rate: float, h: float, testable: np.ndarray) -> None:
-    """Report the steps of ``found.outputs`` (spikes already replaced) and the bias jumps they call for."""
+def _steps(found: Screening, t, sigma, ids, rate: float, h: float, block: int) -> np.ndarray:
+    """Report the steps of ``found.outputs`` (spikes already replaced) and the bias jumps they call for; (T − 1, N)
+    where the test was made (per jump yᵢ − yᵢ₋₁)."""
     from scipy.ndimage import maximum_filter1d
     from scipy.special import ndtri
 
     y = found.outputs
     n_s, n = y.shape
     if n_s < 22:
-        return
+        return np.ones((max(n_s - 1, 0), n), dtype=bool)
     jump = np.diff(y, axis=0)  # jump[i − 1] = y[i] − y[i − 1]
     padded = np.pad(y, ((10, 10), (0, 0)), mode="edge")
     trend = (padded[21:] - padded[:-21] - jump) / 20.0  # the 20 neighbouring differences telescope
     z = np.abs(jump - trend) / (sigma * math.sqrt(2.0))
     # a step's own z is the largest within ±10 samples (its jump enters its neighbours' trends by 1/20)
     peak = z >= maximum_filter1d(z, 21, axis=0, mode="nearest")
+    testable = _where_valid(z, block)
     for j, k in zip(*np.nonzero((z > -ndtri(0.5 * per_test_probability(rate, n / h))) & peak & testable)):
         size = float(jump[j, k] - trend[j, k])
         found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
                                   "bias re-estimated"))
         found.jumps.append(BiasJump(int(k), int(j + 1), size, 4.0 * sigma[k] ** 2))
+    return testable
 
 
 def _parity_steps(found: Screening, t, sigma, ids, rate: float, h: float, design: np.ndarray) -> None:

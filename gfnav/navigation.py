@@ -160,8 +160,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density "
                   "says: no stuck-output test (set noise_density to the sensors' noise)", file=sys.stderr)
         if screening.untested:
-            print(f"gfnav: warning: no spike or step test for {', '.join(screening.untested)}: their outputs change "
-                  "more from one sample to the next than sensors.noise_density allows (motion fast for the sample "
+            longest = max(screening.untested_s.values())
+            print(f"gfnav: warning: no spike or step test for up to {longest:.3g} s of the {t[-1] - t[0]:.3g} s log in "
+                  f"{len(screening.untested)} sensor(s) ({', '.join(screening.untested)}): their outputs change more "
+                  "from one sample to the next than sensors.noise_density allows there (motion fast for the sample "
                   "rate, or the noise density too small)", file=sys.stderr)
         init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
         step(f"open-loop navigation over {len(t)} samples ({solver.method})")
@@ -189,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
         summary = filter_summary(result, array.ids)
         summary["calibration"] = args.calibration
         summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
+                                      "spike_and_step_tests_not_made_s": screening.untested_s,
                                       "stuck_test_not_made": screening.noise_ratio is not None,
                                       "noise_over_configured": screening.noise_ratio}
         summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {

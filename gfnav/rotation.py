@@ -35,6 +35,7 @@ __all__ = [
     "cumulative_quat_product_components",
     "quat_conjugate",
     "quat_from_rotvec",
+    "quat_from_two_vectors",
     "quat_multiply",
     "quat_normalize",
     "quat_rotate",
@@ -88,6 +89,26 @@ def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
     """Exact exponential map: rotation vector φ (rad) to unit quaternion."""
     phi = np.asarray(phi, dtype=float)
     return rotvec_to_quat_components(phi.reshape(-1, 3).T).T.reshape(phi.shape[:-1] + (4,))
+
+
+def quat_from_two_vectors(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The smallest rotation q (4,) with q ⊗ û ⊗ q* = v̂ for 3-vectors u, v (any length; not opposite).
+
+    E.g. levelling at rest: ``quat_from_two_vectors(f_body, -gravity)`` is a body → navigation attitude whose
+    heading is whatever the smallest rotation gives.
+
+    >>> np.round(quat_rotate(quat_from_two_vectors([1, 0, 0], [0, 2, 0]), np.array([1.0, 0, 0])), 12)
+    array([0., 1., 0.])
+    """
+    a = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    b = np.asarray(v, dtype=float) / np.linalg.norm(v)
+    axis = np.cross(a, b)
+    norm = np.linalg.norm(axis)
+    if norm < 1e-15:
+        if float(a @ b) < 0:
+            raise ValueError("opposite vectors: the smallest rotation is not unique")
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return quat_from_rotvec(axis / norm * np.arctan2(norm, float(a @ b)))
 
 
 def rotvec_to_quat_components(phi: np.ndarray) -> np.ndarray:

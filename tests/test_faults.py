@@ -225,16 +225,35 @@ def test_saturation_range_is_a_filter_setting(tmp_path):
 
 
 def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():
-    """At 50 Hz a 2 Hz, 3 m/s² output changes by far more than its noise between samples: no spike or step test for
-    it (and no false alarm), the others still tested."""
+    """At 50 Hz a 2 Hz, 3 m/s² output changes by far more than its noise between samples: no spike or step test
+    (and no false alarm) while it does — for any sensor, as the motion is the body's."""
     t = np.arange(3001) / 50.0
     rng = np.random.default_rng(4)
     y = rng.normal(0, SIGMA, (3001, 3))
     y[:, 1] += 3.0 * np.sin(2 * np.pi * 2.0 * t)
     y[1500, 2] += 20 * SIGMA
     found = screen_outputs(t, y, np.full(3, SIGMA), ("a", "b", "c"), 0.1)
-    assert found.untested == ["b"]
-    assert [(f.sensor, f.kind) for f in found.faults] == [("c", "spike")]
+    assert found.untested == ["a", "b", "c"] and found.untested_s["b"] == pytest.approx(60.0, abs=0.1)
+    assert found.faults == []
+
+
+def test_per_sample_tests_pause_only_during_fast_moves():
+    """At 62.5 Hz, rests joined by 0.5 s hand-like moves (a raised cosine of 5 m/s² in every output): the tests pause
+    in the moves and the blocks beside them only, find a spike and a step at rest, and raise nothing in the moves."""
+    rate = 62.5
+    t = np.arange(int(60 * rate)) / rate
+    rng = np.random.default_rng(5)
+    y = rng.normal(0, SIGMA, (len(t), 4))
+    moves = (10.0, 25.0, 40.0)
+    for start in moves:
+        inside = (t >= start) & (t < start + 0.5)
+        y[inside] += (5.0 * (0.5 - 0.5 * np.cos(2 * np.pi * (t[inside] - start) / 0.5)))[:, None]
+    y[int(17 * rate), 1] += 20 * SIGMA
+    y[int(33 * rate):, 2] += 0.5
+    found = screen_outputs(t, y, np.full(4, SIGMA), ("a", "b", "c", "d"), 0.1)
+    assert [(f.sensor, f.kind) for f in found.faults] == [("b", "spike"), ("c", "step")]
+    # per move at least the move itself, at most the blocks of 32 samples it touches and one beside them each side
+    assert all(3 * 0.5 <= s <= 3 * (4 * 32 + 2) / rate for s in found.untested_s.values())
 
 
 def _triad15_log(seed: int):

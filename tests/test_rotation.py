@@ -155,3 +155,17 @@ def test_agrees_with_scipy_rotation(rng):
     np.testing.assert_allclose(quat_to_matrix(q), rot(q).as_matrix(), atol=1e-14)
     np.testing.assert_allclose(quat_rotate(q, v), rot(q).apply(v), atol=1e-14)
     np.testing.assert_allclose(quat_to_euler(q), rot(q).as_euler("ZYX")[:, ::-1], atol=1e-12)
+
+
+def test_quat_from_two_vectors_is_the_smallest_rotation(rng):
+    from gfnav.rotation import quat_from_two_vectors
+
+    for _ in range(20):
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        q = quat_from_two_vectors(u, 3 * v)
+        assert quat_rotate(q, u / np.linalg.norm(u)) == pytest.approx(v / np.linalg.norm(v), abs=1e-12)
+        # the smallest: its angle is the angle between u and v, about u × v
+        angle = np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))
+        assert np.linalg.norm(quat_to_rotvec(q)) == pytest.approx(angle, abs=1e-12)
+        assert quat_to_rotvec(q) @ u == pytest.approx(0.0, abs=1e-12)
+    assert quat_from_two_vectors([0, 0, 1], [0, 0, 5]) == pytest.approx([1, 0, 0, 0])
