@@ -33,7 +33,10 @@ EXPERIMENTS = {
     "oracle": "gfnav.experiments.oracle",
     "faults": "gfnav.experiments.faults",
     "noise-coverage": "gfnav.experiments.noise_coverage",
+    "mimu4444": "gfnav.experiments.mimu4444",
 }
+#: Experiments on recorded data: they take ``--data`` (``run(out_dir, fast, data)``).
+DATA_EXPERIMENTS = ("mimu4444",)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -122,8 +125,11 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     from gfnav import io
 
     io.check_output(args.out)
+    if args.data is not None and args.name not in DATA_EXPERIMENTS:
+        raise InputError(f"experiment {args.name} runs on simulated data: --data is for "
+                         f"{', '.join(DATA_EXPERIMENTS)}", where="--data")
     module = importlib.import_module(EXPERIMENTS[args.name])
-    module.run(Path(args.out), fast=args.fast)
+    module.run(Path(args.out), fast=args.fast, **({} if args.data is None else {"data": Path(args.data)}))
 
 
 def _cmd_geometry(args: argparse.Namespace) -> None:
@@ -198,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="experiment name")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--fast", action="store_true", help="a small, quick variant")
+    p.add_argument("--data", help="folder of recorded logs for " + ", ".join(DATA_EXPERIMENTS)
+                                  + " (default ../shared/data/mimu4444-bcd)")
     p.set_defaults(func=_cmd_experiment)
 
     p = sub.add_parser("geometry", help="what an array can observe",
