@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav calibrate``: writes cal.json and <stem>_report.png, prints a short report."""
+    """Run ``gfnav calibrate``: writes cal.json, <stem>_report.png and <stem>_run.json together (``io.file_outputs``),
+    prints a short report."""
     import numpy as np
 
     from gfnav import io
@@ -66,7 +67,9 @@ def run(args: argparse.Namespace) -> None:
          f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
     result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
     cal = to_calibration(result, schedule_summary(table.t, table.angular_rate, result))
-    write_calibration(out, cal, array)
-    plot_report(result, figure)
+    with io.file_outputs(out, [figure.name], "calibrate", [args.accel, args.table], args.command_line) as staged:
+        write_calibration(staged.dir / out.name, cal, array)
+        plot_report(result, staged.dir / figure.name)
+        staged.record["exit_status"] = 0
     print(text_report(result, cal))
     step(f"wrote {out} and {figure} ({time.perf_counter() - start:.2f} s)")

@@ -95,7 +95,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
         step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
     out = Path(args.out)
-    with io.run_outputs(out, SIMULATE_FILES, [args.scenario]) as staged:
+    with io.run_outputs(out, "simulate", SIMULATE_FILES, [args.scenario], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
         io.write_accel_csv(stage / "accel.csv", sim.array, sim.truth.t, outputs)
         io.write_trajectory_csv(stage / "truth.csv", sim.truth)
@@ -115,10 +115,14 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
     from gfnav import io
+    from gfnav.progress import step
 
     io.check_output(args.out)
     module = importlib.import_module(EXPERIMENTS[args.name])
-    module.run(Path(args.out), fast=args.fast)
+    with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
+        module.run(staged.dir, fast=args.fast)
+        staged.record["exit_status"] = 0
+    step(f"experiment {args.name}: moved its results into {args.out}")
 
 
 def _cmd_geometry(args: argparse.Namespace) -> None:
@@ -191,7 +195,9 @@ def _terminated(_signum, _frame) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
     signal.signal(signal.SIGTERM, _terminated)
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.command_line = ["gfnav", *argv]
     try:
         code = args.func(args)
     except InputError as exc:

@@ -44,6 +44,7 @@ __all__ = [
     "StagedRun",
     "atomic_write",
     "check_output",
+    "file_outputs",
     "init_from_dict",
     "load_array",
     "open_input",
@@ -111,47 +112,70 @@ RUN_MANIFEST = "run.json"
 
 @dataclass
 class StagedRun:
-    """Where a run writes its files (``dir``, hidden beside ``--out``) and its record (``run.json``): the caller sets
+    """Where a run writes its files (``dir``, hidden beside its outputs) and its record (``run.json``): the caller sets
     ``record["exit_status"]`` (and may add entries)."""
 
     dir: Path
     record: dict
 
 
-@contextlib.contextmanager
-def run_outputs(out: str | os.PathLike, previous: Sequence[str] = (), inputs: Sequence[str] = ()
-                ) -> Iterator[StagedRun]:
-    """A run's output directory whose files appear together or not at all.
+def run_outputs(out: str | os.PathLike, writer: str, previous: Sequence[str] = (), inputs: Sequence[str] = (),
+                command_line: Sequence[str] | None = None) -> contextlib.AbstractContextManager[StagedRun]:
+    """A run's output directory ``out`` whose files appear together or not at all.
 
     Yields a :class:`StagedRun` whose hidden staging directory beside ``out`` takes every file.  While the block runs,
-    a lock beside ``out`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends
-    normally the staged files replace the previous run's — the files its :data:`RUN_MANIFEST` lists, else those of
-    ``previous`` (the names the command writes) that exist — with SIGINT and SIGTERM held, and ``run.json`` records
-    the run: command line, gfnav version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601),
-    exit status and the files it wrote.  Files of other origin in ``out`` are left alone.  On any exception (an
-    interrupt included) the staging directory is removed and ``out`` is untouched.
+    a lock beside ``out`` (``.<name>.gfnav-lock``) refuses a second gfnav run on the same ``out`` (InputError, exit 2).
+    When the block ends normally the staged files replace the previous run's, with SIGINT and SIGTERM held: the files
+    the :data:`RUN_MANIFEST` of an earlier run of the same ``writer`` (e.g. ``"navigate"``) lists, else those of
+    ``previous`` (the names the command writes) that exist, are removed unless written anew or one of ``inputs``.
+    ``run.json`` records the run: ``writer``, ``command_line`` (default ``gfnav`` and ``sys.argv[1:]``), gfnav
+    version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601), exit status and the files it
+    wrote.  Files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the staging
+    directory is removed and ``out`` is untouched.
     """
+    out = Path(out)
+    return _staged(out, out.parent, out.name, RUN_MANIFEST, writer, previous, inputs, command_line)
+
+
+def file_outputs(path: str | os.PathLike, companions: Sequence[str], writer: str, inputs: Sequence[str] = (),
+                 command_line: Sequence[str] | None = None) -> contextlib.AbstractContextManager[StagedRun]:
+    """:func:`run_outputs` for a file-valued ``--out``: the file ``path`` and its ``companions`` (names in the same
+    directory, e.g. a report) appear together or not at all.
+
+    They are staged in a hidden directory beside ``path``, the lock is ``.<name>.gfnav-lock`` beside it (a second run
+    on the same ``path`` is refused) and the record is ``<stem>_run.json`` beside it, so several such files (and a
+    directory's ``run.json``) can share a directory: nothing else in it is touched.
+    """
+    path = Path(path)
+    names = (path.name, *companions)
+    return _staged(path.parent, path.parent, path.name, f"{path.stem}_run.json", writer, names, inputs, command_line)
+
+
+@contextlib.contextmanager
+def _staged(out: Path, home: Path, key: str, manifest: str, writer: str, previous: Sequence[str],
+            inputs: Sequence[str], command_line: Sequence[str] | None) -> Iterator[StagedRun]:
+    """Files staged in ``home/.<key>.gfnav-XXXX``, put into ``out`` under the lock ``home/.<key>.gfnav-lock``."""
     import fcntl
     import shutil
     import signal
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    lock = open(out.parent / f".{out.name}.gfnav-lock", "w")  # noqa: SIM115 (held for the whole block)
+    home.mkdir(parents=True, exist_ok=True)
+    lock = open(home / f".{key}.gfnav-lock", "w")  # noqa: SIM115 (held for the whole block)
     try:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise InputError("another gfnav run is writing this directory; wait for it or choose another --out",
-                             source=str(out), where="--out") from None
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.gfnav-", dir=out.parent))
-        run = StagedRun(stage, _run_record(inputs))
+            raise InputError(f"another gfnav run is writing this {'file' if out == home else 'directory'}; wait for "
+                             "it or choose another --out",
+                             source=str(out / key if out == home else out), where="--out") from None
+        stage = Path(tempfile.mkdtemp(prefix=f".{key}.gfnav-", dir=home))
+        run = StagedRun(stage, _run_record(writer, inputs, command_line))
         try:
             yield run
             run.record["end"] = _now()
             held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
             try:
-                _put_in_place(run, out, previous)
+                _put_in_place(run, out, manifest, previous, inputs)
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
         finally:
@@ -167,8 +191,8 @@ def _now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
-def _run_record(inputs: Sequence[str]) -> dict:
-    """The start of a run's record: command line, version, input hashes, start time."""
+def _run_record(writer: str, inputs: Sequence[str], command_line: Sequence[str] | None) -> dict:
+    """The start of a run's record: writer, command line, version, input hashes, start time."""
     import hashlib
 
     from gfnav import __version__
@@ -180,29 +204,48 @@ def _run_record(inputs: Sequence[str]) -> dict:
             for block in iter(lambda: handle.read(1 << 20), b""):
                 digest.update(block)
         hashes[str(path)] = digest.hexdigest()
-    return {"command": ["gfnav", *sys.argv[1:]], "gfnav_version": __version__, "inputs_sha256": hashes,
+    command = list(command_line) if command_line is not None else ["gfnav", *sys.argv[1:]]
+    return {"writer": writer, "command": command, "gfnav_version": __version__, "inputs_sha256": hashes,
             "start": _now(), "exit_status": None}
 
 
-def _put_in_place(run: StagedRun, out: Path, previous: Sequence[str]) -> None:
-    """Move the staged files into ``out``, removing the previous run's files this one does not write."""
+def _put_in_place(run: StagedRun, out: Path, manifest: str, previous: Sequence[str], inputs: Sequence[str]) -> None:
+    """Move the staged files into ``out``, removing the previous run's files this one does not write (never an
+    input of this run)."""
     import json
 
     stage = run.dir
     out.mkdir(parents=True, exist_ok=True)
-    manifest = out / RUN_MANIFEST
-    try:
-        old = json.loads(manifest.read_text("utf-8"))["files"]
-    except (OSError, ValueError, KeyError, TypeError):
+    record = out / manifest
+    old = _recorded_files(record, run.record["writer"])
+    if old is None:
         old = [name for name in previous if (out / name).is_file()]
     new = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
-    for name in set(old) - set(new):
-        with contextlib.suppress(OSError):
-            (out / name).unlink()
+    kept = {os.path.realpath(path) for path in inputs}
+    for name in set(old) - set(new) - {manifest}:
+        if os.path.realpath(out / name) not in kept:
+            with contextlib.suppress(OSError):
+                (out / name).unlink()
     for name in new:
         os.replace(stage / name, out / name)
-    with atomic_write(manifest) as handle:
+    with atomic_write(record) as handle:
         json.dump({**run.record, "files": new}, handle, indent=1)
+
+
+def _recorded_files(record: Path, writer: str) -> list[str] | None:
+    """The files a run record lists when ``writer`` wrote it, else (no record, another writer's, or not a record:
+    a list of plain file names) None."""
+    import json
+
+    try:
+        data = json.loads(record.read_text("utf-8"))
+        files = data["files"] if data["writer"] == writer else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(files, list) or not all(isinstance(n, str) and n not in ("", ".", "..") and n == Path(n).name
+                                              for n in files):
+        return None
+    return files
 
 
 def _umask() -> int:
@@ -406,7 +449,11 @@ def _is_float(text: str) -> bool:
 
 
 def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
-    """Times (T,) and outputs (T, N) in the array's sensor order."""
+    """Times (T,) and outputs (T, N) in the array's sensor order.
+
+    Gaps (:func:`gfnav.validation.sample_gaps`): up to ``MAX_GAP`` median sample intervals they are integrated
+    across, with one warning line giving their count and the longest; a longer one is an InputError (split the log).
+    """
     header, data = read_numeric_csv(path, first="t")
     path = str(path)
     ids = header[1:]
@@ -423,6 +470,10 @@ def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndar
         row, col = np.argwhere(big)[0]
         raise InputError(f"sensor {ids[col]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
                          source=path, where=f"line {row + 2}")
+    gaps, longest, median = check.sample_gaps(data[:, 0], path)
+    if gaps:
+        print(f"gfnav: warning: {path}: {gaps} gap(s) in the log, the longest {longest:.6g} s ({longest / median:.3g} "
+              f"median sample intervals): integrated across", file=sys.stderr)
     return data[:, 0], data[:, order]
 
 

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     inputs = [path for path in (args.accel, args.init, args.position, args.velocity, args.attitude, args.zupt,
                                 args.filter, args.calibration, args.truth) if path]
-    with io.run_outputs(out, OUTPUT_FILES, inputs) as staged:
+    with io.run_outputs(out, "navigate", OUTPUT_FILES, inputs, args.command_line) as staged:
         stage = staged.dir
         screening = screen(t, y, solver, cfg)
         y = screening.outputs

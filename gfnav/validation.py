@@ -17,7 +17,8 @@ API:
   a default of None returns None) and runs the check at ``where.key``;
 * :func:`known_keys` refuses keys outside a list (a misspelt key would
   otherwise be silently ignored);
-* :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a CSV file.
+* :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a CSV file;
+* :func:`sample_gaps` counts the gaps of a log's time column and refuses one longer than :data:`MAX_GAP` intervals.
 
 Messages are short predicates ("must be positive", "missing key", "cannot be
 negative"); the place is in ``where``, never repeated in the message.
@@ -35,6 +36,7 @@ from gfnav.exceptions import InputError
 __all__ = [
     "ACCELERATION",
     "MAX_ACCELERATION",
+    "MAX_GAP",
     "MAX_MAGNITUDE",
     "MAX_SPEED",
     "REQUIRED",
@@ -47,6 +49,7 @@ __all__ = [
     "number",
     "number_or_pair",
     "numbers",
+    "sample_gaps",
     "string",
     "table",
     "tables",
@@ -253,3 +256,29 @@ def numbers(text: str, where: str, source: str | None = None, *, size: int | Non
     if any(_too_large(v) for v in values):
         raise InputError(f"{TOO_LARGE}, got {text!r}", source=source, where=where)
     return values
+
+
+#: Log gaps (:func:`sample_gaps`), in median sample intervals: a step longer than ``GAP`` is a gap (one or more
+#: samples lost: a step of 2 or more; clock jitter stays below), one longer than ``MAX_GAP`` (9 or more samples
+#: lost) is refused — the motion in it is unknown and the integration across it would be a guess.
+GAP = 1.5
+MAX_GAP = 10.0
+
+
+def sample_gaps(t: np.ndarray, source: str, first_line: int = 2) -> tuple[int, float, float]:
+    """The gaps of increasing sample times ``t`` (T,) in s: their count, the longest step and the median step (s).
+
+    A step longer than :data:`MAX_GAP` median steps is an InputError naming the line after it (row k is line
+    ``first_line`` + k) and what to do (split the log there).
+    """
+    if len(t) < 2:
+        return 0, 0.0, 0.0
+    steps = np.diff(t)
+    median = float(np.median(steps))
+    longest = int(np.argmax(steps))
+    if steps[longest] > MAX_GAP * median:
+        raise InputError(f"a gap of {steps[longest]:.6g} s after t = {t[longest]:.6g} s, more than {MAX_GAP:g} times "
+                         f"the median sample interval {median:.6g} s: the motion in it is unknown (split the log at "
+                         "this line into logs without such gaps)", source=source,
+                         where=f"line {longest + 1 + first_line}")
+    return int(np.count_nonzero(steps > GAP * median)), float(steps[longest]), median
