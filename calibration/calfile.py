@@ -120,7 +120,7 @@ def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
     path = str(path)
     try:
         with open_input(path) as handle:
-            doc = json.load(handle)
+            doc = json.load(handle, object_pairs_hook=_unique_keys, parse_constant=_not_a_number)
     except InputError:
         raise
     except ValueError as exc:  # JSONDecodeError, or an integer of more digits than Python converts
@@ -129,6 +129,20 @@ def read_calibration(path: str | Path, array: SensorArray) -> Calibration:
         return _from_doc(doc, array)
     except InputError as exc:
         raise exc.located(source=path) from None
+
+
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """A JSON object whose keys are all different (json keeps the last of repeated keys silently)."""
+    keys = [key for key, _ in pairs]
+    repeated = next((key for key in keys if keys.count(key) > 1), None)
+    if repeated is not None:
+        raise ValueError(f"duplicate key {repeated!r}")
+    return dict(pairs)
+
+
+def _not_a_number(name: str) -> None:
+    """``NaN``, ``Infinity`` and ``-Infinity``, which Python's json accepts, are not JSON."""
+    raise ValueError(f"{name} is not a JSON number")
 
 
 def _check_identity(doc: dict, array: SensorArray) -> None:

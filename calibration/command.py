@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> None:
     figure = out.with_name(out.stem + "_report.png")
     io.check_output(out, directory=False)
     io.check_output(figure, "--out (its report beside it)", directory=False)
+    io.check_output(io.file_record(out), "--out (its run record beside it)", directory=False)
     estimate, explicit = parse_estimate(args.estimate)
     gravity = np.array(check.numbers(args.gravity, "--gravity", size=3, what="GX,GY,GZ in m/s²"))
     if np.linalg.norm(gravity) > check.MAX_ACCELERATION:

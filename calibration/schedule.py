@@ -300,8 +300,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> None:
     """Run ``gfnav schedule``: write the standard plan as a scenario for ``gfnav simulate``."""
-    from gfnav.io import load_array
+    from gfnav.io import check_output, load_array
 
+    check_output(args.out, "OUT", directory=False)
     load_array(args.array, args.d)  # refuse an unknown array now, not when simulating
     rates = check.numbers(args.rates, "--rates", positive=True, what="in rad/s")
     check.number(args.sample_rate, "--sample-rate", positive=True)

@@ -73,7 +73,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     from gfnav.sensor_model import errors_to_dict
     from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*SIMULATE_FILES, io.RUN_MANIFEST))
     if args.seed is not None and args.seed < 0:
         raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
@@ -117,7 +117,7 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     from gfnav import io
     from gfnav.progress import step
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(io.RUN_MANIFEST,))
     module = importlib.import_module(EXPERIMENTS[args.name])
     with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
         module.run(staged.dir, fast=args.fast)

@@ -45,6 +45,7 @@ __all__ = [
     "atomic_write",
     "check_output",
     "file_outputs",
+    "file_record",
     "init_from_dict",
     "load_array",
     "open_input",
@@ -91,8 +92,11 @@ def _os_problem(exc: OSError) -> str:
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIOBase]:
-    """Open a temporary file beside ``path``; rename it onto ``path`` only on success."""
+    """Open a temporary file beside ``path``; rename it onto ``path`` only on success.  An existing ``path`` that is
+    not a regular file (a directory, a device such as /dev/null) is an InputError: it is never replaced."""
     path = Path(path)
+    if os.path.lexists(path) and not os.path.isfile(path):
+        raise InputError("exists and is not a regular file", source=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file 0600; the output honours the umask like open() does
@@ -121,20 +125,21 @@ class StagedRun:
 
 def run_outputs(out: str | os.PathLike, writer: str, previous: Sequence[str] = (), inputs: Sequence[str] = (),
                 command_line: Sequence[str] | None = None) -> contextlib.AbstractContextManager[StagedRun]:
-    """A run's output directory ``out`` whose files appear together or not at all.
+    """A run's output directory ``out`` (created if needed) whose files appear together or not at all.
 
-    Yields a :class:`StagedRun` whose hidden staging directory beside ``out`` takes every file.  While the block runs,
-    a lock beside ``out`` (``.<name>.gfnav-lock``) refuses a second gfnav run on the same ``out`` (InputError, exit 2).
-    When the block ends normally the staged files replace the previous run's, with SIGINT and SIGTERM held: the files
-    the :data:`RUN_MANIFEST` of an earlier run of the same ``writer`` (e.g. ``"navigate"``) lists, else those of
+    Yields a :class:`StagedRun` whose hidden staging directory ``out/.gfnav-stage-XXXX`` takes every file (inside
+    ``out``: the renames stay on one file system, and the parent need not be writable).  While the block runs, the
+    lock ``out/.gfnav-lock`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends
+    normally the staged files replace the previous run's, with SIGINT and SIGTERM held: the files the
+    :data:`RUN_MANIFEST` of an earlier run of the same ``writer`` (e.g. ``"navigate"``) lists, else those of
     ``previous`` (the names the command writes) that exist, are removed unless written anew or one of ``inputs``.
-    ``run.json`` records the run: ``writer``, ``command_line`` (default ``gfnav`` and ``sys.argv[1:]``), gfnav
-    version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601), exit status and the files it
-    wrote.  Files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the staging
-    directory is removed and ``out`` is untouched.
+    ``run.json`` records the run: ``writer``, ``command`` (``command_line``, default ``gfnav`` and ``sys.argv[1:]``),
+    gfnav version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601), exit status and the
+    files it wrote.  Files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the
+    staging directory is removed and ``out`` is as it was (removed again if the run created it).
     """
-    out = Path(out)
-    return _staged(out, out.parent, out.name, RUN_MANIFEST, writer, previous, inputs, command_line)
+    place = Path(os.path.realpath(out))
+    return _staged(place, ".gfnav", RUN_MANIFEST, str(out), writer, previous, inputs, command_line)
 
 
 def file_outputs(path: str | os.PathLike, companions: Sequence[str], writer: str, inputs: Sequence[str] = (),
@@ -142,46 +147,66 @@ def file_outputs(path: str | os.PathLike, companions: Sequence[str], writer: str
     """:func:`run_outputs` for a file-valued ``--out``: the file ``path`` and its ``companions`` (names in the same
     directory, e.g. a report) appear together or not at all.
 
-    They are staged in a hidden directory beside ``path``, the lock is ``.<name>.gfnav-lock`` beside it (a second run
-    on the same ``path`` is refused) and the record is ``<stem>_run.json`` beside it, so several such files (and a
-    directory's ``run.json``) can share a directory: nothing else in it is touched.
+    They are staged in ``.<name>.gfnav-stage-XXXX`` beside ``path``, the lock is ``.<name>.gfnav-lock`` beside it (a
+    second run on the same ``path`` is refused) and the record is :func:`file_record` beside it, so several such
+    files (and a directory's ``run.json``) can share a directory: nothing else in it is touched.
     """
     path = Path(path)
-    names = (path.name, *companions)
-    return _staged(path.parent, path.parent, path.name, f"{path.stem}_run.json", writer, names, inputs, command_line)
+    place = Path(os.path.realpath(path.parent if str(path.parent) else "."))
+    return _staged(place, f".{path.name}.gfnav", file_record(path).name, str(path), writer, (path.name, *companions),
+                   inputs, command_line)
+
+
+def file_record(path: str | os.PathLike) -> Path:
+    """The run record of a file-valued output ``path`` (:func:`file_outputs`): ``<stem>_run.json`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}_run.json")
 
 
 @contextlib.contextmanager
-def _staged(out: Path, home: Path, key: str, manifest: str, writer: str, previous: Sequence[str],
+def _staged(out: Path, hidden: str, manifest: str, source: str, writer: str, previous: Sequence[str],
             inputs: Sequence[str], command_line: Sequence[str] | None) -> Iterator[StagedRun]:
-    """Files staged in ``home/.<key>.gfnav-XXXX``, put into ``out`` under the lock ``home/.<key>.gfnav-lock``."""
+    """Files staged in ``out/<hidden>-stage-XXXX``, put in place in ``out`` under the lock ``out/<hidden>-lock``;
+    ``source`` names the output in messages."""
     import fcntl
     import shutil
     import signal
 
-    home.mkdir(parents=True, exist_ok=True)
-    lock = open(home / f".{key}.gfnav-lock", "w")  # noqa: SIM115 (held for the whole block)
+    created = [p for p in (out, *out.parents) if not os.path.lexists(p)]  # deepest first: removed on failure
+    out.mkdir(parents=True, exist_ok=True)
+    lock_path = out / f"{hidden}-lock"
+    lock = open(lock_path, "w")  # noqa: SIM115 (held for the whole block)
     try:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise InputError(f"another gfnav run is writing this {'file' if out == home else 'directory'}; wait for "
-                             "it or choose another --out",
-                             source=str(out / key if out == home else out), where="--out") from None
-        stage = Path(tempfile.mkdtemp(prefix=f".{key}.gfnav-", dir=home))
-        run = StagedRun(stage, _run_record(writer, inputs, command_line))
+            if os.fstat(lock.fileno()).st_ino != os.stat(lock_path).st_ino:  # removed by its holder meanwhile
+                raise BlockingIOError
+        except (BlockingIOError, FileNotFoundError):
+            lock.close()
+            raise InputError(f"another gfnav run is writing this {'file' if hidden != '.gfnav' else 'directory'}; "
+                             "wait for it or choose another --out", source=source, where="--out") from None
         try:
-            yield run
-            run.record["end"] = _now()
-            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            stage = Path(tempfile.mkdtemp(prefix=f"{hidden}-stage-", dir=out))
+            run = StagedRun(stage, _run_record(writer, inputs, command_line))
             try:
-                _put_in_place(run, out, manifest, previous, inputs)
+                yield run
+                run.record["end"] = _now()
+                held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+                try:
+                    _put_in_place(run, out, manifest, previous, inputs, source)
+                finally:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, held)
             finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+                shutil.rmtree(stage, ignore_errors=True)
         finally:
-            shutil.rmtree(stage, ignore_errors=True)
-    finally:
-        lock.close()
+            with contextlib.suppress(OSError):
+                lock_path.unlink()  # while held: a run that opened it meanwhile sees it gone and refuses
+            lock.close()
+    except BaseException:
+        for directory in created:
+            with contextlib.suppress(OSError):
+                directory.rmdir()
+        raise
 
 
 def _now() -> str:
@@ -209,18 +234,22 @@ def _run_record(writer: str, inputs: Sequence[str], command_line: Sequence[str] 
             "start": _now(), "exit_status": None}
 
 
-def _put_in_place(run: StagedRun, out: Path, manifest: str, previous: Sequence[str], inputs: Sequence[str]) -> None:
+def _put_in_place(run: StagedRun, out: Path, manifest: str, previous: Sequence[str], inputs: Sequence[str],
+                  source: str) -> None:
     """Move the staged files into ``out``, removing the previous run's files this one does not write (never an
-    input of this run)."""
+    input of this run).  A target that is not a regular file (a directory, a device) is an InputError before
+    anything changes."""
     import json
 
     stage = run.dir
-    out.mkdir(parents=True, exist_ok=True)
-    record = out / manifest
-    old = _recorded_files(record, run.record["writer"])
+    new = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
+    for name in (*new, manifest):
+        target = out / name
+        if os.path.lexists(target) and not os.path.isfile(target):
+            raise InputError(f"{target} exists and is not a regular file", source=source, where="--out")
+    old = _recorded_files(out / manifest, run.record["writer"])
     if old is None:
         old = [name for name in previous if (out / name).is_file()]
-    new = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
     kept = {os.path.realpath(path) for path in inputs}
     for name in set(old) - set(new) - {manifest}:
         if os.path.realpath(out / name) not in kept:
@@ -228,7 +257,7 @@ def _put_in_place(run: StagedRun, out: Path, manifest: str, previous: Sequence[s
                 (out / name).unlink()
     for name in new:
         os.replace(stage / name, out / name)
-    with atomic_write(record) as handle:
+    with atomic_write(out / manifest) as handle:
         json.dump({**run.record, "files": new}, handle, indent=1)
 
 
@@ -255,11 +284,13 @@ def _umask() -> int:
     return mask
 
 
-def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True) -> None:
+def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True,
+                 files: Sequence[str] = ()) -> None:
     """Refuse an output ``path`` (a directory, or with ``directory=False`` a file) that cannot be written, before
     any computation: names too long, an existing non-directory (a directory or a non-regular file such as
-    /dev/null for a file), a place where nothing can be created.  Probes by creating and removing a temporary
-    directory in ``path`` (or its nearest existing ancestor); nothing is left behind.
+    /dev/null for a file), a place where nothing can be created, and in a directory any of ``files`` (the names the
+    run will write) that exists and is not a regular file.  Probes by creating and removing a temporary directory in
+    ``path`` (or its nearest existing ancestor); nothing is left behind.
     """
     source = str(path)
     full = Path(os.path.abspath(path))
@@ -276,6 +307,10 @@ def check_output(path: str | os.PathLike, where: str = "--out", directory: bool 
         if not directory and not os.path.isfile(full):
             raise InputError("exists and is not a regular file", source=source, where=where)
         probe_in = full if directory else full.parent
+        blocked = next((name for name in files if os.path.lexists(full / name) and not os.path.isfile(full / name)),
+                       None)
+        if directory and blocked is not None:
+            raise InputError(f"{full / blocked} exists and is not a regular file", source=source, where=where)
     elif not os.path.isdir(existing):
         raise InputError(f"cannot create it: {existing} is not a directory", source=source, where=where)
     else:
@@ -323,10 +358,13 @@ def write_toml(path: str | os.PathLike, data: dict, comment: str = "") -> None:
 
 @contextlib.contextmanager
 def open_input(path: str, mode: str = "r") -> Iterator:
-    """Open an input file for reading (text as UTF-8); any OSError (missing, a directory, unreadable, a name too
-    long, ...) or a binary file becomes an InputError naming the file."""
+    """Open an input file for reading (text as UTF-8, a byte order mark ignored); any OSError (missing, a directory,
+    unreadable, a name too long, ...), a file that is not a regular one (a device, a pipe: /dev/zero would be read
+    forever) or a binary file becomes an InputError naming the file."""
     try:
-        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
+        if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
+            raise InputError("not a regular file (a device, a pipe or a socket)", source=path)
+        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8-sig"})) as handle:
             yield handle
     except OSError as exc:
         raise InputError(_os_problem(exc), source=path) from None
@@ -338,8 +376,8 @@ def read_toml(path: str | os.PathLike) -> dict:
     """Parse a TOML file; syntax errors become InputError with the line."""
     path = str(path)
     try:
-        with open_input(path, "rb") as handle:
-            return tomllib.load(handle)
+        with open_input(path, "r") as handle:
+            return tomllib.loads(handle.read())
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         where = None

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.strapdown import navigate_open_loop
 
     # ---- read and check everything first
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
     array = io.load_array(args.array, args.d)
     init = io.read_init_toml(args.init)
     cfg = load_filter_config(args.filter)

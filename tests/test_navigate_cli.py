@@ -186,7 +186,8 @@ def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, 
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     record = json.loads((out / io.RUN_MANIFEST).read_text())
     assert record["files"] == sorted(n for n in before if n not in ("notes.txt", io.RUN_MANIFEST))
-    assert record["exit_status"] == 0 and record["command"][:2] == ["gfnav", *record["command"][1:2]]
+    assert record["exit_status"] == 0 and record["writer"] == "navigate"
+    assert record["command"] == ["gfnav", *args(d, out, "--position", str(d / "pos.csv"))]
     assert set(record["inputs_sha256"]) == {str(d / "accel.csv"), str(d / "init.toml"), str(d / "pos.csv")}
     assert record["inputs_sha256"][str(d / "accel.csv")] == hashlib.sha256((d / "accel.csv").read_bytes()).hexdigest()
     assert record["start"] <= record["end"]
@@ -198,13 +199,13 @@ def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, 
     monkeypatch.setattr(filter_plots, "plot_tracks", interrupted)  # after every CSV is written, before the plots
     assert main(args(d, out, "--position", str(d / "pos.csv"), "--smooth")) == 130
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no smoothed.csv, nothing changed
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out.gfnav-") and p.is_dir()] == []
+    assert [p.name for p in out.iterdir() if p.is_dir()] == []  # the staging directory removed
     monkeypatch.undo()
 
     assert main(args(d, out)) == 0  # open loop only
     assert sorted(p.name for p in out.iterdir()) == sorted([io.RUN_MANIFEST, "notes.txt", "openloop.csv"])
 
-    with open(tmp_path / ".out.gfnav-lock", "w") as lock:
+    with open(out / ".gfnav-lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         assert main(args(d, out)) == 2
     assert "another gfnav run is writing this directory" in capsys.readouterr().err
