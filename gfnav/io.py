@@ -428,8 +428,8 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise InputError(f"column {header[col]!r} is not a finite number ({data[row, col]})",
-                         source=path, where=f"line {row + 2}")
+        why = "nan" if np.isnan(data[row, col]) else f"infinite, or beyond the largest float; {check.TOO_LARGE}"
+        raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path, where=f"line {row + 2}")
     large = np.abs(data) > check.MAX_MAGNITUDE
     if large.any():
         row, col = np.argwhere(large)[0]
@@ -619,10 +619,14 @@ def write_init_toml(path: str | os.PathLike, init: InitialState) -> None:
     write_toml(path, data, "gfnav initial state: SI units; attitude body->navigation, scalar first")
 
 
-def load_array(spec: str, d: float = 0.1) -> SensorArray:
-    """A built-in array name or the path of an array TOML file."""
+def load_array(spec: str, d: float = 0.1, d_where: str = "--d") -> SensorArray:
+    """A built-in array name (with the sensor distance ``d``, m, given at ``d_where``) or the path of an array TOML
+    file."""
     if spec in BUILTIN_ARRAYS:
-        return builtin_array(spec, d)
+        try:
+            return builtin_array(spec, d)
+        except InputError as exc:
+            raise exc.located(where=d_where) from None
     if not os.path.exists(spec):
         raise InputError(f"unknown array {spec!r}: neither a built-in array ({', '.join(BUILTIN_ARRAYS)}) "
                          "nor an existing TOML file")

@@ -158,7 +158,12 @@ def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | 
     def apply(table: object, where: str, rows: slice | int) -> None:
         check.known_keys(check.table(table, where), known, where)
         for key in table:
-            values[key][rows] = _value(table, key, where)
+            value = _value(table, key, where)
+            if key in ("noise_density", "bias_random_walk", "quantization") and np.any(value < 0):
+                raise InputError("cannot be negative", where=f"{where}.{key}")
+            if key == "saturation" and np.any(value <= 0):
+                raise InputError("must be positive", where=f"{where}.{key}")
+            values[key][rows] = value
 
     apply(data.get("default", {}), "default", slice(None))
     sensors = check.get(data, "sensor", check.table, default={}, what="a table of [sensor.<id>] tables")
@@ -180,11 +185,6 @@ def errors_from_dict(data: dict, array: SensorArray, rng: np.random.Generator | 
             if np.any(s < 0):
                 raise InputError("a standard deviation cannot be negative", where=f"random.{key}")
             values[key] = values[key] + gen.standard_normal(values[key].shape) * s
-    for key in ("noise_density", "bias_random_walk", "quantization"):
-        if np.any(values[key] < 0):
-            raise InputError(f"{key} cannot be negative", where=key)
-    if np.any(values["saturation"] <= 0):
-        raise InputError("saturation must be positive", where="saturation")
     return SensorErrors(**values)
 
 

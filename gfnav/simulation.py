@@ -153,7 +153,7 @@ def scenario_from_dict(data: dict, base_dir: str = ".") -> Scenario:
     spec = check.get(arr, "name", check.string, "array")
     if spec.endswith(".toml") and not os.path.isabs(spec):
         spec = os.path.join(base_dir, spec)
-    array = load_array(spec, check.get(arr, "d", check.number, "array", default=0.1, positive=True))
+    array = load_array(spec, check.get(arr, "d", check.number, "array", default=0.1, positive=True), "array.d")
     seed = check.get(data, "seed", check.number, default=None, integer=True, nonnegative=True)
     errors_table = data.get("errors", {})
     if isinstance(errors_table, str):
