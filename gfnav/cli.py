@@ -194,22 +194,25 @@ def _terminated(_signum, _frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
-    signal.signal(signal.SIGTERM, _terminated)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
-    args.command_line = ["gfnav", *argv]
+    previous = signal.signal(signal.SIGTERM, _terminated)
     try:
-        code = args.func(args)
-    except InputError as exc:
-        print(f"gfnav: error: {exc}", file=sys.stderr)
-        return 2
-    except Terminated:
-        print("gfnav: terminated", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("gfnav: interrupted", file=sys.stderr)
-        return 130
-    return code or 0
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser().parse_args(argv)
+        args.command_line = ["gfnav", *argv]
+        try:
+            code = args.func(args)
+        except InputError as exc:
+            print(f"gfnav: error: {exc}", file=sys.stderr)
+            return 2
+        except Terminated:
+            print("gfnav: terminated", file=sys.stderr)
+            return 143
+        except KeyboardInterrupt:
+            print("gfnav: interrupted", file=sys.stderr)
+            return 130
+        return code or 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)  # in-process callers (tests) get their handler back
 
 
 if __name__ == "__main__":

@@ -20,18 +20,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
-from test_hardening import SCENARIO
 
 from gfnav import io
 from gfnav.cli import main
+from gfnav.experiments.cli_fuzz import make_kit, stub_figures
 
 TESTER = 1001  # the non-root user of the test machine
 BIG = "1" * 401  # an integer literal no float can hold
 TOO_LONG = "a" * 300  # longer than any file system's NAME_MAX (255)
-AIDED = SCENARIO + "".join(f"\n[aiding.{kind}]\nrate = 20.0\nsigma = {sigma}\n"
-                           for kind, sigma in (("position", 0.1), ("velocity", 0.01), ("attitude", 0.01)))
 
 
 @pytest.fixture(scope="module")
@@ -45,46 +42,15 @@ def base() -> Path:
 
 @pytest.fixture(scope="module")
 def kit(base) -> Path:
-    """Valid inputs of every command: a 0.2 s simulated paper10 log with fixes (sim/), a 102 s calibration log at
-    5 Hz (cal/), a ZUPT file, a filter file, a cal.json and paper10 as an array TOML."""
-    from gfnav.calibration.calfile import Calibration, write_calibration
-    from gfnav.geometry import builtin_array
-
-    kit = base / "kit"
-    kit.mkdir()
-    (kit / "scenario.toml").write_text(AIDED)
-    assert main(["simulate", str(kit / "scenario.toml"), "--out", str(kit / "sim")]) == 0
-    assert main(["schedule", str(kit / "plan.toml"), "--sample-rate", "5", "--static-time", "2",
-                 "--spin-time", "5"]) == 0
-    assert main(["simulate", str(kit / "plan.toml"), "--out", str(kit / "cal")]) == 0
-    (kit / "zupt.csv").write_text("t_start,t_end\n0.05,0.1\n")
-    (kit / "filter.toml").write_text("[sensors]\nnoise_density = 1e-5\n[aiding]\ngate_probability = 0.999\n")
-    array = builtin_array("paper10", 0.1)
-    zero, sigma = np.zeros(array.n), np.full(array.n, 1e-3)
-    write_calibration(kit / "cal.json", Calibration(array.ids, zero + 0.001, sigma, zero, sigma, array.axes, sigma),
-                      array)
-    (kit / "array.toml").write_text('name = "mine"\n' + "".join(
-        f'[[sensor]]\nid = "{sid}"\nposition = {list(map(float, p))}\naxis = {list(map(float, a))}\n'
-        for sid, p, a in zip(array.ids, array.positions, array.axes)))
-    for path in kit.rglob("*"):
-        path.chmod(0o755 if path.is_dir() else 0o644)
-    return kit
+    """Valid inputs of every command (:func:`gfnav.experiments.cli_fuzz.make_kit`)."""
+    return make_kit(base / "kit")
 
 
 @pytest.fixture(scope="module", autouse=True)
 def quick_figures():
     """The figures of accepted runs as stub files: the outcomes here do not depend on them, and drawing the filter
     figures takes seconds (the figures themselves are tested in test_plots and test_navigate_cli)."""
-    from gfnav.calibration import report
-    from gfnav.plots import filter as filter_plots
-
-    def stub(path, *_args, **_kwargs):
-        Path(path).write_bytes(b"figure")
-
-    with pytest.MonkeyPatch.context() as patch:
-        for name in ("plot_tracks", "plot_sensor_errors", "plot_errors"):
-            patch.setattr(filter_plots, name, lambda path, *a, **k: stub(path))
-        patch.setattr(report, "plot_report", lambda result, path: stub(path))
+    with stub_figures():
         yield
 
 
