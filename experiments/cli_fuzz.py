@@ -29,8 +29,8 @@ import numpy as np
 
 from gfnav.cli import main
 
-#: The simulated scenario of the kit: 0.2 s at 500 Hz (101 samples), paper10, fixes of every kind at 20 Hz.
-SCENARIO = """duration = 0.2
+#: A 0.2 s scenario at 500 Hz (101 samples) of paper10 under harmonic motion (also the tests' scenario).
+BASE_SCENARIO = """duration = 0.2
 sample_rate = 500.0
 gravity = [0.0, 0.0, -9.81]
 array = "paper10"
@@ -55,19 +55,10 @@ constant = [5.0, 1.0, 9.81]
 [errors.default]
 bias = 0.002
 noise_density = 1e-5
-
-[aiding.position]
-rate = 20.0
-sigma = 0.1
-
-[aiding.velocity]
-rate = 20.0
-sigma = 0.01
-
-[aiding.attitude]
-rate = 20.0
-sigma = 0.01
 """
+#: The kit's scenario: :data:`BASE_SCENARIO` with fixes of every kind at 20 Hz.
+SCENARIO = BASE_SCENARIO + "".join(f"\n[aiding.{kind}]\nrate = 20.0\nsigma = {sigma}\n"
+                                   for kind, sigma in (("position", 0.1), ("velocity", 0.01), ("attitude", 0.01)))
 
 #: Fuzz targets: name → (the kit file mutated, the command line with ``{f}`` the mutated file and ``{o}`` --out).
 TARGETS = {
@@ -173,7 +164,9 @@ _NUMBER = re.compile(rb"-?\d+(\.\d*)?([eE][-+]?\d+)?")
 
 
 def mutated(data: bytes, mutations: list) -> bytes:
-    """``data`` with each mutation applied in turn (see :func:`mutation_strategy`)."""
+    """``data`` with each mutation applied in turn (see :func:`mutation_strategy`): bytes replaced, inserted or
+    removed (as many as the chunk has), the data cut, a line dropped, repeated or swapped with the next, a number
+    replaced."""
     for kind, where, chunk in mutations:
         i = int(where * len(data))
         if kind == "replace":
@@ -181,7 +174,7 @@ def mutated(data: bytes, mutations: list) -> bytes:
         elif kind == "insert":
             data = data[:i] + chunk + data[i:]
         elif kind == "delete":
-            data = data[:i] + data[i + 6:]
+            data = data[:i] + data[i + len(chunk):]
         elif kind == "cut":
             data = data[:i]
         elif kind == "number":

@@ -563,11 +563,11 @@ def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) ->
     values = data[:, [header.index(c) for c in columns[1:]]]
     if "sigma" in header:
         sigma = data[:, header.index("sigma")]
-        bad = sigma <= 0
+        bad = sigma < check.MIN_MAGNITUDE  # a smaller σ squares to 0: a singular innovation covariance
         if bad.any():
             row = int(np.argmax(bad))
-            raise InputError(f"sigma must be positive, found {float(sigma[row])!r}", source=path,
-                             where=f"line {row + 2}")
+            raise InputError(f"sigma must be positive, at least {check.MIN_MAGNITUDE:g}, found {float(sigma[row])!r}",
+                             source=path, where=f"line {row + 2}")
     else:
         sigma = np.full(len(data), float(default_sigma))
     if kind == "attitude":

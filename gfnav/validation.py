@@ -39,9 +39,11 @@ __all__ = [
     "MAX_GAP",
     "MAX_MAGNITUDE",
     "MAX_SPEED",
+    "MIN_MAGNITUDE",
     "REQUIRED",
     "SPEED",
     "TOO_LARGE",
+    "TOO_SMALL",
     "beyond",
     "boolean",
     "get",
@@ -64,6 +66,10 @@ REQUIRED = object()
 #: multiplied, e.g. a σ in a covariance (1.8e308 is the largest float).
 MAX_MAGNITUDE = 1e100
 TOO_LARGE = f"must be at most {MAX_MAGNITUDE:g} in magnitude"
+#: The smallest magnitude of a non-zero number in an input file's key or option: smaller ones vanish once squared
+#: (a noise density of 1e-200 gives a zero variance, a singular covariance).
+MIN_MAGNITUDE = 1 / MAX_MAGNITUDE
+TOO_SMALL = f"must be 0 or at least {MIN_MAGNITUDE:g} in magnitude"
 #: Physical bounds (the ``limit`` of :func:`number` and :func:`vector`): an input beyond them is a mistake, never a
 #: motion to integrate.  Accelerations (sensor outputs, biases, gravity) in m/s²: 10⁵ g, beyond shock-rated
 #: accelerometers; speeds in m/s: about 9 times the Earth's escape velocity.
@@ -146,6 +152,8 @@ def number(value: object, where: str, source: str | None = None, *, positive: bo
         raise InputError("cannot be negative", source=source, where=where)
     if limit is not None and abs(value) > limit[0]:
         raise InputError(beyond(*limit), source=source, where=where)
+    if value != 0 and abs(value) < MIN_MAGNITUDE:
+        raise InputError(TOO_SMALL, source=source, where=where)
     return float(value)
 
 
@@ -255,6 +263,8 @@ def numbers(text: str, where: str, source: str | None = None, *, size: int | Non
                          source=source, where=where)
     if any(_too_large(v) for v in values):
         raise InputError(f"{TOO_LARGE}, got {text!r}", source=source, where=where)
+    if any(v != 0 and abs(v) < MIN_MAGNITUDE for v in values):
+        raise InputError(f"{TOO_SMALL}, got {text!r}", source=source, where=where)
     return values
 
 

@@ -11,36 +11,12 @@ import pytest
 
 from gfnav import io
 from gfnav.cli import build_parser, main
+from gfnav.experiments.cli_fuzz import BASE_SCENARIO
 from gfnav.simulation import read_scenario, simulate
 from gfnav.solvers import ArraySolver
 from gfnav.strapdown import navigate_open_loop
 
-SCENARIO = """duration = 2.0
-sample_rate = 500.0
-gravity = [0.0, 0.0, -9.81]
-array = "paper10"
-seed = 11
-
-[initial]
-position = [1.0, 2.0, 3.0]
-velocity = [0.5, 0.0, 0.0]
-attitude = [1.0, 0.0, 0.0, 0.0]
-
-[motion]
-type = "harmonic"
-
-[motion.rate]
-constant = [1.0, 2.0, 0.3]
-amplitude = [0.0, 0.0, 2.0]
-frequency = [0.0, 0.0, 0.2]
-
-[motion.specific_force]
-constant = [5.0, 1.0, 9.81]
-
-[errors.default]
-bias = 0.002
-noise_density = 1e-5
-"""
+SCENARIO = BASE_SCENARIO.replace("duration = 0.2", "duration = 2.0")  # 1001 samples
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, list[str]]:

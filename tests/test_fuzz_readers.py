@@ -16,6 +16,7 @@ from gfnav import io
 from gfnav.calibration.calfile import array_identity, read_calibration
 from gfnav.calibration.schedule import read_table_csv
 from gfnav.exceptions import InputError
+from gfnav.experiments.cli_fuzz import mutated
 from gfnav.filter.config import load_filter_config
 from gfnav.geometry import builtin_array
 from gfnav.simulation import read_scenario
@@ -61,21 +62,6 @@ MUTATION = st.tuples(st.sampled_from(["replace", "insert", "delete", "cut"]), st
                                                                          b"\n", b"=", b"[", b"9" * 400]))
 
 
-def _mutated(text: str, mutations: list) -> bytes:
-    data = text.encode()
-    for kind, where, chunk in mutations:
-        i = int(where * len(data))
-        if kind == "replace":
-            data = data[:i] + chunk + data[i + len(chunk):]
-        elif kind == "insert":
-            data = data[:i] + chunk + data[i:]
-        elif kind == "delete":
-            data = data[:i] + data[i + len(chunk):]
-        else:
-            data = data[:i]
-    return data
-
-
 def test_the_valid_files_are_read(tmp_path):
     for name, text in VALID.items():
         (tmp_path / name).write_text(text)
@@ -91,7 +77,7 @@ def test_a_mutated_file_is_read_or_refused_in_one_line(name, tmp_path_factory):
     @given(st.lists(MUTATION, min_size=1, max_size=3))
     def check(mutations):
         path = Path(folder) / name
-        path.write_bytes(_mutated(VALID[name], mutations))
+        path.write_bytes(mutated(VALID[name].encode(), mutations))
         try:
             READERS[name](path)
         except InputError as exc:

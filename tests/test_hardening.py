@@ -10,11 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_cli_foundation import SCENARIO as FOUNDATION_SCENARIO
 
 from gfnav.cli import main
-
-SCENARIO = FOUNDATION_SCENARIO.replace("duration = 2.0", "duration = 0.2")  # 0.2 s at 500 Hz
+from gfnav.experiments.cli_fuzz import BASE_SCENARIO as SCENARIO  # 0.2 s at 500 Hz
 
 TOO_LONG = "a" * 300  # longer than any file system's NAME_MAX (255)
 

@@ -302,6 +302,7 @@ for kind, columns in (("position", 4), ("velocity", 4), ("attitude", 5)):
         ("sigma-zero", field(name, 2, columns, "0"), r"line 2: sigma must be positive"),
         ("sigma-negative", field(name, 3, columns, "-1"), r"line 3: sigma must be positive"),
         ("sigma-1e308", field(name, 2, columns, "1e308"), r"line 2: column 'sigma': must be at most 1e\+100"),
+        ("sigma-1e-200", field(name, 2, columns, "1e-200"), r"line 2: sigma must be positive, at least 1e-100"),
         ("missing-column", lines(name, lambda r: [",".join(x.split(",")[:2] + x.split(",")[3:]) for x in r]),
          r"line 1: missing column"),
         ("unknown-column", field(name, 1, 1, "north"), r"line 1: (missing|unknown) column"),
@@ -336,6 +337,8 @@ for id, text, pattern in [
     ("negative-noise", "[sensors]\nnoise_density = -1e-4\n", r"sensors.noise_density: "),
     ("string-noise", '[sensors]\nnoise_density = "small"\n', r"sensors.noise_density: "),
     ("noise-1e308", "[sensors]\nnoise_density = 1e308\n", r"sensors.noise_density: must be at most 1e\+100"),
+    ("noise-1e-320", "[sensors]\nnoise_density = 1e-320\n",  # found by the long CLI fuzz: its square is 0
+     r"sensors.noise_density: must be 0 or at least 1e-100 in magnitude$"),
     ("nan-noise", "[sensors]\nnoise_density = nan\n", r"sensors.noise_density: "),
     ("big-integer", f"[sensors]\nbias_sigma = {BIG}\n", r"sensors.bias_sigma: must be at most 1e\+100"),
     ("bool-as-number", "[sensors]\nbias_sigma = true\n", r"sensors.bias_sigma: "),
@@ -476,6 +479,7 @@ for id, extra, pattern in [
 for id, extra, pattern in [
     ("budget-negative", ("--budget", "0.05,-1,0.003,0.001"), r"--budget: must be 4 comma-separated positive"),
     ("budget-count", ("--budget", "0.05"), r"--budget: must be 4 comma-separated positive"),
+    ("budget-1e-320", ("--budget", "0.05,1e-320,0.003,0.001"), r"--budget: must be 0 or at least 1e-100"),
     ("estimate-unknown", ("--estimate", "bias,colour"), r"--estimate: "),
     ("estimate-empty", ("--estimate", ""), r"--estimate: "),
     ("d-zero", ("--d", "0"), D_REFUSED),
