@@ -187,9 +187,9 @@ def builtin_array(name: str, d: float = 0.1) -> SensorArray:
     """A built-in layout by name (see ``BUILTIN_ARRAYS``), sensor distance ``d`` in metres."""
     if name not in BUILTIN_ARRAYS:
         raise InputError(f"unknown array {name!r}; built-in arrays are {', '.join(BUILTIN_ARRAYS)}")
-    if not d > 0 or not d <= check.MAX_MAGNITUDE:
-        raise InputError(f"the sensor distance d must be a positive number of metres, at most "
-                         f"{check.MAX_MAGNITUDE:g}, got {float(d)!r}")
+    if not check.MIN_MAGNITUDE <= d <= check.MAX_MAGNITUDE:
+        raise InputError(f"the sensor distance d must be a positive number of metres between "
+                         f"{check.MIN_MAGNITUDE:g} and {check.MAX_MAGNITUDE:g}, got {float(d)!r}")
     return BUILTIN_ARRAYS[name][0](float(d))
 
 

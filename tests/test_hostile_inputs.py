@@ -128,7 +128,7 @@ def exp(*extra: str, name="faults", out="{t}/out"):
 
 
 CASES: list[Case] = []
-D_REFUSED = r"^--d: the sensor distance d must be a positive number of metres, at most 1e\+100, got "
+D_REFUSED = r"^--d: the sensor distance d must be a positive number of metres between 1e-100 and 1e\+100, got "
 
 
 def case(id: str, argv: tuple[str, ...], match: str, code: int = 2, files: dict | None = None,
@@ -513,6 +513,7 @@ for id, argv, pattern in [
     ("d-negative", ("geometry", "paper10", "--d", "-0.1"), D_REFUSED),
     ("d-nan", ("geometry", "paper10", "--d", "nan"), D_REFUSED),
     ("d-1e308", ("geometry", "paper10", "--d", "1e308"), D_REFUSED),
+    ("d-1e-320", ("geometry", "paper10", "--d", "1e-320"), D_REFUSED),
     ("navigate-d-zero", nav("--d", "0"), D_REFUSED),
 ]:
     case(f"geometry/{id}", argv, pattern)
