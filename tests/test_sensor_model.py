@@ -190,8 +190,9 @@ def test_error_toml_random_draws_without_seed_use_the_callers_generator():
     ({"random": {"bias": -1.0, "seed": 1}}, "random.bias", "cannot be negative"),
     ({"random": {"noise_density": 1.0, "seed": 1}}, "random.noise_density", "unknown key"),
     ({"random": {"seed": 1.5}}, "random.seed", "integer"),
-    ({"default": {"noise_density": -1e-3}}, "noise_density", "cannot be negative"),
-    ({"default": {"saturation": 0.0}}, "saturation", "must be positive"),
+    ({"default": {"noise_density": -1e-3}}, "default.noise_density", "cannot be negative"),
+    ({"sensor": {"m2": {"quantization": -1.0}}}, "sensor.m2.quantization", "cannot be negative"),
+    ({"default": {"saturation": 0.0}}, "default.saturation", "must be positive"),
 ])
 def test_error_toml_mistakes(doc, where, msg):
     with pytest.raises(InputError, match=msg) as info:
