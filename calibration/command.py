@@ -39,8 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> None:
-    """Run ``gfnav calibrate`` (from a table log, or ``--static`` from poses at rest): writes cal.json and
-    <stem>_report.png, prints a short report."""
+    """Run ``gfnav calibrate`` (from a table log, or ``--static`` from poses at rest): writes cal.json,
+    <stem>_report.png and <stem>_run.json together (``io.file_outputs``), prints a short report."""
     import numpy as np
 
     from gfnav import io
@@ -57,6 +57,7 @@ def run(args: argparse.Namespace) -> None:
     figure = out.with_name(out.stem + "_report.png")
     io.check_output(out, directory=False)
     io.check_output(figure, "--out (its report beside it)", directory=False)
+    io.check_output(io.file_record(out), "--out (its run record beside it)", directory=False)
     estimate, explicit = parse_estimate(args.estimate)
     budget = dict(ERROR_BUDGET)
     if args.budget is not None:
@@ -83,7 +84,10 @@ def run(args: argparse.Namespace) -> None:
              f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
         result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
         cal, poses = to_calibration(result, schedule_summary(table.t, table.angular_rate, result)), ""
-    write_calibration(out, cal, array)
-    plot_report(result, figure)
+    inputs = [path for path in (args.accel, args.table) if path]
+    with io.file_outputs(out, [figure.name], "calibrate", inputs, args.command_line) as staged:
+        write_calibration(staged.dir / out.name, cal, array)
+        plot_report(result, staged.dir / figure.name)
+        staged.record["exit_status"] = 0
     print(poses + text_report(result, cal))
     step(f"wrote {out} and {figure} ({time.perf_counter() - start:.2f} s)")

@@ -81,7 +81,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     from gfnav.sensor_model import errors_to_dict
     from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*SIMULATE_FILES, io.RUN_MANIFEST))
     if args.seed is not None and args.seed < 0:
         raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
@@ -103,7 +103,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
         outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
         step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
     out = Path(args.out)
-    with io.run_outputs(out, SIMULATE_FILES, [args.scenario]) as staged:
+    with io.run_outputs(out, "simulate", SIMULATE_FILES, [args.scenario], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
         io.write_accel_csv(stage / "accel.csv", sim.array, sim.truth.t, outputs)
         io.write_trajectory_csv(stage / "truth.csv", sim.truth)
@@ -123,13 +123,17 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
     from gfnav import io
+    from gfnav.progress import step
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(io.RUN_MANIFEST,))
     if args.data is not None and args.name not in DATA_EXPERIMENTS:
         raise InputError(f"experiment {args.name} runs on simulated data: --data is for "
                          f"{', '.join(DATA_EXPERIMENTS)}", where="--data")
     module = importlib.import_module(EXPERIMENTS[args.name])
-    module.run(Path(args.out), fast=args.fast, **({} if args.data is None else {"data": Path(args.data)}))
+    with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
+        module.run(staged.dir, fast=args.fast, **({} if args.data is None else {"data": Path(args.data)}))
+        staged.record["exit_status"] = 0
+    step(f"experiment {args.name}: moved its results into {args.out}")
 
 
 def _cmd_geometry(args: argparse.Namespace) -> None:
@@ -225,20 +229,25 @@ def _terminated(_signum, _frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
-    signal.signal(signal.SIGTERM, _terminated)
-    args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminated)
     try:
-        code = args.func(args)
-    except InputError as exc:
-        print(f"gfnav: error: {exc}", file=sys.stderr)
-        return 2
-    except Terminated:
-        print("gfnav: terminated", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("gfnav: interrupted", file=sys.stderr)
-        return 130
-    return code or 0
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser().parse_args(argv)
+        args.command_line = ["gfnav", *argv]
+        try:
+            code = args.func(args)
+        except InputError as exc:
+            print(f"gfnav: error: {exc}", file=sys.stderr)
+            return 2
+        except Terminated:
+            print("gfnav: terminated", file=sys.stderr)
+            return 143
+        except KeyboardInterrupt:
+            print("gfnav: interrupted", file=sys.stderr)
+            return 130
+        return code or 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)  # in-process callers (tests) get their handler back
 
 
 if __name__ == "__main__":

@@ -44,6 +44,8 @@ __all__ = [
     "StagedRun",
     "atomic_write",
     "check_output",
+    "file_outputs",
+    "file_record",
     "init_from_dict",
     "load_array",
     "open_input",
@@ -90,8 +92,11 @@ def _os_problem(exc: OSError) -> str:
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[io.TextIOBase]:
-    """Open a temporary file beside ``path``; rename it onto ``path`` only on success."""
+    """Open a temporary file beside ``path``; rename it onto ``path`` only on success.  An existing ``path`` that is
+    not a regular file (a directory, a device such as /dev/null) is an InputError: it is never replaced."""
     path = Path(path)
+    if os.path.lexists(path) and not os.path.isfile(path):
+        raise InputError("exists and is not a regular file", source=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes the file 0600; the output honours the umask like open() does
@@ -111,53 +116,97 @@ RUN_MANIFEST = "run.json"
 
 @dataclass
 class StagedRun:
-    """Where a run writes its files (``dir``, hidden beside ``--out``) and its record (``run.json``): the caller sets
+    """Where a run writes its files (``dir``, hidden beside its outputs) and its record (``run.json``): the caller sets
     ``record["exit_status"]`` (and may add entries)."""
 
     dir: Path
     record: dict
 
 
-@contextlib.contextmanager
-def run_outputs(out: str | os.PathLike, previous: Sequence[str] = (), inputs: Sequence[str] = ()
-                ) -> Iterator[StagedRun]:
-    """A run's output directory whose files appear together or not at all.
+def run_outputs(out: str | os.PathLike, writer: str, previous: Sequence[str] = (), inputs: Sequence[str] = (),
+                command_line: Sequence[str] | None = None) -> contextlib.AbstractContextManager[StagedRun]:
+    """A run's output directory ``out`` (created if needed) whose files appear together or not at all.
 
-    Yields a :class:`StagedRun` whose hidden staging directory beside ``out`` takes every file.  While the block runs,
-    a lock beside ``out`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends
-    normally the staged files replace the previous run's — the files its :data:`RUN_MANIFEST` lists, else those of
-    ``previous`` (the names the command writes) that exist — with SIGINT and SIGTERM held, and ``run.json`` records
-    the run: command line, gfnav version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601),
-    exit status and the files it wrote.  Files of other origin in ``out`` are left alone.  On any exception (an
-    interrupt included) the staging directory is removed and ``out`` is untouched.
+    Yields a :class:`StagedRun` whose hidden staging directory ``out/.gfnav-stage-XXXX`` takes every file (inside
+    ``out``: the renames stay on one file system, and the parent need not be writable).  While the block runs, the
+    lock ``out/.gfnav-lock`` refuses a second gfnav run on the same ``out`` (InputError, exit 2).  When the block ends
+    normally the staged files replace the previous run's, with SIGINT and SIGTERM held: the files the
+    :data:`RUN_MANIFEST` of an earlier run of the same ``writer`` (e.g. ``"navigate"``) lists, else those of
+    ``previous`` (the names the command writes) that exist, are removed unless written anew or one of ``inputs``.
+    ``run.json`` records the run: ``writer``, ``command`` (``command_line``, default ``gfnav`` and ``sys.argv[1:]``),
+    gfnav version, SHA-256 of each of ``inputs`` (paths), start and end time (UTC, ISO 8601), exit status and the
+    files it wrote.  Files of other origin in ``out`` are left alone.  On any exception (an interrupt included) the
+    staging directory is removed and ``out`` is as it was (removed again if the run created it).
     """
+    place = Path(os.path.realpath(out))
+    return _staged(place, ".gfnav", RUN_MANIFEST, str(out), writer, previous, inputs, command_line)
+
+
+def file_outputs(path: str | os.PathLike, companions: Sequence[str], writer: str, inputs: Sequence[str] = (),
+                 command_line: Sequence[str] | None = None) -> contextlib.AbstractContextManager[StagedRun]:
+    """:func:`run_outputs` for a file-valued ``--out``: the file ``path`` and its ``companions`` (names in the same
+    directory, e.g. a report) appear together or not at all.
+
+    They are staged in ``.<name>.gfnav-stage-XXXX`` beside ``path``, the lock is ``.<name>.gfnav-lock`` beside it (a
+    second run on the same ``path`` is refused) and the record is :func:`file_record` beside it, so several such
+    files (and a directory's ``run.json``) can share a directory: nothing else in it is touched.
+    """
+    path = Path(path)
+    place = Path(os.path.realpath(path.parent if str(path.parent) else "."))
+    return _staged(place, f".{path.name}.gfnav", file_record(path).name, str(path), writer, (path.name, *companions),
+                   inputs, command_line)
+
+
+def file_record(path: str | os.PathLike) -> Path:
+    """The run record of a file-valued output ``path`` (:func:`file_outputs`): ``<stem>_run.json`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}_run.json")
+
+
+@contextlib.contextmanager
+def _staged(out: Path, hidden: str, manifest: str, source: str, writer: str, previous: Sequence[str],
+            inputs: Sequence[str], command_line: Sequence[str] | None) -> Iterator[StagedRun]:
+    """Files staged in ``out/<hidden>-stage-XXXX``, put in place in ``out`` under the lock ``out/<hidden>-lock``;
+    ``source`` names the output in messages."""
     import fcntl
     import shutil
     import signal
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    lock = open(out.parent / f".{out.name}.gfnav-lock", "w")  # noqa: SIM115 (held for the whole block)
+    created = [p for p in (out, *out.parents) if not os.path.lexists(p)]  # deepest first: removed on failure
+    out.mkdir(parents=True, exist_ok=True)
+    lock_path = out / f"{hidden}-lock"
+    lock = open(lock_path, "w")  # noqa: SIM115 (held for the whole block)
     try:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise InputError("another gfnav run is writing this directory; wait for it or choose another --out",
-                             source=str(out), where="--out") from None
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.gfnav-", dir=out.parent))
-        run = StagedRun(stage, _run_record(inputs))
+            if os.fstat(lock.fileno()).st_ino != os.stat(lock_path).st_ino:  # removed by its holder meanwhile
+                raise BlockingIOError
+        except (BlockingIOError, FileNotFoundError):
+            lock.close()
+            raise InputError(f"another gfnav run is writing this {'file' if hidden != '.gfnav' else 'directory'}; "
+                             "wait for it or choose another --out", source=source, where="--out") from None
         try:
-            yield run
-            run.record["end"] = _now()
-            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            stage = Path(tempfile.mkdtemp(prefix=f"{hidden}-stage-", dir=out))
+            run = StagedRun(stage, _run_record(writer, inputs, command_line))
             try:
-                _put_in_place(run, out, previous)
+                yield run
+                run.record["end"] = _now()
+                held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+                try:
+                    _put_in_place(run, out, manifest, previous, inputs, source)
+                finally:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, held)
             finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+                shutil.rmtree(stage, ignore_errors=True)
         finally:
-            shutil.rmtree(stage, ignore_errors=True)
-    finally:
-        lock.close()
+            with contextlib.suppress(OSError):
+                lock_path.unlink()  # while held: a run that opened it meanwhile sees it gone and refuses
+            lock.close()
+    except BaseException:
+        for directory in created:
+            with contextlib.suppress(OSError):
+                directory.rmdir()
+        raise
 
 
 def _now() -> str:
@@ -167,8 +216,8 @@ def _now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
-def _run_record(inputs: Sequence[str]) -> dict:
-    """The start of a run's record: command line, version, input hashes, start time."""
+def _run_record(writer: str, inputs: Sequence[str], command_line: Sequence[str] | None) -> dict:
+    """The start of a run's record: writer, command line, version, input hashes, start time."""
     import hashlib
 
     from gfnav import __version__
@@ -180,29 +229,52 @@ def _run_record(inputs: Sequence[str]) -> dict:
             for block in iter(lambda: handle.read(1 << 20), b""):
                 digest.update(block)
         hashes[str(path)] = digest.hexdigest()
-    return {"command": ["gfnav", *sys.argv[1:]], "gfnav_version": __version__, "inputs_sha256": hashes,
+    command = list(command_line) if command_line is not None else ["gfnav", *sys.argv[1:]]
+    return {"writer": writer, "command": command, "gfnav_version": __version__, "inputs_sha256": hashes,
             "start": _now(), "exit_status": None}
 
 
-def _put_in_place(run: StagedRun, out: Path, previous: Sequence[str]) -> None:
-    """Move the staged files into ``out``, removing the previous run's files this one does not write."""
+def _put_in_place(run: StagedRun, out: Path, manifest: str, previous: Sequence[str], inputs: Sequence[str],
+                  source: str) -> None:
+    """Move the staged files into ``out``, removing the previous run's files this one does not write (never an
+    input of this run).  A target that is not a regular file (a directory, a device) is an InputError before
+    anything changes."""
     import json
 
     stage = run.dir
-    out.mkdir(parents=True, exist_ok=True)
-    manifest = out / RUN_MANIFEST
-    try:
-        old = json.loads(manifest.read_text("utf-8"))["files"]
-    except (OSError, ValueError, KeyError, TypeError):
-        old = [name for name in previous if (out / name).is_file()]
     new = sorted(p.name for p in stage.iterdir() if not p.name.startswith("."))
-    for name in set(old) - set(new):
-        with contextlib.suppress(OSError):
-            (out / name).unlink()
+    for name in (*new, manifest):
+        target = out / name
+        if os.path.lexists(target) and not os.path.isfile(target):
+            raise InputError(f"{target} exists and is not a regular file", source=source, where="--out")
+    old = _recorded_files(out / manifest, run.record["writer"])
+    if old is None:
+        old = [name for name in previous if (out / name).is_file()]
+    kept = {os.path.realpath(path) for path in inputs}
+    for name in set(old) - set(new) - {manifest}:
+        if os.path.realpath(out / name) not in kept:
+            with contextlib.suppress(OSError):
+                (out / name).unlink()
     for name in new:
         os.replace(stage / name, out / name)
-    with atomic_write(manifest) as handle:
+    with atomic_write(out / manifest) as handle:
         json.dump({**run.record, "files": new}, handle, indent=1)
+
+
+def _recorded_files(record: Path, writer: str) -> list[str] | None:
+    """The files a run record lists when ``writer`` wrote it, else (no record, another writer's, or not a record:
+    a list of plain file names) None."""
+    import json
+
+    try:
+        data = json.loads(record.read_text("utf-8"))
+        files = data["files"] if data["writer"] == writer else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(files, list) or not all(isinstance(n, str) and n not in ("", ".", "..") and n == Path(n).name
+                                              for n in files):
+        return None
+    return files
 
 
 def _umask() -> int:
@@ -212,11 +284,13 @@ def _umask() -> int:
     return mask
 
 
-def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True) -> None:
+def check_output(path: str | os.PathLike, where: str = "--out", directory: bool = True,
+                 files: Sequence[str] = ()) -> None:
     """Refuse an output ``path`` (a directory, or with ``directory=False`` a file) that cannot be written, before
     any computation: names too long, an existing non-directory (a directory or a non-regular file such as
-    /dev/null for a file), a place where nothing can be created.  Probes by creating and removing a temporary
-    directory in ``path`` (or its nearest existing ancestor); nothing is left behind.
+    /dev/null for a file), a place where nothing can be created, and in a directory any of ``files`` (the names the
+    run will write) that exists and is not a regular file.  Probes by creating and removing a temporary directory in
+    ``path`` (or its nearest existing ancestor); nothing is left behind.
     """
     source = str(path)
     full = Path(os.path.abspath(path))
@@ -233,6 +307,10 @@ def check_output(path: str | os.PathLike, where: str = "--out", directory: bool 
         if not directory and not os.path.isfile(full):
             raise InputError("exists and is not a regular file", source=source, where=where)
         probe_in = full if directory else full.parent
+        blocked = next((name for name in files if os.path.lexists(full / name) and not os.path.isfile(full / name)),
+                       None)
+        if directory and blocked is not None:
+            raise InputError(f"{full / blocked} exists and is not a regular file", source=source, where=where)
     elif not os.path.isdir(existing):
         raise InputError(f"cannot create it: {existing} is not a directory", source=source, where=where)
     else:
@@ -280,10 +358,13 @@ def write_toml(path: str | os.PathLike, data: dict, comment: str = "") -> None:
 
 @contextlib.contextmanager
 def open_input(path: str, mode: str = "r") -> Iterator:
-    """Open an input file for reading (text as UTF-8); any OSError (missing, a directory, unreadable, a name too
-    long, ...) or a binary file becomes an InputError naming the file."""
+    """Open an input file for reading (text as UTF-8, a byte order mark ignored); any OSError (missing, a directory,
+    unreadable, a name too long, ...), a file that is not a regular one (a device, a pipe: /dev/zero would be read
+    forever) or a binary file becomes an InputError naming the file."""
     try:
-        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as handle:
+        if os.path.exists(path) and not os.path.isdir(path) and not os.path.isfile(path):
+            raise InputError("not a regular file (a device, a pipe or a socket)", source=path)
+        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8-sig"})) as handle:
             yield handle
     except OSError as exc:
         raise InputError(_os_problem(exc), source=path) from None
@@ -295,8 +376,8 @@ def read_toml(path: str | os.PathLike) -> dict:
     """Parse a TOML file; syntax errors become InputError with the line."""
     path = str(path)
     try:
-        with open_input(path, "rb") as handle:
-            return tomllib.load(handle)
+        with open_input(path, "r") as handle:
+            return tomllib.loads(handle.read())
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         where = None
@@ -347,8 +428,8 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise InputError(f"column {header[col]!r} is not a finite number ({data[row, col]})",
-                         source=path, where=f"line {row + 2}")
+        why = "nan" if np.isnan(data[row, col]) else f"infinite, or beyond the largest float; {check.TOO_LARGE}"
+        raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path, where=f"line {row + 2}")
     large = np.abs(data) > check.MAX_MAGNITUDE
     if large.any():
         row, col = np.argwhere(large)[0]
@@ -417,7 +498,11 @@ def read_accel_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np
 
 
 def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
-    """Times (T,) and outputs (T, N) in the array's sensor order."""
+    """Times (T,) and outputs (T, N) in the array's sensor order.
+
+    Gaps (:func:`gfnav.validation.sample_gaps`): up to ``MAX_GAP`` median sample intervals they are integrated
+    across, with one warning line giving their count and the longest; a longer one is an InputError (split the log).
+    """
     ids, t, y = read_accel_table(path)
     path = str(path)
     unknown = [c for c in ids if c not in array.ids]
@@ -427,6 +512,10 @@ def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndar
     missing = [c for c in array.ids if c not in ids]
     if missing:
         raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where="line 1")
+    gaps, longest, median = check.sample_gaps(t, path)
+    if gaps:
+        print(f"gfnav: warning: {path}: {gaps} gap(s) in the log, the longest {longest:.6g} s ({longest / median:.3g} "
+              f"median sample intervals): integrated across", file=sys.stderr)
     return t, y[:, [ids.index(sid) for sid in array.ids]]
 
 
@@ -478,11 +567,11 @@ def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) ->
     values = data[:, [header.index(c) for c in columns[1:]]]
     if "sigma" in header:
         sigma = data[:, header.index("sigma")]
-        bad = sigma <= 0
+        bad = sigma < check.MIN_MAGNITUDE  # a smaller σ squares to 0: a singular innovation covariance
         if bad.any():
             row = int(np.argmax(bad))
-            raise InputError(f"sigma must be positive, found {float(sigma[row])!r}", source=path,
-                             where=f"line {row + 2}")
+            raise InputError(f"sigma must be positive, at least {check.MIN_MAGNITUDE:g}, found {float(sigma[row])!r}",
+                             source=path, where=f"line {row + 2}")
     else:
         sigma = np.full(len(data), float(default_sigma))
     if kind == "attitude":
@@ -534,10 +623,14 @@ def write_init_toml(path: str | os.PathLike, init: InitialState) -> None:
     write_toml(path, data, "gfnav initial state: SI units; attitude body->navigation, scalar first")
 
 
-def load_array(spec: str, d: float = 0.1) -> SensorArray:
-    """A built-in array name or the path of an array TOML file."""
+def load_array(spec: str, d: float = 0.1, d_where: str = "--d") -> SensorArray:
+    """A built-in array name (with the sensor distance ``d``, m, given at ``d_where``) or the path of an array TOML
+    file."""
     if spec in BUILTIN_ARRAYS:
-        return builtin_array(spec, d)
+        try:
+            return builtin_array(spec, d)
+        except InputError as exc:
+            raise exc.located(where=d_where) from None
     if not os.path.exists(spec):
         raise InputError(f"unknown array {spec!r}: neither a built-in array ({', '.join(BUILTIN_ARRAYS)}) "
                          "nor an existing TOML file")

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.strapdown import navigate_open_loop
 
     # ---- read and check everything first
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
     array = io.load_array(args.array, args.d)
     init = io.read_init_toml(args.init)
     cfg = load_filter_config(args.filter)
@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     inputs = [path for path in (args.accel, args.init, args.position, args.velocity, args.attitude, args.zupt,
                                 args.filter, args.calibration, args.truth) if path]
-    with io.run_outputs(out, OUTPUT_FILES, inputs) as staged:
+    with io.run_outputs(out, "navigate", OUTPUT_FILES, inputs, args.command_line) as staged:
         stage = staged.dir
         screening = screen(t, y, solver, cfg)
         y = screening.outputs

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.progress import step
     from gfnav.static_intervals import find_static_intervals
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
     if args.array is not None:
         array = io.load_array(args.array, args.d)
         ids = list(array.ids)
@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
                     for j, (sid, term, d, src) in enumerate(zip(ids, terms, density, sources))},
     }
     out = Path(args.out)
-    with io.run_outputs(out, OUTPUT_FILES, [args.accel]) as staged:
+    with io.run_outputs(out, "noise", OUTPUT_FILES, [args.accel], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
         io.write_json(stage / "noise.json", result)
         io.write_toml(stage / "filter_noise.toml", {"sensors": {"noise_density": dict(zip(ids, density.tolist()))}},

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> None:
     from gfnav.importers.stream import assemble
     from gfnav.progress import step
 
-    io.check_output(args.out)
+    io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
     board = BOARDS[args.board]
     with io.open_input(args.data, "rb") as handle:
         data = handle.read()
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> None:
                          f"{len(data)} bytes", source=args.data)
     log = assemble(packets, board)
     report = {"format": args.format, "board": board.name, "file": str(args.data), **log.report}
-    with io.run_outputs(Path(args.out), OUTPUT_FILES, [args.data]) as staged:
+    with io.run_outputs(Path(args.out), "import", OUTPUT_FILES, [args.data], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
         io.write_accel_csv(stage / "accel.csv", board.array(), log.t, log.accel)
         io.write_csv(stage / "gyro.csv", ("t", *board.gyro_ids), np.column_stack([log.t, log.gyro]))
