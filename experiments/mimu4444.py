@@ -289,6 +289,7 @@ def plot_rate(path: Path, series: dict, name: str) -> None:
                      label="Cramér–Rao bound, one sample (noise only)")
     axes[1].set_xlabel("time since the last rest [s]")
     axes[1].set_ylabel("rate error [rad/s]")
+    axes[1].set_title("error of the accelerometer rate (no gyroscope at its range) and the information limit")
     axes[1].legend(fontsize=7, markerscale=6)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

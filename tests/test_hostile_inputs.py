@@ -150,7 +150,7 @@ case("usage/simulate-seed-text", sim("{k}/scenario.toml", "--seed", "abc"), r"ar
 case("usage/simulate-seed-float", sim("{k}/scenario.toml", "--seed", "1.5"), r"argument --seed: invalid int value")
 case("usage/d-text", ("geometry", "paper10", "--d", "x"), r"argument --d: invalid float value")
 case("usage/calibrate-no-gravity", ("calibrate", "--array", "paper10", "--accel", "a", "--table", "b", "--out", "c"),
-     r"required: --gravity")
+     r"--gravity --gravity-magnitude is required")
 case("usage/schedule-rate-text", sched("{t}/plan.toml", "--sample-rate", "fast"), r"--sample-rate: invalid float")
 case("usage/experiment-unknown", ("experiment", "paper-section7", "--out", "{t}/o"), r"invalid choice")
 case("usage/experiment-no-out", ("experiment", "faults"), r"required: --out")
