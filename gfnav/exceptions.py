@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 
 class InputError(ValueError):
     """Bad input: names the source (file), the place (line or key) and what is wrong."""
 
-    def __init__(self, message: str, source: str | None = None, where: str | None = None):
+    def __init__(self, message: str, source: str | os.PathLike | None = None, where: str | None = None):
         self.message = message
-        self.source = source
+        self.source = None if source is None else str(source)
         self.where = where
         super().__init__(str(self))
 

@@ -7,7 +7,8 @@ variance, average to a value the χ² distribution of white noise allows. ``fals
 per hour that the test may break in two by chance (one test per sample, Bonferroni: each window's probability is
 rate·dt / 3600 s). The noise of each sensor is given, or taken from the quietest windows of the log itself (the
 ``quiet_fraction`` of windows with the smallest variance, corrected for the bias of choosing them), so a log needs at
-least that share of rest; the σ returned are then measured over the rests found.
+least that share of rest; the σ returned are then measured over the rests found. A log with no rest whose motion
+varies as evenly as noise (a steady rotation, a periodic shake) is taken for rest: give ``noise_sigma`` then.
 
 Used by the static calibration (the poses), the noise identification (where Allan deviations are computed) and
 zero-velocity aiding.

@@ -586,6 +586,89 @@ case("out-accepted/simulate-into-a-symlink", sim("{k}/scenario.toml", out="{t}/l
 case("out-accepted/tester-writes-its-own-folder", nav(out="{t}/out"), r"writing", code=0, user=True)
 
 
+# ---- 15. the commands for recorded logs: import, noise, calibrate --static, experiment --data
+def _packets(count: int, imus: int = 8, start: int = 0) -> bytes:
+    """``count`` valid OpenShoe packets (the data README's layout, written here independently of the importer)."""
+    import struct
+
+    out = bytearray(b"\x01\x02\x03\x04")
+    for k in range(count):
+        payload = struct.pack(">I", (start + k) * 1_024_000) + struct.pack(f">{6 * imus}h", *([0, 0, 2048] * 2 * imus))
+        head = bytes([0xAA]) + struct.pack(">H", (start + k) % 65536) + bytes([len(payload)])
+        out += head + payload + struct.pack(">H", sum(head + payload) % 65536)
+    return bytes(out)
+
+
+def imp(data="{t}/data.bin", out="{t}/out", board="mimu4444-corners", fmt="openshoe"):
+    return ("import", fmt, data, "--board", board, "--out", out)
+
+
+for id, argv, pattern, files in [
+    ("junk", imp(), r"data.bin: no valid openshoe packet", {"data.bin": JUNK}),
+    ("empty", imp(), r"data.bin: no valid openshoe packet", {"data.bin": b""}),
+    ("cut-first-packet", imp(), r"data.bin: no valid openshoe packet", {"data.bin": _packets(1)[:60]}),
+    ("missing", imp(data="{t}/none.bin"), r"none.bin: file not found", {}),
+    ("a-directory", imp(data="{t}"), r"is a directory, not a file", {}),
+    ("unknown-board", imp(board="mimu22"), r"invalid choice: 'mimu22'", {"data.bin": _packets(3)}),
+    ("unknown-format", imp(fmt="csv"), r"invalid choice: 'csv'", {"data.bin": _packets(3)}),
+    ("out-a-file", imp(out="{t}/data.bin"), r"--out: exists and is not a directory", {"data.bin": _packets(3)}),
+]:
+    case(f"import/{id}", argv, pattern, files=files)
+case("import/a-device", imp(data="{t}/null"), r"null: .*not a regular file", setup=_null)
+case("import-accepted/packets", imp(), r"imported 5 samples", code=0, files={"data.bin": _packets(5)})
+case("import-accepted/junk-between", imp(), r"imported 6 samples", code=0,
+     files={"data.bin": _packets(3) + JUNK[:50] + _packets(3, start=3)[4:]})
+
+
+def noise(accel="{t}/accel.csv", out="{t}/out", *extra: str):
+    return ("noise", "--accel", accel, "--out", out, *extra)
+
+
+def _moving_log(rows: int) -> str:
+    """An accel CSV of 3 sensors always moving, unevenly (random walks with steps of 1 m/s²): no rest.
+
+    (A motion as even as noise — a steady rotation — would be taken for rest: gfnav.static_intervals.)"""
+    import numpy as np
+
+    y = np.cumsum(np.random.default_rng(3).normal(0.0, 1.0, (rows, 3)), axis=0)
+    return "t,a,b,c\n" + "".join(f"{k / 100!r},{a!r},{b!r},{c!r}\n" for k, (a, b, c) in enumerate(y.tolist()))
+
+
+for id, argv, pattern, files in [
+    ("no-rest", noise(), r"accel.csv: no static interval found", {"accel.csv": _moving_log(2000)}),
+    ("too-short", noise(), r"accel.csv: 3 samples: too few", {"accel.csv": "t,a\n0,1\n0.01,1\n0.02,1\n"}),
+    ("text", noise(), r"accel.csv: line 3: not a number", {"accel.csv": "t,a\n0,1\n0.01,x\n"}),
+    ("array-ids", noise("{k}/sim/accel.csv", "{t}/out", "--array", "triad12"), r"unknown sensor id", {}),
+    ("out-a-file", noise(out="{t}/accel.csv"), r"--out: exists and is not a directory",
+     {"accel.csv": _moving_log(100)}),
+]:
+    case(f"noise/{id}", argv, pattern, files=files)
+
+
+def static(*extra: str, accel="{k}/sim/accel.csv", out="{t}/cal.json", g="9.80665"):
+    return ("calibrate", "--static", "--array", "paper10", "--accel", accel, "--gravity-magnitude", g, "--out", out,
+            *extra)
+
+
+for id, argv, pattern in [
+    ("with-table", (*static(), "--table", "{k}/cal/table.csv"), r"--table: not allowed with argument --static"),
+    ("with-gravity", ("calibrate", "--static", "--array", "paper10", "--accel", "{k}/sim/accel.csv", "--gravity",
+                      "0,0,-9.8", "--out", "{t}/cal.json"), r"--static goes with --gravity-magnitude"),
+    ("g-text", static(g="heavy"), r"--gravity-magnitude: "),
+    ("g-negative", static(g="-9.8"), r"--gravity-magnitude: "),
+    ("g-huge", static(g="1e300"), r"--gravity-magnitude: "),
+    ("position", static("--estimate", "bias,position"), r"position"),
+    ("out-a-directory", static(out="{t}"), r"--out: is a directory, not a file$"),
+]:
+    case(f"calibrate-static/{id}", argv, pattern)
+case("calibrate-static/no-rest", static(accel="{t}/accel.csv"), r"static",
+     files={"accel.csv": lambda kit: "t," + ",".join(f"m{k}" for k in range(1, 11)) + "\n" + "".join(
+         f"{i / 100!r}," + ",".join(str((i * k) % 17) for k in range(1, 11)) + "\n" for i in range(2000))})
+case("experiment/data-for-a-simulated-one", exp("--data", "{t}"), r"^--data: experiment faults runs on simulated")
+case("experiment/data-missing", exp("--data", "{t}/nowhere", name="mimu4444"),
+     r"nowhere/exp_1/data.bin: file not found")
+
+
 # ---------------------------------------------------------------- running a case
 
 def _tree(folder: Path) -> dict[str, bytes | None]:
