@@ -17,7 +17,10 @@ README). Per experiment:
    open loop of the calibrated array against the mean of the 8 gyroscopes (array frame) where no gyroscope axis is
    at its range, with the single-sample Cramér–Rao bound of this array at the gyroscopes' rates and the measured
    noise (:func:`gfnav.error_analysis.rate_cramer_rao`) beside it.
-5. **The aided EKF** (``gfnav navigate`` with the calibration, the noise file and zero-velocity and zero-rate
+5. **ω̇ across the moves** (whatever the filter): from the end of each rest, the integral of the ω̇ solved from the
+   outputs against the gyroscopes' rate, with ω̇ from the 12-term least squares and from the outputs less the
+   quadratic terms of the gyroscopes' own rate (the best a rate state could give).
+6. **The aided EKF** (``gfnav navigate`` with the calibration, the noise file and zero-velocity and zero-rate
    updates at the detected rests) over the pose phase: for each move between two rests its duration, the
    estimated displacement with its σ, and the first zero-velocity update after it — its innovation is the
    velocity error the move left, measured, so its NIS (3 degrees of freedom) checks the filter's velocity σ on real
@@ -46,14 +49,14 @@ from gfnav.calibration.static import calibrate_static
 from gfnav.calibration.static_command import static_summary
 from gfnav.error_analysis import rate_cramer_rao
 from gfnav.exceptions import InputError
-from gfnav.geometry import array_to_dict, kinematic_vector
+from gfnav.geometry import array_to_dict, design_matrix, kinematic_vector
 from gfnav.importers import openshoe
 from gfnav.importers.boards import BOARDS
 from gfnav.importers.stream import ImportedLog, assemble
 from gfnav.progress import step
 from gfnav.rotation import quat_from_two_vectors
 from gfnav.sensor_model import tangent_basis
-from gfnav.solvers import ArraySolver
+from gfnav.solvers import ArraySolver, integrate_trapezoid
 from gfnav.state import InitialState
 from gfnav.static_intervals import StaticIntervals, find_static_intervals
 
@@ -181,6 +184,37 @@ def rate_part(array, cal, log: ImportedLog, rests: StaticIntervals, noise_sigma:
         "speed_median_rad_s": float(np.median(speed[ok])),
     }
     return result, {"t": t, "accel": accel_rate, "gyro": gyro, "ok": ok, "bound": bound}
+
+
+def moves_part(array, cal, log: ImportedLog, rests: StaticIntervals, noise_sigma: np.ndarray) -> dict:
+    """How well the array senses ω̇ across the hand moves between rests, whatever the filter: from the end of each
+    rest (ω = 0) the integral of ω̇ solved from the outputs against the gyroscopes' ω, with ω̇ and f solved (i) by the
+    12-term least squares, (ii) from the outputs less the quadratic terms *of the gyroscopes' rate* (the best a rate
+    state could give). RMS over each move and its samples, rad/s, per axis, beside what the output noise
+    ``noise_sigma`` (N,) alone would give; and the largest rate of the moves."""
+    calibrated, correct = apply_calibration(array, cal)
+    y = correct(log.accel)
+    design = np.asarray(design_matrix(calibrated.positions, calibrated.axes))
+    gyro, _ = gyro_rate(log)
+    quadratic = kinematic_vector(np.zeros_like(gyro), np.zeros_like(gyro), gyro)[:, 6:]
+    angular_accel = {"twelve_terms": (np.linalg.pinv(design) @ y.T).T[:, :3],
+                     "given_the_rate": (np.linalg.pinv(design[:, :6]) @ (y - quadratic @ design[:, 6:].T).T).T[:, :3]}
+    errors, elapsed = {name: [] for name in angular_accel}, []
+    for p in range(rests.count - 1):
+        a, b = int(rests.stop[p]) - 1, int(rests.start[p + 1])
+        elapsed.append(log.t[a:b + 1] - log.t[a])
+        for name, dw in angular_accel.items():
+            errors[name].append(integrate_trapezoid(log.t[a:b + 1], dw[a:b + 1]) - gyro[a:b + 1])
+    # White output noise alone: the integrated ω̇ error has variance σ²_ω̇ h τ after τ (σ_ω̇ per sample, step h).
+    noise_sigma = np.asarray(noise_sigma, dtype=float)
+    unmix = np.linalg.pinv(design[:, :6] / noise_sigma[:, None]) / noise_sigma[None, :]
+    per_sample = np.sqrt((unmix[:3] ** 2) @ noise_sigma**2)
+    h = float(np.median(np.diff(log.t)))
+    noise_only = per_sample * np.sqrt(h * np.mean(np.concatenate(elapsed)))
+    return {"moves": rests.count - 1, "largest_rate_rad_s": float(np.abs(gyro[rests.stop[0]:rests.start[-1]]).max()),
+            **{f"rate_error_rms_{name}_rad_s": np.sqrt(np.mean(np.concatenate(e) ** 2, axis=0)).tolist()
+               for name, e in errors.items()},
+            "rate_error_rms_noise_only_given_the_rate_rad_s": noise_only.tolist()}
 
 
 def level_init(calibrated, correct, y_rest: np.ndarray, t0: float) -> InitialState:
@@ -317,8 +351,9 @@ def run(out_dir: Path, fast: bool = False, data: Path | None = None) -> dict:
             noise_sigma = density / np.sqrt(float(np.median(np.diff(log.t))))
             rate, rate_series[name] = rate_part(array, cal, log, rests, noise_sigma)
             ekf = ekf_part(work, array, cal, log, rests, FAST_POSES if fast else None)
+            moves = moves_part(array, cal, log, rests, noise_sigma)
             per_experiment[name] = {"samples": len(log.t), "calibration": calibration, "noise": noise,
-                                    "rate": rate, "ekf": ekf}
+                                    "rate": rate, "angular_accel_across_moves": moves, "ekf": ekf}
     results = {"data": str(data), "experiments": per_experiment, "board": BOARD.name,
                "gravity_magnitude": GRAVITY_MAGNITUDE, "budget": BUDGET,
                "repeatability": repeatability(per_experiment, array.ids), "fast": fast}

@@ -31,6 +31,12 @@ def test_fast_experiment_on_the_real_log(tmp_path, mimu4444_data, capsys):
     terms = rate["terms_against_gyroscopes"]
     assert terms["wx*wy"]["error_rms"] < 0.25 * terms["wx*wy"]["signal_rms"]
     assert terms["wx*wx"]["error_rms"] > 0.5 * terms["wx*wx"]["signal_rms"]
+    # Across the hand moves, ω̇ integrated from rest misses the gyroscopes' rate by far more than the noise explains,
+    # even with the quadratic terms of the true rate taken out (so no rate state could carry the attitude across)
+    moves = exp["angular_accel_across_moves"]
+    given, twelve = moves["rate_error_rms_given_the_rate_rad_s"], moves["rate_error_rms_twelve_terms_rad_s"]
+    noise_only = moves["rate_error_rms_noise_only_given_the_rate_rad_s"]
+    assert given[0] < twelve[0] and all(g > 3 * n for g, n in zip(given, noise_only))
     assert exp["ekf"]["health"] == "failed" and exp["ekf"]["exit_code"] == 3
     assert (tmp_path / "mimu4444_calibration.png").is_file() and (tmp_path / "mimu4444_rate.png").is_file()
 
