@@ -84,3 +84,33 @@ def test_a_mutated_file_is_read_or_refused_in_one_line(name, tmp_path_factory):
             assert "\n" not in str(exc) and str(path) in str(exc), str(exc)
 
     check()
+
+
+def test_a_mutated_openshoe_log_is_imported_or_refused_in_one_line(tmp_path_factory, capsys):
+    """The importer on mutated packet streams: exit 0 with the bad packets counted (never more samples than valid
+    packets went in), or exit 2 with one line when no packet survives; never another exception."""
+    from test_import import packet
+
+    from gfnav.cli import main
+
+    folder = tmp_path_factory.mktemp("openshoe")
+    rng = np.random.default_rng(1)
+    valid = b"\x00\x01\x02\x03" + b"".join(packet(k, 1_024_000 * k, rng.integers(-3000, 3000, 48)) for k in range(12))
+
+    @settings(max_examples=40, derandomize=True, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(MUTATION, min_size=1, max_size=4))
+    def check(mutations):
+        data, out = folder / "data.bin", folder / "out"
+        data.write_bytes(mutated(valid, mutations))
+        capsys.readouterr()
+        code = main(["import", "openshoe", str(data), "--board", "mimu4444-corners", "--out", str(out)])
+        err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("gfnav: error:")]
+        assert code in (0, 2)
+        if code == 2:
+            assert len(err) == 1 and "no valid openshoe packet" in err[0], err
+        else:
+            report = json.loads((out / "import.json").read_text())
+            assert 1 <= report["samples"] <= 12
+
+    check()
