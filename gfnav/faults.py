@@ -41,8 +41,11 @@ than the configured noise allows: a fast move for the sample rate (a hand move a
 axis sees little of a move (or of the knock when the array is set down) would otherwise test a sample the others
 show moving. A fault's few samples (a spike moves three values of the spike statistic, a step one of the step
 statistic) stay above that percentile; a move of a tenth of the block does not. With white noise alone no block of
-32 samples in 37 497 went above the limit. ``Screening.untested`` lists the sensors with such blocks and
-``Screening.untested_s`` the seconds of log without one of the two tests, per sensor.
+32 samples in 37 497 went above the limit. A jolt too short to move a block's percentile (the knock when the array
+is set down) moves several sensors at once: a sample where another sensor's statistic also exceeds its threshold
+within ±1 sample is not a fault either (independent faults at one sample are as improbable as the false-alarm
+rate squared; two real ones at once are then missed). ``Screening.untested`` lists the sensors with such samples
+and ``Screening.untested_s`` the seconds of log without one of the two tests, per sensor.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
 
 Where the array has spare sensors (more than the terms it solves for, e.g. a 24-sensor MIMU layout), steps too
@@ -55,7 +58,11 @@ unless two have parallel columns of Π), the size σₖ dₖ/Πₖₖ with varia
 axis) look alike here but not to the filter's rate dynamics: the bias of each is re-opened by the step it would be
 (mean unchanged, variance its size² plus its variance) and the filter tells them apart.  Constant biases leave d
 at zero; misalignment and scale errors move it by their share of the output's change over W, which is why W is
-short.
+short.  A step is one sensor's: what remains of
+|d|²/(2/W) after the best sensor's GLR is χ² with one degree of freedom fewer than the parity space, and a step is
+taken only where that remainder is below its ``SINGLE_FAULT_PROBABILITY`` quantile. On the real MIMU4444 logs a knock
+(the array set down) moves the parity of many sensors at once — the model does not fit a jolt seen by IMUs sampled
+at slightly different times — and was otherwise taken for steps of up to 7 m/s².
 
 An array without redundancy (paper10, triad12) can lose one sensor at a time (measured, ``gfnav experiment
 faults``): faults whose exclusions overlap exclusions of more other sensors than the array has spare are marked not
@@ -109,6 +116,8 @@ __all__ = [
 
 #: Block (s, and at least samples) over which the validity of the spike and step tests is judged.
 VALIDITY_BLOCK, VALIDITY_SAMPLES = 0.1, 32
+#: Probability that a true single-sensor step is refused by the parity test's check that one sensor explains it.
+SINGLE_FAULT_PROBABILITY = 1e-3
 #: Window (s) of the parity step test: the mean parity residual over it against the one before.
 PARITY_WINDOW = 0.05
 #: The fault kinds, in the order of ``summary.json → faults[].kind``.
@@ -252,11 +261,11 @@ def screen_outputs(t: np.ndarray, y: np.ndarray, sigma: np.ndarray, ids: tuple[s
     spare = design.shape[0] - int(np.linalg.matrix_rank(design)) if design is not None else 0
     untested |= ~_spikes(found, t, sigma, ids, false_alarm_rate, h, block)
     untested[1:] |= ~_steps(found, t, sigma, ids, false_alarm_rate / (2 if spare else 1), h, block)
+    if spare:
+        _parity_steps(found, t, sigma, ids, false_alarm_rate / 2, h, design)
     untested_s = untested.sum(axis=0) * h
     found.untested = [sid for sid, s in zip(ids, untested_s) if s > 0]
     found.untested_s = {sid: float(s) for sid, s in zip(ids, untested_s) if s > 0}
-    if spare:
-        _parity_steps(found, t, sigma, ids, false_alarm_rate / 2, h, design)
     _stuck(found, t, sigma, ids, false_alarm_rate, h, stuck_window, saturated)
     _saturation(found, t, sigma, ids, h, saturated, max(1, int(round(stuck_window / h))))
     _too_many_at_once(found, spare)
@@ -291,6 +300,17 @@ def _where_valid(z: np.ndarray, block: int) -> np.ndarray:
     return np.repeat(np.broadcast_to(fine[:, None], ok.shape), block, axis=0)[: len(a)]
 
 
+def _alone(exceeds: np.ndarray) -> np.ndarray:
+    """(T, N) False where another sensor's statistic also exceeds its threshold within ±1 sample: a jolt of the body
+    (the knock when the array is set down), not a fault of one sensor — independent faults at the same sample are
+    improbable (false-alarm rate squared)."""
+    e = exceeds.astype(np.int32)
+    near = e.copy()
+    near[1:] += e[:-1]
+    near[:-1] += e[1:]
+    return near.sum(axis=1, keepdims=True) - near == 0
+
+
 def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, block: int) -> np.ndarray:
     """Replace and report the spikes of ``found.outputs`` (in place); (T, N) where the test was made."""
     from scipy.special import ndtri
@@ -301,8 +321,8 @@ def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, block: int) 
         return np.ones(y.shape, dtype=bool)
     z = np.zeros((n_s, n))
     z[1:-1] = (y[1:-1] - 0.5 * (y[:-2] + y[2:])) / (sigma * math.sqrt(1.5))
-    testable = _where_valid(z, block)
     limit = -ndtri(0.5 * per_test_probability(rate, n / h))
+    testable = _where_valid(z, block) & _alone(np.abs(z) > limit)
     a = np.abs(z)
     peak = (a > limit) & (a >= np.roll(a, 1, axis=0)) & (a >= np.roll(a, -1, axis=0))
     peak[1:-1] &= np.abs(y[2:] - y[:-2]) < limit * sigma * math.sqrt(2.0)
@@ -330,8 +350,9 @@ def _steps(found: Screening, t, sigma, ids, rate: float, h: float, block: int) -
     z = np.abs(jump - trend) / (sigma * math.sqrt(2.0))
     # a step's own z is the largest within ±10 samples (its jump enters its neighbours' trends by 1/20)
     peak = z >= maximum_filter1d(z, 21, axis=0, mode="nearest")
-    testable = _where_valid(z, block)
-    for j, k in zip(*np.nonzero((z > -ndtri(0.5 * per_test_probability(rate, n / h))) & peak & testable)):
+    limit = -ndtri(0.5 * per_test_probability(rate, n / h))
+    testable = _where_valid(z, block) & _alone(z > limit)
+    for j, k in zip(*np.nonzero((z > limit) & peak & testable)):
         size = float(jump[j, k] - trend[j, k])
         found.faults.append(Fault(ids[k], "step", float(t[j + 1]), float(t[min(j + 11, n_s - 1)]), size,
                                   "bias re-estimated"))
@@ -358,8 +379,14 @@ def _parity_steps(found: Screening, t, sigma, ids, rate: float, h: float, design
     best, worst = np.argmax(stat, axis=1), np.max(stat, axis=1)
     peak = (worst >= maximum_filter1d(worst, 2 * w + 1, mode="nearest"))
     limit = chdtri(1, per_test_probability(rate, n / h))
+    # One sensor's step explains d but for noise: what remains, |d|²/(2/W) less the best GLR, is χ² with one degree
+    # of freedom fewer than the parity space has. A jolt the model does not fit (sample skew between the sensors in
+    # a knock) moves many sensors' parity at once and leaves more.
+    spare = n - int(np.linalg.matrix_rank(design))
+    remaining = np.sum(d**2, axis=1) / (2.0 / w) - worst
+    single = remaining <= chdtri(spare - 1, SINGLE_FAULT_PROBABILITY) if spare > 1 else np.ones(len(d), dtype=bool)
     cos = proj / np.sqrt(np.maximum(np.outer(share, share), 1e-300))
-    for i in np.flatnonzero(peak & (worst > limit)):
+    for i in np.flatnonzero(peak & (worst > limit) & single):
         k, onset = int(best[i]), int(i) + w
         alike = [j for j in np.flatnonzero((np.abs(cos[k]) > 0.999) & (share > 1e-9)) if j != k]
         size = float(sigma[k] * d[i, k] / proj[k, k])

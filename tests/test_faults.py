@@ -237,6 +237,18 @@ def test_per_sample_tests_are_not_made_where_the_motion_outruns_the_noise():
     assert found.faults == []
 
 
+def test_a_jolt_of_the_whole_array_is_not_a_fault():
+    """A one-sample knock in every output (too short to move a block's percentile) is not a step nor a spike of any
+    sensor; a spike in one sensor alone still is."""
+    t = np.arange(20000) * H
+    rng = np.random.default_rng(6)
+    y = rng.normal(0, SIGMA, (len(t), 5))
+    y[8000:8002] += rng.choice([-1.0, 1.0], 5) * 40 * SIGMA  # every sensor, two samples
+    y[12000, 3] += 25 * SIGMA
+    found = screen_outputs(t, y, np.full(5, SIGMA), tuple("abcde"), 0.1)
+    assert [(f.sensor, f.kind, f.t_onset) for f in found.faults] == [("d", "spike", pytest.approx(12.0))]
+
+
 def test_per_sample_tests_pause_only_during_fast_moves():
     """At 62.5 Hz, rests joined by 0.5 s hand-like moves (a raised cosine of 5 m/s² in every output): the tests pause
     in the moves and the blocks beside them only, find a spike and a step at rest, and raise nothing in the moves."""
@@ -252,8 +264,9 @@ def test_per_sample_tests_pause_only_during_fast_moves():
     y[int(33 * rate):, 2] += 0.5
     found = screen_outputs(t, y, np.full(4, SIGMA), ("a", "b", "c", "d"), 0.1)
     assert [(f.sensor, f.kind) for f in found.faults] == [("b", "spike"), ("c", "step")]
-    # per move at least the move itself, at most the blocks of 32 samples it touches and one beside them each side
-    assert all(3 * 0.5 <= s <= 3 * (4 * 32 + 2) / rate for s in found.untested_s.values())
+    # per move at least the move itself, at most the blocks of 32 samples it touches and one beside them each side,
+    # and a few samples at its ends where several sensors exceed their thresholds at once (a jolt, not a fault)
+    assert all(3 * 0.5 <= s <= 3 * (4 * 32 + 8) / rate for s in found.untested_s.values())
 
 
 def _triad15_log(seed: int):
@@ -338,3 +351,22 @@ def test_two_stuck_sensors_of_a_square_array_fail_loudly(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3
     assert err.count("NOT HANDLED") == 2 and "gfnav: warning: faults (failed): 2 of 2 sensor faults not handled" in err
+
+
+def test_the_parity_test_takes_only_what_one_sensor_explains():
+    """The MIMU4444 layout at rest (24 sensors for 12 terms): a 3-sample jolt in every sensor that the rigid-body
+    model does not fit (IMUs sampled at slightly different times in a knock) is no step; a 0.1 m/s² step of one
+    sensor, too small for one sample (6σ/√2), is found and named."""
+    from gfnav.geometry import design_matrix
+    from gfnav.importers.boards import BOARDS
+
+    array = BOARDS["mimu4444-corners"].array()
+    rng = np.random.default_rng(8)
+    t = np.arange(30000) * H
+    y = rng.normal(0, SIGMA, (len(t), array.n))
+    y[10000:10003] += rng.normal(0, 10 * SIGMA, array.n)
+    y[20000:, 6] += 0.1
+    found = screen_outputs(t, y, np.full(array.n, SIGMA), array.ids, 0.1,
+                           design=design_matrix(array.positions, array.axes))
+    assert [(f.sensor, f.kind) for f in found.faults] == [(array.ids[6], "step")]
+    assert found.faults[0].t_onset == pytest.approx(20.0, abs=PARITY_WINDOW)
