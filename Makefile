@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(BIN)/gfnav experiment faults --fast --out out/faults
 	@echo "demo results and figures are in out/ (see README)"
 
-# The suite runs on every core (pytest-xdist): 103 s on 2 cores against 217 s on one (docs/design.md).
+# The suite runs on every core (pytest-xdist): 100–200 s on 2 cores, by the machine's load (docs/design.md).
 test: $(STAMP)
 	$(BIN)/ruff check gfnav calibration experiments tests
 	$(BIN)/python -m pytest -n auto

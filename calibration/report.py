@@ -75,7 +75,7 @@ def _json(value: float) -> float | None:
 
 def text_report(result: CalibrationResult, cal: Calibration) -> str:
     """A short human-readable report."""
-    lines = [f"calibration of {result.array.name}: {len(result.residuals)} samples, {result.iterations} Gauss-Newton "
+    lines = [f"calibration of {result.array.name}: {len(result.residuals)} samples fitted, {result.iterations} Gauss-Newton "
              f"iterations, condition number {result.condition.max():.3g} (worst sensor)"]
     lines += [f"note: {m}" for m in result.messages]
     both = result.estimated[:, :, None] & result.estimated[:, None, :]

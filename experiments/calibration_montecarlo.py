@@ -234,5 +234,5 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     for name, s in stats.items():
         step(f"{name}: RMSE/√CRB {s['ratio']:.3f}, z mean {s['z_mean']:+.3f}, z std {s['z_std']:.3f}")
     step("navigation median error (m): " + ", ".join(f"{k} {v['median_m']:.3g}" for k, v in nav.items()))
-    step(f"done in {results['runtime_s']:.1f} s; results in {out_dir}")
+    step(f"calibration-montecarlo: results.json and figures ({results['runtime_s']:.1f} s)")
     return results

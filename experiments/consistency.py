@@ -247,7 +247,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
              100 * fractions.mean(), 100 * res["criterion_for_a_consistent_filter"]["probability_below_0.9"]))
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
-    step(f"consistency: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
+    step(f"consistency: results.json and figures ({res['run_time_s']:.0f} s)")
     return res
 
 

@@ -136,7 +136,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
         res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, setup, out_dir, f"_d{d:g}")
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
-    step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
+    step(f"ekf-vs-openloop: results.json and figures ({res['run_time_s']:.0f} s)")
     return res
 
 

@@ -182,10 +182,12 @@ def run(out_dir: Path, fast: bool = False) -> dict:
             by_kind[kind] = _summary(runs)
             twins += [r["twin"] for r in runs]
             s = by_kind[kind]
-            step(f"{name} {kind}: detected {s['detection_rate']:.0%}, isolated {s['isolation_rate']:.0%}, delay median "
-                 f"{s['delay_s']['median']} s, RMSE after/twin median {s['rmse_after_ratio_to_twin']['median']:.2f}, "
+            step(f"{name} {kind}: detected {s['detection_rate']:.0%}, isolated {s['isolation_rate']:.0%}, delay "
+                 f"median {s['delay_s']['median']:.3g} s, RMSE after/twin median "
+                 f"{s['rmse_after_ratio_to_twin']['median']:.2f}, "
                  f"ANEES after {np.round(s['anees_after']['faulty'], 2).tolist()} (twin "
-                 f"{np.round(s['anees_after']['twin'], 2).tolist()}), health {s['health']}")
+                 f"{np.round(s['anees_after']['twin'], 2).tolist()}), health "
+                 + ", ".join(f"{status} {count}" for status, count in s["health"].items()))
         alarms = sum(bool(r["faults"]) for r in twins)
         res["arrays"][name] = {"kinds": by_kind, "fault_free_runs": len(twins), "fault_free_runs_with_alarm": alarms,
                                "false_alarm_fraction": alarms / len(twins),
@@ -195,7 +197,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     res["run_time_s"] = time.monotonic() - start
     _figure(out_dir, res)
     write_json(out_dir / "results.json", res)
-    step(f"faults: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
+    step(f"faults: results.json and figures ({res['run_time_s']:.0f} s)")
     return res
 
 

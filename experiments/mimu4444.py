@@ -29,8 +29,9 @@ README). Per experiment:
 
 Across the experiments: the spread of every calibration parameter (standard deviation over the five) against its
 median σ (the spread includes real drift between recordings). ``results.json`` and figures
-``mimu4444_calibration.png``, ``mimu4444_rate.png`` (the first experiment). ``fast``: ``exp_1`` only, the EKF over
-its first :data:`FAST_POSES` rests.
+``mimu4444_calibration.png``, ``mimu4444_rate.png`` (the first experiment), and per experiment the navigate run's
+standard error and summary (``exp_N_navigate.log``, ``exp_N_navigate_summary.json``). ``fast``: ``exp_1`` only,
+the EKF over its first :data:`FAST_POSES` rests.
 """
 
 from __future__ import annotations
@@ -118,16 +119,23 @@ def parameter_table(array, cal) -> dict:
             for k, sid in enumerate(array.ids)}
 
 
-def _gfnav(*argv: str) -> int:
-    """Run a gfnav command in this process (as a user would run it), its exit code."""
+def _gfnav(*argv: str, log: Path | None = None) -> int:
+    """Run a gfnav command in this process (as a user would run it), its exit code; with ``log`` its standard error
+    goes to that file instead of the console."""
+    import contextlib
+
     from gfnav.cli import main
 
-    return main([str(a) for a in argv])
+    if log is None:
+        return main([str(a) for a in argv])
+    with log.open("w") as handle, contextlib.redirect_stderr(handle):
+        return main([str(a) for a in argv])
 
 
 def noise_part(work: Path) -> dict:
     """``gfnav noise`` on the imported log: the densities (m/s²)/√Hz per sensor and the filter file."""
-    code = _gfnav("noise", "--array", work / "array.toml", "--accel", work / "accel.csv", "--out", work / "noise")
+    code = _gfnav("noise", "--array", work / "array.toml", "--accel", work / "accel.csv", "--out", work / "noise",
+                  log=work / "noise.log")
     if code:
         raise RuntimeError(f"gfnav noise ended with exit code {code}")
     noise = json.loads((work / "noise" / "noise.json").read_text())
@@ -225,9 +233,10 @@ def level_init(calibrated, correct, y_rest: np.ndarray, t0: float) -> InitialSta
     return InitialState(np.zeros(3), np.zeros(3), quat_from_two_vectors(force, -gravity), np.zeros(3), gravity, t0)
 
 
-def ekf_part(work: Path, array, cal, log: ImportedLog, rests: StaticIntervals, poses: int | None) -> dict:
+def ekf_part(work: Path, keep: Path, array, cal, log: ImportedLog, rests: StaticIntervals, poses: int | None) -> dict:
     """``gfnav navigate`` over the pose phase (up to ``poses`` rests) with zero-velocity and zero-rate updates at
-    the rests, the calibration and the noise file; per move the first zero-velocity update after it."""
+    the rests, the calibration and the noise file; per move the first zero-velocity update after it. Its standard
+    error and summary.json are kept as ``keep``_navigate.log and ``keep``_navigate_summary.json."""
     count = rests.count if poses is None else min(poses, rests.count)
     last = int(rests.stop[count - 1])
     calibrated, correct = apply_calibration(array, cal)
@@ -238,8 +247,10 @@ def ekf_part(work: Path, array, cal, log: ImportedLog, rests: StaticIntervals, p
     write_calibration(work / "cal.json", cal, array)
     code = _gfnav("navigate", "--array", work / "array.toml", "--accel", work / "poses.csv", "--init",
                   work / "init.toml", "--zupt", work / "zupt.csv", "--calibration", work / "cal.json",
-                  "--filter", work / "noise" / "filter_noise.toml", "--out", work / "nav")
+                  "--filter", work / "noise" / "filter_noise.toml", "--out", work / "nav",
+                  log=keep.with_name(keep.name + "_navigate.log"))
     summary = json.loads((work / "nav" / "summary.json").read_text())
+    io.write_json(keep.with_name(keep.name + "_navigate_summary.json"), summary)
     innovations = np.genfromtxt(work / "nav" / "innovations.csv", delimiter=",", names=True)
     ekf = np.genfromtxt(work / "nav" / "ekf.csv", delimiter=",", names=True)
     moves = []
@@ -334,6 +345,9 @@ def run(out_dir: Path, fast: bool = False, data: Path | None = None) -> dict:
     """Run the experiment into ``out_dir``: results.json and the figures (module doc)."""
     data = Path(data) if data is not None else DEFAULT_DATA
     names = DEVELOPMENT[:1] if fast else DEVELOPMENT
+    for name in names:  # every input checked before any work
+        with io.open_input(data / name / "data.bin", "rb"):
+            pass
     array = BOARD.array()
     per_experiment, rate_series = {}, {}
     with tempfile.TemporaryDirectory(prefix="gfnav-mimu4444-") as tmp:
@@ -350,7 +364,12 @@ def run(out_dir: Path, fast: bool = False, data: Path | None = None) -> dict:
             density = np.array([noise["filter_noise_density"][sid] for sid in array.ids])
             noise_sigma = density / np.sqrt(float(np.median(np.diff(log.t))))
             rate, rate_series[name] = rate_part(array, cal, log, rests, noise_sigma)
-            ekf = ekf_part(work, array, cal, log, rests, FAST_POSES if fast else None)
+            ekf = ekf_part(work, out_dir / name, array, cal, log, rests, FAST_POSES if fast else None)
+            step(f"{name}: held-out residual {1e3 * calibration['held_out']['after']['median_residual_mps2']:.2f} "
+                 f"mm/s² (before {1e3 * calibration['held_out']['before']['median_residual_mps2']:.0f}); rate "
+                 f"error median {max(rate['error_median_abs_rad_s']):.2g} rad/s (bound "
+                 f"{max(rate['cramer_rao_median_rad_s']):.2g}); EKF health {ekf['health']} (exit {ekf['exit_code']}, "
+                 f"{name}_navigate.log)")
             moves = moves_part(array, cal, log, rests, noise_sigma)
             per_experiment[name] = {"samples": len(log.t), "calibration": calibration, "noise": noise,
                                     "rate": rate, "angular_accel_across_moves": moves, "ekf": ekf}

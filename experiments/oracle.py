@@ -102,7 +102,7 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     _figure(Path(out_dir) / "oracle.png", truth.t, curves, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
-    step(f"oracle: wrote {Path(out_dir) / 'results.json'} and oracle.png ({res['run_time_s']:.0f} s)")
+    step(f"oracle: results.json and oracle.png ({res['run_time_s']:.0f} s)")
     return res
 
 

@@ -24,16 +24,18 @@ from gfnav.calibration import command, schedule  # noqa: E402
 from gfnav.exceptions import InputError  # noqa: E402
 from gfnav.importers import command as import_command  # noqa: E402
 
-#: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
+#: Experiments by CLI name: (module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``, what it does).
 EXPERIMENTS = {
-    "paper-section6": "gfnav.experiments.paper_section6",
-    "ekf-vs-openloop": "gfnav.experiments.ekf_vs_openloop",
-    "calibration-montecarlo": "gfnav.experiments.calibration_montecarlo",
-    "consistency": "gfnav.experiments.consistency",
-    "oracle": "gfnav.experiments.oracle",
-    "faults": "gfnav.experiments.faults",
-    "noise-coverage": "gfnav.experiments.noise_coverage",
-    "mimu4444": "gfnav.experiments.mimu4444",
+    "paper-section6": ("gfnav.experiments.paper_section6", "the reference paper's section 6 reproduced"),
+    "ekf-vs-openloop": ("gfnav.experiments.ekf_vs_openloop", "Monte Carlo of the aided EKF against the open loop"),
+    "calibration-montecarlo": ("gfnav.experiments.calibration_montecarlo",
+                               "the table calibration against its Cramér–Rao bound"),
+    "consistency": ("gfnav.experiments.consistency", "is the EKF consistent when told the truth?"),
+    "oracle": ("gfnav.experiments.oracle", "the EKF against the same filter linearised about the truth"),
+    "faults": ("gfnav.experiments.faults", "single-sensor faults found, named and handled"),
+    "noise-coverage": ("gfnav.experiments.noise_coverage", "do gfnav noise's 95 % intervals cover the truth?"),
+    "mimu4444": ("gfnav.experiments.mimu4444", "the real MIMU4444 logs: import, static calibration, noise, rate "
+                 "against the gyroscopes, EKF (--data)"),
 }
 #: Experiments on recorded data: they take ``--data`` (``run(out_dir, fast, data)``).
 DATA_EXPERIMENTS = ("mimu4444",)
@@ -129,7 +131,7 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     if args.data is not None and args.name not in DATA_EXPERIMENTS:
         raise InputError(f"experiment {args.name} runs on simulated data: --data is for "
                          f"{', '.join(DATA_EXPERIMENTS)}", where="--data")
-    module = importlib.import_module(EXPERIMENTS[args.name])
+    module = importlib.import_module(EXPERIMENTS[args.name][0])
     with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
         module.run(staged.dir, fast=args.fast, **({} if args.data is None else {"data": Path(args.data)}))
         staged.record["exit_status"] = 0
@@ -204,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=noise_cli.run)
 
     p = sub.add_parser("experiment", help="run a named experiment",
-                       description="Run a named experiment; results.json and figures go to --out.")
+                       description="Run a named experiment; results.json and figures go to --out. Experiments: "
+                                   + "; ".join(f"{name}: {what}" for name, (_, what) in EXPERIMENTS.items()) + ".")
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="experiment name")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--fast", action="store_true", help="a small, quick variant")

@@ -39,6 +39,13 @@ def test_fast_experiment_on_the_real_log(tmp_path, mimu4444_data, capsys):
     assert given[0] < twelve[0] and all(g > 3 * n for g, n in zip(given, noise_only))
     assert exp["ekf"]["health"] == "failed" and exp["ekf"]["exit_code"] == 3
     assert (tmp_path / "mimu4444_calibration.png").is_file() and (tmp_path / "mimu4444_rate.png").is_file()
+    # the navigate run's console and summary are kept beside the results, and its failure is in them
+    log = (tmp_path / "exp_1_navigate.log").read_text()
+    assert "the filter failed its health checks" in log
+    assert json.loads((tmp_path / "exp_1_navigate_summary.json").read_text())["health"]["status"] == "failed"
+    # the console holds one line per experiment, not the navigate run's warnings
+    err = capsys.readouterr().err
+    assert "EKF health failed (exit 3" in err and "warning: gated_fraction" not in err
 
 
 def test_data_is_for_recorded_experiments_only(tmp_path, capsys):
