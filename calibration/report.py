@@ -75,8 +75,8 @@ def _json(value: float) -> float | None:
 
 def text_report(result: CalibrationResult, cal: Calibration) -> str:
     """A short human-readable report."""
-    lines = [f"calibration of {result.array.name}: {len(result.residuals)} samples fitted, {result.iterations} Gauss-Newton "
-             f"iterations, condition number {result.condition.max():.3g} (worst sensor)"]
+    lines = [f"calibration of {result.array.name}: {len(result.residuals)} samples fitted, {result.iterations} "
+             f"Gauss-Newton iterations, condition number {result.condition.max():.3g} (worst sensor)"]
     lines += [f"note: {m}" for m in result.messages]
     both = result.estimated[:, :, None] & result.estimated[:, None, :]
     corr = np.where(both, np.abs(result.correlations()), 0.0) - np.eye(7)  # between estimated parameters
@@ -112,13 +112,18 @@ def plot_report(result: CalibrationResult, path: str | Path) -> None:
                            f"Calibration of {result.array.name}: residuals and estimates")
     residual = UNITS["residual"]
     ax = axes[0, 0]
-    image = ax.imshow(result.segment_rms().T * residual.factor, aspect="auto", cmap="viridis",
-                      interpolation="nearest")
-    ax.set_yticks(range(result.array.n), result.array.ids)
-    ax.set(title="RMS residual per segment of the schedule and sensor (should be the noise level everywhere)",
-           xlabel="segment of the schedule (in time order)", ylabel="sensor")
+    rms = result.segment_rms().T * residual.factor
+    # the colour scale from the bulk (5th–95th percentile): one bad sensor does not wash out the others
+    image = ax.imshow(rms, aspect="auto", cmap="viridis", interpolation="nearest",
+                      vmin=float(np.percentile(rms, 5)), vmax=float(np.percentile(rms, 95)))
+    ax.set_yticks(range(result.array.n), result.array.ids, fontsize=max(5, min(9, 200 // result.array.n)))
+    segments = rms.shape[1]
+    ax.set_xticks(range(0, segments, max(1, segments // 20)))
+    ax.set(title="RMS residual per segment (table schedule or pose) and sensor (should be the noise level "
+                 "everywhere; colours clipped at the 5th and 95th percentiles)",
+           xlabel="segment (in time order)", ylabel="sensor")
     ax.grid(False)
-    fig.colorbar(image, ax=ax, label=residual.axis("RMS residual"))
+    fig.colorbar(image, ax=ax, label=residual.axis("RMS residual"), extend="both", pad=0.01)
     x = np.arange(result.array.n)
     for ax, name in zip(axes[1:, 0], classes):
         slots = CLASSES[name]

@@ -294,7 +294,7 @@ def plot_calibration(path: Path, per_experiment: dict, ids: tuple[str, ...]) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 5.5))
     x = np.arange(len(ids))
     for k, (name, e) in enumerate(per_experiment.items()):
         held = e["calibration"]["held_out"]
@@ -306,36 +306,41 @@ def plot_calibration(path: Path, per_experiment: dict, ids: tuple[str, ...]) -> 
     ax.set_xticks(x, ids, rotation=90)
     ax.set_xlabel("sensor")
     ax.set_ylabel("RMS residual on held-out poses [mm/s²]")
-    ax.set_title("Static calibration: agreement at rest on the poses not used by the fit")
-    ax.legend(ncol=5, fontsize=7, loc="upper right")
+    ax.set_title("Static calibration: agreement at rest on the poses not used by the fit (open: before, filled: after)")
+    ax.legend(ncol=6, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.28))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
 def plot_rate(path: Path, series: dict, name: str) -> None:
-    """Rate from the accelerometers alone against the gyroscopes, and the error against the Cramér–Rao bound."""
+    """Rate magnitude from the accelerometers alone against the gyroscopes, and the error against the Cramér–Rao
+    bound (infinite at ω = 0, where one sample's quadratic terms carry no first-order information)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t, ok = series["t"] - series["t"][0], series["ok"]
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
-    for c, label in enumerate("xyz"):
-        axes[0].plot(t, series["gyro"][:, c], color=f"C{c}", lw=0.8, label=f"ω{label} gyroscopes")
-        axes[0].plot(t, series["accel"][:, c], color=f"C{c}", lw=0.6, ls=":", label=f"ω{label} accelerometers")
-    axes[0].set_ylabel("angular rate [rad/s]")
-    axes[0].set_title(f"{name}: hand-spun phase, rate from the calibrated accelerometers alone vs the gyroscopes")
-    axes[0].legend(ncol=3, fontsize=7)
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    axes[0].plot(t, np.linalg.norm(series["gyro"], axis=1), color="k", lw=0.8, label="|ω| gyroscopes (mean of 8)")
+    axes[0].plot(t, np.linalg.norm(series["accel"], axis=1), color="C1", lw=0.6, alpha=0.8,
+                 label="|ω| calibrated accelerometers alone (open loop)")
+    axes[0].plot(t[~ok], np.linalg.norm(series["gyro"][~ok], axis=1), "x", ms=2, color="C3",
+                 label="a gyroscope at its range (left out below)")
+    axes[0].set_ylabel("angular rate magnitude [rad/s]")
+    axes[0].set_title(f"{name}: hand-spun phase, from the end of the last rest")
+    axes[0].legend(fontsize=8, loc="upper right")
     error = np.linalg.norm(series["accel"] - series["gyro"], axis=1)
+    bound = np.linalg.norm(series["bound"], axis=1)
     axes[1].semilogy(t[ok], error[ok], ".", ms=1.5, color="C3", label="|ω accelerometers − ω gyroscopes|")
-    axes[1].semilogy(t[ok], np.linalg.norm(series["bound"][ok], axis=1), ".", ms=1.5, color="k",
-                     label="Cramér–Rao bound, one sample (noise only)")
+    axes[1].semilogy(t[ok], bound[ok], ".", ms=1.5, color="k",
+                     label="Cramér–Rao bound of one sample (noise only; grows without bound as ω → 0)")
+    axes[1].set_ylim(1e-3, 1e3)
     axes[1].set_xlabel("time since the last rest [s]")
     axes[1].set_ylabel("rate error [rad/s]")
-    axes[1].set_title("error of the accelerometer rate (no gyroscope at its range) and the information limit")
-    axes[1].legend(fontsize=7, markerscale=6)
+    axes[1].set_title("error of the accelerometer rate where no gyroscope is at its range, and the information limit")
+    axes[1].legend(fontsize=8, markerscale=6, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
