@@ -216,8 +216,7 @@ def _figure(out_dir: Path, res: dict) -> None:
                                        (0.2, "isolation_rate", "isolated to the right sensor", "smoother")):
             ax.bar(x + off, [100 * entry["kinds"][k][key] for k in kinds], 0.4, color=COLORS[color], label=label)
         ax.axhline(95, color=COLORS["reference"], ls="--", lw=0.8, label="95 % (issue 10)")
-        ax.set(title="detection and isolation", xlabel="fault kind", ylabel=UNITS["ratio"].axis("share of faults [%]"),
-               ylim=(0, 105))
+        ax.set(title="detection and isolation", xlabel="fault kind", ylabel="share of faults [%]", ylim=(0, 105))
         ax.set_xticks(x, kinds)
         for off, key, label, color in ((-0.2, "rmse", "position RMSE after the fault / twin (median)", "EKF"),
                                        (0.2, "anees", "position ANEES after the fault / twin", "sigma")):
@@ -227,7 +226,8 @@ def _figure(out_dir: Path, res: dict) -> None:
             ratio.bar(x + off, values, 0.4, color=COLORS[color], label=label)
         ratio.axhline(2, color=COLORS["reference"], ls="--", lw=0.8, label="2 (issue 10's RMSE limit)")
         ratio.axhline(1, color=COLORS["sensors"], lw=0.8)
-        ratio.set(title="cost against the fault-free twin runs", xlabel="fault kind",
+        ratio.set_yscale("log")  # ratios near 1 and an occasional large ANEES ratio on one readable axis
+        ratio.set(title="cost against the fault-free twin runs (log scale)", xlabel="fault kind",
                   ylabel=UNITS["ratio"].axis("faulty / fault-free"))
         ratio.set_xticks(x, kinds)
         figure_legend(fig, ncols=3)
