@@ -72,6 +72,7 @@ GRAVITY_MAGNITUDE = 9.818
 BUDGET = {"bias": 0.5, "scale": 0.03, "axis": 0.05, "position": 0.001}
 CALIBRATION_SHARE = 2 / 3
 FAST_POSES = 3
+ZOOM = (20.0, 23.0)  # s after the last rest: the window of the rate figure's top panel
 PARAMETERS = ("bias", "scale", "alpha", "beta")
 
 
@@ -322,21 +323,23 @@ def plot_rate(path: Path, series: dict, name: str) -> None:
     import matplotlib.pyplot as plt
 
     t, ok = series["t"] - series["t"][0], series["ok"]
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
-    axes[0].plot(t, np.linalg.norm(series["gyro"], axis=1), color="k", lw=0.8, label="|ω| gyroscopes (mean of 8)")
-    axes[0].plot(t, np.linalg.norm(series["accel"], axis=1), color="C1", lw=0.6, alpha=0.8,
-                 label="|ω| calibrated accelerometers alone (open loop)")
-    axes[0].plot(t[~ok], np.linalg.norm(series["gyro"][~ok], axis=1), "x", ms=2, color="C3",
-                 label="a gyroscope at its range (left out below)")
-    axes[0].set_ylabel("angular rate magnitude [rad/s]")
-    axes[0].set_title(f"{name}: hand-spun phase, from the end of the last rest")
-    axes[0].legend(fontsize=8, loc="upper right")
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7))
+    shown = (t >= ZOOM[0]) & (t <= ZOOM[1])
+    for c, label in enumerate("xyz"):
+        axes[0].plot(t[shown], series["gyro"][shown, c], color=f"C{c}", lw=1.2, label=f"ω{label} gyroscopes")
+        axes[0].plot(t[shown], series["accel"][shown, c], color=f"C{c}", lw=0.9, ls=":",
+                     label=f"ω{label} accelerometers alone")
+    axes[0].set_xlabel("time since the last rest [s]")
+    axes[0].set_ylabel("angular rate [rad/s]")
+    axes[0].set_title(f"{name}: hand-spun phase, {ZOOM[1] - ZOOM[0]:g} s of it (the gyroscopes clip at ±34.9 rad/s)")
+    axes[0].legend(ncol=3, fontsize=7, loc="upper right")
     error = np.linalg.norm(series["accel"] - series["gyro"], axis=1)
     bound = np.linalg.norm(series["bound"], axis=1)
     axes[1].semilogy(t[ok], error[ok], ".", ms=1.5, color="C3", label="|ω accelerometers − ω gyroscopes|")
     axes[1].semilogy(t[ok], bound[ok], ".", ms=1.5, color="k",
                      label="Cramér–Rao bound of one sample (noise only; grows without bound as ω → 0)")
     axes[1].set_ylim(1e-3, 1e3)
+    axes[1].axvspan(*ZOOM, color="0.9", zorder=0, label="the window above")
     axes[1].set_xlabel("time since the last rest [s]")
     axes[1].set_ylabel("rate error [rad/s]")
     axes[1].set_title("error of the accelerometer rate where no gyroscope is at its range, and the information limit")
