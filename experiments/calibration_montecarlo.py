@@ -113,7 +113,7 @@ def navigation(array: SensorArray, mc: dict, n_draws: int, seed: int = 11) -> di
                         np.zeros(3))
     rate = 1000.0
     cases: dict[str, list[float]] = {"uncalibrated": [], "calibrated": [], "true values": [], "noise only": []}
-    for k in range(n_draws):
+    for k in progress(range(n_draws), n_draws, "navigation draw"):
         theta, theta_hat = mc["truth"][k], mc["estimate"][k]
         true, errors = _true_array(array, theta)
         sim = simulate(true, errors, motion, init, 10.0, rate, np.random.default_rng(seed + k))

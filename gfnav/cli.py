@@ -19,10 +19,11 @@ import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from gfnav import navigation, noise_cli  # noqa: E402
+from gfnav import __version__, navigation, noise_cli  # noqa: E402
 from gfnav.calibration import command, schedule  # noqa: E402
 from gfnav.exceptions import InputError  # noqa: E402
 from gfnav.importers import command as import_command  # noqa: E402
+from gfnav.progress import ENVIRONMENT  # noqa: E402
 
 #: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
 EXPERIMENTS = {
@@ -145,7 +146,10 @@ def _cmd_geometry(args: argparse.Namespace) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also used to document the CLI)."""
-    parser = _Parser(prog="gfnav", description="Gyro-free inertial navigation with accelerometer arrays.")
+    parser = _Parser(prog="gfnav", description="Gyro-free inertial navigation with accelerometer arrays.",
+                     epilog=f"Progress with rate and ETA shows on a terminal; {ENVIRONMENT}=1 shows it also in "
+                            f"logs and pipes, {ENVIRONMENT}=0 never.")
+    parser.add_argument("--version", action="version", version=f"gfnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="simulate a scenario into accel, truth and init files",

@@ -4,14 +4,19 @@ numba caches a compiled function next to its source (``__pycache__``), else in t
 needs a home); with neither it refuses to compile a cached function ("cannot cache function …: no locator
 available").  :func:`ensure_cache_dir`, run when gfnav is imported, sets ``NUMBA_CACHE_DIR`` when the package
 directory is not writable and the user has not set it: ``$XDG_CACHE_HOME/gfnav`` or ``~/.cache/gfnav`` when that
-can be created, else ``<temp dir>/gfnav-numba-<uid>``.  This module imports nothing beyond the standard library.
+can be created, else ``<temp dir>/gfnav-numba-<uid>``.  :func:`announce_compile` says so while a function compiles
+(the first run on a fresh checkout; later runs load the cache).  This module imports nothing beyond the standard
+library and gfnav.progress.
 """
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["ensure_cache_dir"]
+from gfnav.progress import waiting
+
+__all__ = ["announce_compile", "ensure_cache_dir"]
 
 
 def _writable(path: Path) -> bool:
@@ -35,3 +40,13 @@ def ensure_cache_dir(package_dir: Path = Path(__file__).parent) -> str | None:
             os.environ["NUMBA_CACHE_DIR"] = str(place)
             return str(place)
     return None
+
+
+def announce_compile(dispatcher, what: str, about: float) -> contextlib.AbstractContextManager[None]:
+    """Around the first call of the numba ``dispatcher``: while it has no compiled signature after a second
+    (compiling, not loading the cache), show "compiling WHAT once (about N s; cached afterwards)" and the time
+    waited (:func:`gfnav.progress.waiting`); ``about`` is the measured compile time (s)."""
+    if dispatcher.signatures:
+        return contextlib.nullcontext()
+    return waiting(f"compiling {what} once (about {about:.0f} s; cached afterwards)", about,
+                   finished=lambda: bool(dispatcher.signatures))

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from gfnav.filter.config import load_filter_config
     from gfnav.filter.initial_rate import with_initial_rate
     from gfnav.filter.runner import screen
-    from gfnav.progress import Progress, step
+    from gfnav.progress import Progress, step, waiting
     from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver
     from gfnav.strapdown import navigate_open_loop
 
@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         from gfnav.calibration.calfile import read_calibration
 
         cal = read_calibration(args.calibration, array)
-    t, y = io.read_accel_csv(args.accel, array)
+    with waiting(f"reading {args.accel}"):
+        t, y = io.read_accel_csv(args.accel, array)
     step(f"read {len(t)} samples from {args.accel}")
     if abs(t[0] - init.t0) > 1e-9 * max(1.0, abs(t[0])):
         raise InputError(f"the first accel sample is at t = {float(t[0])!r} but the initial state is at "
@@ -167,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
                   "rate, or the noise density too small)", file=sys.stderr)
         init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
         step(f"open-loop navigation over {len(t)} samples ({solver.method})")
-        openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
+        with waiting(f"open-loop navigation over {len(t)} samples"):
+            openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
         if not aided:
             io.write_trajectory_csv(stage / "openloop.csv", openloop)
             step(f"writing {out / 'openloop.csv'}")
@@ -187,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
             from gfnav.filter.smoother import smooth_result
 
             step("RTS smoother")
-            smoothed, smoothed_sigma = smooth_result(result)
+            smoothed, smoothed_sigma = smooth_result(result, Progress("RTS smoother epoch", every=5.0))
         summary = filter_summary(result, array.ids)
         summary["calibration"] = args.calibration
         summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
@@ -217,12 +219,16 @@ def run(args: argparse.Namespace) -> int:
                 for t_m, code, dim, nis, ok, nu, std in result.innovations]
         io.write_csv(stage / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
         io.write_json(stage / "summary.json", summary)
+        figures, drawn = 2 if truth is None else 3, Progress("figure", every=5.0)
         plot_tracks(stage / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
+        drawn(1, figures)
         plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
                            result.state, array.ids, faults=screening.faults)
+        drawn(2, figures)
         if truth is not None:
             plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
                         result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
+            drawn(3, figures)
         step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
              f"innovations.csv, summary.json and plots to {out}")
         if result.log.unused_aiding:

@@ -17,11 +17,14 @@ import math
 import numba
 import numpy as np
 
+from gfnav.compile_cache import announce_compile
 from gfnav.state import InitialState, Trajectory
 
 __all__ = ["hamilton", "mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
 
 _jit = numba.njit(cache=True, nogil=True)
+#: Time numba takes to compile the mechanization :func:`_mechanize` (s; measured on the 2-core machine, issue 13).
+COMPILE_SECONDS = 5.0
 _inline = numba.njit(cache=True, nogil=True, inline="always")
 
 
@@ -104,9 +107,10 @@ def mechanize(t: np.ndarray, specific_force: np.ndarray, rate: np.ndarray, init:
     rate = np.ascontiguousarray(rate, dtype=float)
     n = len(t)
     out_q, out_v, out_p = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
-    _mechanize(t, np.ascontiguousarray(specific_force, dtype=float), rate,
-               np.asarray(init.gravity, dtype=float), np.array(init.attitude, dtype=float),
-               np.array(init.velocity, dtype=float), np.array(init.position, dtype=float), out_q, out_v, out_p)
+    with announce_compile(_mechanize, "the mechanization", COMPILE_SECONDS):
+        _mechanize(t, np.ascontiguousarray(specific_force, dtype=float), rate,
+                   np.asarray(init.gravity, dtype=float), np.array(init.attitude, dtype=float),
+                   np.array(init.velocity, dtype=float), np.array(init.position, dtype=float), out_q, out_v, out_p)
     return Trajectory(t, out_p, out_v, out_q, rate)
 
 

@@ -47,6 +47,8 @@ __all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "Stret
            "propagate_covariance", "propagate_stretch", "sensitivities", "transition_rows"]
 
 _jit = numba.njit(cache=True, nogil=True)
+#: Time numba takes to compile :func:`propagate_stretch` (s; measured on the 2-core machine, issue 13).
+COMPILE_SECONDS = 27.0
 _inline = numba.njit(cache=True, nogil=True, inline="always")
 
 #: 4-point Gauss–Legendre nodes and weights on [−1, 1] (numpy.polynomial.legendre.leggauss(4)).

@@ -23,11 +23,13 @@ takes what that sensor no longer measures from its other states.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gfnav.compile_cache import announce_compile
 from gfnav.exceptions import InputError
 from gfnav.faults import Screening, screen_outputs
 from gfnav.filter import kernel
@@ -457,7 +459,7 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     zero-velocity intervals.  ``bias_sigma``/``misalignment_sigma``/``scale_sigma`` (N,) override
     the configuration's priors (e.g. from a calibration file; ``scale_sigma`` only where the
     configuration estimates the scale factors, ``sensors.scale_sigma`` > 0).  With ``smooth`` the quantities the
-    RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called per stretch.
+    RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called after stretch i of n.
     ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
     (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).  ``propagator`` replaces
     :func:`gfnav.filter.kernel.propagate_stretch` (same signature), e.g. by the plain numpy reference or the
@@ -481,12 +483,15 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
         run.p[state.rate, state.rate] = rate_cov
     starts = np.concatenate([[0], ends[:-1]])
     last, diverged = len(t), None
+    compiling = announce_compile(kernel.propagate_stretch, "the filter kernel", kernel.COMPILE_SECONDS) if (
+        run.propagate is kernel.propagate_stretch) else contextlib.nullcontext()
     try:
         run.first_epoch()
         for i, (s0, s1) in enumerate(zip(starts, ends)):
+            with compiling if i == 0 else contextlib.nullcontext():
+                run.stretch(s0, s1)
             if progress is not None:
-                progress(i, len(ends))
-            run.stretch(s0, s1)
+                progress(i + 1, len(ends))
     except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
         last = int(s0) + 1 if run.reset_t else 1
         diverged = {"t": float(t[last - 1]), "reason": str(exc)}

@@ -33,10 +33,10 @@ if TYPE_CHECKING:
 __all__ = ["rts_smooth", "smooth_result"]
 
 
-def rts_smooth(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarray]:
+def rts_smooth(x_post, p_post, x_pred, p_pred, a, progress=None) -> tuple[np.ndarray, np.ndarray]:
     """RTS pass: filtered x_k, P_k (K), predictions x⁻_{k+1}, P⁻_{k+1} and transitions A_k (K−1).
 
-    Returns the smoothed means (K, n) and covariances (K, n, n).
+    Returns the smoothed means (K, n) and covariances (K, n, n); ``progress(j, K − 1)`` is called after step j.
     """
     n_ep = len(x_post)
     xs = np.empty((n_ep, len(x_post[0])))
@@ -47,22 +47,25 @@ def rts_smooth(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarra
         xs[k] = x_post[k] + gain @ (xs[k + 1] - x_pred[k])
         pk = p_post[k] + gain @ (ps[k + 1] - p_pred[k]) @ gain.T
         ps[k] = (pk + pk.T) * 0.5
+        if progress is not None:
+            progress(n_ep - 1 - k, n_ep - 1)
     return xs, ps
 
 
-def smooth_result(result: FilterResult) -> tuple[Trajectory, np.ndarray]:
+def smooth_result(result: FilterResult, progress=None) -> tuple[Trajectory, np.ndarray]:
     """Smoothed per-sample trajectory and σ (T, 9) of a filter run made with ``smooth=True``.
 
     At the covariance epochs the smoothed state is exact (nominal minus the
     smoothed error).  Between epochs k_i and k_i+1 the correction of the
     filtered output is interpolated linearly from its value after the update
     at k_i to its value against the prediction at k_i+1 (the output is
-    continuous there, it jumps only at the updates); the σ is held.
+    continuous there, it jumps only at the updates); the σ is held.  ``progress`` as in :func:`rts_smooth`.
     """
     store = result.smoother
     if store is None:
         raise ValueError("the filter was run without smooth=True")
-    xs, ps = rts_smooth(store["x_post"], store["p_post"], store["x_pred"], store["p_pred"], store["a"])
+    xs, ps = rts_smooth(store["x_post"], store["p_post"], store["x_pred"], store["p_pred"], store["a"],
+                        progress)
     nominal = store["nominal"]
     nom = [np.array([nm[i] for nm in nominal]) for i in range(4)]
     smoothed_states = _remove_error(nom, xs)
