@@ -316,7 +316,7 @@ def plot_rate(path: Path, series: dict, name: str) -> None:
         axes[0].plot(t, series["accel"][:, c], color=f"C{c}", lw=0.6, ls=":", label=f"ω{label} accelerometers")
     axes[0].set_ylabel("angular rate [rad/s]")
     axes[0].set_title(f"{name}: hand-spun phase, rate from the calibrated accelerometers alone vs the gyroscopes")
-    axes[0].legend(ncol=3, fontsize=7)
+    axes[0].legend(ncol=3, fontsize=7, loc="upper right")  # loc="best" searches 10⁵ points (and says so)
     error = np.linalg.norm(series["accel"] - series["gyro"], axis=1)
     axes[1].semilogy(t[ok], error[ok], ".", ms=1.5, color="C3", label="|ω accelerometers − ω gyroscopes|")
     axes[1].semilogy(t[ok], np.linalg.norm(series["bound"][ok], axis=1), ".", ms=1.5, color="k",
@@ -324,7 +324,7 @@ def plot_rate(path: Path, series: dict, name: str) -> None:
     axes[1].set_xlabel("time since the last rest [s]")
     axes[1].set_ylabel("rate error [rad/s]")
     axes[1].set_title("error of the accelerometer rate (no gyroscope at its range) and the information limit")
-    axes[1].legend(fontsize=7, markerscale=6)
+    axes[1].legend(fontsize=7, markerscale=6, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

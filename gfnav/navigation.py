@@ -130,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"the first accel sample is at t = {float(t[0])!r} but the initial state is at "
                          f"t0 = {float(init.t0)!r}",
                          source=args.init, where="t0")
-    truth = _read_truth(args.truth, t) if args.truth else None
+    with waiting(f"reading {args.truth}"):
+        truth = _read_truth(args.truth, t) if args.truth else None
     bias_sigma, mis_sigma, scale_sigma = None, None, None
     if cal is not None:
         from gfnav.calibration.calfile import apply_calibration

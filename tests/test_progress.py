@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import importlib.metadata
 import io
+import os
 import re
+import subprocess
+import sys
 import time
 import types
 
+import numpy as np
 import pytest
+from ekf_data import write_log
 
 from gfnav import progress as reporter
 from gfnav.cli import main
@@ -130,3 +135,19 @@ def test_version(capsys):
         main(["--version"])
     assert end.value.code == 0
     assert capsys.readouterr().out == f"gfnav {importlib.metadata.version('gfnav')}\n"
+
+
+def test_navigate_process_prints_only_gfnav_lines(tmp_path):
+    """``gfnav navigate`` with the EKF, the smoother and every figure, as its own process with Python's default
+    warning filters (outside pytest's warnings-as-errors) and GFNAV_PROGRESS=1: every stderr line is a gfnav line
+    (a library warning would add ``file.py:N: SomeWarning`` and its source line), and the figures' progress shows."""
+    write_log(tmp_path, "paper10", 6.0, np.random.default_rng(7))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"} | {reporter.ENVIRONMENT: "1"}
+    done = subprocess.run([sys.executable, "-m", "gfnav.cli", "navigate", "--array", "paper10",
+                           "--accel", str(tmp_path / "accel.csv"), "--init", str(tmp_path / "init.toml"),
+                           "--position", str(tmp_path / "pos.csv"), "--truth", str(tmp_path / "truth.csv"),
+                           "--smooth", "--out", str(tmp_path / "nav")], env=env, capture_output=True, text=True,
+                          timeout=300)
+    lines = done.stderr.splitlines()
+    assert done.returncode == 0 and all(line.startswith("gfnav: ") for line in lines), done.stderr
+    assert any(re.fullmatch(r"gfnav: figure 3/3 \(\d+\.\d s, [\d.]+ s each\)", line) for line in lines), lines
