@@ -45,8 +45,9 @@ def ensure_cache_dir(package_dir: Path = Path(__file__).parent) -> str | None:
 def announce_compile(dispatcher, what: str, about: float) -> contextlib.AbstractContextManager[None]:
     """Around the first call of the numba ``dispatcher``: while it has no compiled signature after a second
     (compiling, not loading the cache), show "compiling WHAT once (about N s; cached afterwards)" and the time
-    waited (:func:`gfnav.progress.waiting`); ``about`` is the measured compile time (s)."""
-    if dispatcher.signatures:
+    waited (:func:`gfnav.progress.waiting`); ``about`` is the measured compile time (s).  A plain function (not
+    compiled, e.g. a test's stand-in) is not announced."""
+    if getattr(dispatcher, "signatures", True):
         return contextlib.nullcontext()
     return waiting(f"compiling {what} once (about {about:.0f} s; cached afterwards)", about,
                    finished=lambda: bool(dispatcher.signatures))

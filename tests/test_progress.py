@@ -125,7 +125,7 @@ def test_compile_announced_only_while_uncompiled(monkeypatch, capsys):
         err = capsys.readouterr().err
     assert err.startswith("gfnav: compiling the kernel once (about 30 s; cached afterwards): 1")
     assert "done in 1" in err.splitlines()[-1]
-    with announce_compile(dispatcher, "the kernel", 30.0):
+    with announce_compile(dispatcher, "the kernel", 30.0), announce_compile(lambda: None, "plain code", 30.0):
         time.sleep(1.1)
     assert capsys.readouterr().err == ""
 
