@@ -194,7 +194,7 @@ def read_table_csv(path: str | Path) -> TableLog:
         present = [c for c in group if c in col]
         if present and len(present) < 3:
             missing = [c for c in group if c not in col]
-            raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where="line 1")
+            raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where=check.header_place(path))
 
     def cols(*names: str) -> np.ndarray:
         return data[:, [col[n] for n in names]]

@@ -23,6 +23,7 @@ from gfnav import navigation, noise_cli  # noqa: E402
 from gfnav.calibration import command, schedule  # noqa: E402
 from gfnav.exceptions import InputError  # noqa: E402
 from gfnav.importers import command as import_command  # noqa: E402
+from gfnav.io import TABLE_FORMATS, table_files  # noqa: E402
 
 #: Experiments by CLI name: module in ``gfnav.experiments`` with ``run(out_dir, fast=False) -> dict``.
 EXPERIMENTS = {
@@ -63,12 +64,20 @@ def add_array_arguments(p: argparse.ArgumentParser, positional: bool = False, de
     p.add_argument("--d", type=float, default=0.1, help="sensor distance of a built-in array, m (default 0.1)")
 
 
+def add_format_argument(p: argparse.ArgumentParser, tables: str) -> None:
+    """The option ``--format csv|parquet`` of a command that writes the tables ``tables`` (help text) into ``--out``;
+    read it with ``io.TABLE_FORMATS[args.table_format]``, the files' name ending (``import`` has a positional
+    ``format``: the log's)."""
+    p.add_argument("--format", dest="table_format", choices=tuple(TABLE_FORMATS), default="csv",
+                   help=f"file format of {tables} in --out (default csv; parquet: columnar, smaller, faster)")
+
+
 #: Peak memory of ``gfnav simulate`` per sample (bytes; measured: 9.5 GB for the 3.6·10⁶ samples of an hour of
 #: paper10 at 1 kHz, issue 13); a scenario that would need more than the machine's memory is refused.
 SIMULATION_BYTES_PER_SAMPLE = 2700
 #: Every file ``simulate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
-SIMULATE_FILES = ("accel.csv", "truth.csv", "init.toml", "table.csv", "position.csv", "velocity.csv", "attitude.csv",
-                  "sensor_errors.toml")
+SIMULATE_TABLES = ("accel", "truth", "table", "position", "velocity", "attitude")
+SIMULATE_FILES = (*table_files(SIMULATE_TABLES), "init.toml", "sensor_errors.toml")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
@@ -102,19 +111,19 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     for fault in scenario.faults:
         outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
         step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
-    out = Path(args.out)
+    out, suffix = Path(args.out), io.TABLE_FORMATS[args.table_format]
     with io.run_outputs(out, "simulate", SIMULATE_FILES, [args.scenario], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
-        io.write_accel_csv(stage / "accel.csv", sim.array, sim.truth.t, outputs)
-        io.write_trajectory_csv(stage / "truth.csv", sim.truth)
+        io.write_accel_csv(stage / f"accel{suffix}", sim.array, sim.truth.t, outputs)
+        io.write_trajectory_csv(stage / f"truth{suffix}", sim.truth)
         io.write_init_toml(stage / "init.toml", sim.init)
         if isinstance(scenario.motion, TableSchedule):
-            io.write_csv(stage / "table.csv", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
+            io.write_csv(stage / f"table{suffix}", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
                          np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
                                           sim.truth.angular_accel]))
         rng = np.random.default_rng(None if seed is None else seed + 1)
         for kind, (rate, sigma) in scenario.aiding.items():
-            io.write_csv(stage / f"{kind}.csv", ("t", *AIDING_KINDS[kind], "sigma"),
+            io.write_csv(stage / f"{kind}{suffix}", ("t", *AIDING_KINDS[kind], "sigma"),
                          simulated_fixes(sim.truth, kind, rate, sigma, rng))
         io.write_toml(stage / "sensor_errors.toml", errors_to_dict(sim.errors, sim.array),
                       "true sensor errors of this simulation (see README: sensor error model)")
@@ -155,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")
+    add_format_argument(p, "accel, truth, table and aiding files")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("navigate", help="navigate from logged array outputs",
@@ -163,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "aiding the error-state EKF outputs.")
     add_array_arguments(p)
     navigation.add_arguments(p)
+    add_format_argument(p, "openloop, ekf, smoothed, sensor_errors and innovations")
     p.set_defaults(func=navigation.run)
 
     p = sub.add_parser("calibrate", help="calibrate the array from rotation-table logs or poses at rest",
@@ -191,6 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "intervals, outputs at range). t = 0 is the first packet's time stamp. Bad "
                                    "packets are skipped and counted; a file with no valid packet is an error.")
     import_command.add_arguments(p)
+    add_format_argument(p, "accel and gyro")
     p.set_defaults(func=import_command.run)
 
     p = sub.add_parser("noise", help="identify the sensors' noise from the static intervals of a log",

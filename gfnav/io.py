@@ -23,7 +23,6 @@ import os
 import sys
 import tempfile
 import tomllib
-import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ from gfnav.state import InitialState, Trajectory
 __all__ = [
     "AIDING_COLUMNS",
     "RUN_MANIFEST",
+    "TABLE_FORMATS",
     "TRAJECTORY_COLUMNS",
     "StagedRun",
     "atomic_write",
@@ -57,6 +57,7 @@ __all__ = [
     "read_trajectory_csv",
     "read_zupt_csv",
     "run_outputs",
+    "table_files",
     "to_toml",
     "trajectory_table",
     "write_accel_csv",
@@ -322,12 +323,31 @@ def check_output(path: str | os.PathLike, where: str = "--out", directory: bool 
                          source=source, where=where) from None
 
 
-def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray, fmt: str = "%.15g") -> None:
-    """Write a numeric table with a header line (atomic); 15 significant digits by default."""
-    data = np.asarray(data, dtype=float)
-    with atomic_write(path) as handle:
-        handle.write(",".join(columns) + "\n")
-        np.savetxt(handle, data, fmt=fmt, delimiter=",")
+def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray) -> None:
+    """Write a numeric table ``data`` (rows, len(columns)) as float64 (atomic): a CSV with a header line, or Parquet
+    when the name ends in ``.parquet`` (:func:`gfnav.validation.is_parquet`).  Both are exact: the CSV holds the
+    shortest decimal text of each value that reads back to the same float64 (pyarrow's CSV writer)."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    data = np.asarray(data, dtype=float).reshape(-1, len(columns))
+    table = pa.Table.from_arrays([pa.array(data[:, k]) for k in range(len(columns))], names=list(columns))
+    with atomic_write(path, "wb") as handle:
+        if check.is_parquet(path):
+            pq.write_table(table, handle)
+        else:
+            handle.write((",".join(columns) + "\n").encode())
+            pcsv.write_csv(table, handle, pcsv.WriteOptions(include_header=False, quoting_style="none"))
+
+
+#: The table file formats a command writes (``--format``), by the name ending of their files.
+TABLE_FORMATS = {"csv": ".csv", "parquet": ".parquet"}
+
+
+def table_files(stems: Sequence[str]) -> tuple[str, ...]:
+    """The file names of table outputs ``stems`` (``"openloop"``) in every :data:`TABLE_FORMATS`."""
+    return tuple(stem + suffix for stem in stems for suffix in TABLE_FORMATS.values())
 
 
 def _plain(value: object) -> object:
@@ -394,70 +414,103 @@ def read_toml(path: str | os.PathLike) -> dict:
 
 def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = None,
                      optional: Sequence[str] = (), first: str | None = None) -> tuple[list[str], np.ndarray]:
-    """Header and float data (rows, cols) of a comma-separated numeric table.
+    """Column names and float64 data (rows, cols) of a numeric table file: a comma-separated CSV with a header line,
+    or Parquet when the name ends in ``.parquet`` (:func:`gfnav.validation.is_parquet`).
 
-    Checks: a header (whose first column is named ``first`` when given), every row with the header's number of
-    fields, numbers only (no ``#`` comments, no ``1_0`` digit separators), no NaN or infinity, magnitudes at most
-    :data:`gfnav.validation.MAX_MAGNITUDE`, at least one data row, a strictly increasing first column (time).
-    ``required``/``optional`` check the column names.
+    Checks, the same for both formats (errors name the CSV line or the Parquet row, :func:`gfnav.validation.row_place`):
+    unique column names, the first one named ``first`` when given; ``required``/``optional`` check the names; numbers
+    only (CSV: every row with the header's number of fields, Python's float syntax without ``#`` comments or ``1_0``
+    digit separators; Parquet: integer or floating-point columns without nulls); no NaN or infinity; magnitudes at
+    most :data:`gfnav.validation.MAX_MAGNITUDE`; at least one data row; a strictly increasing first column (time).
     """
     path = str(path)
-    with open_input(path, "r") as handle:
-        header_line = handle.readline()
-    header = [h.strip() for h in header_line.strip().split(",")]
-    if not header or header == [""]:
-        raise InputError("empty file: expected a header line", source=path, where="line 1")
+    if check.is_parquet(path):
+        header, table = _read_parquet(path)
+        _check_header(header, path, required, optional, first)
+        data = _parquet_values(table, path)
+    else:
+        header = _read_csv_header(path)
+        _check_header(header, path, required, optional, first)
+        data = _parse_fast(path, len(header))
+        if data is None:
+            data = _parse_slow(path, len(header))
+    _check_values(header, data, path)
+    return header, data
+
+
+def _check_header(header: list[str], path: str, required: Sequence[str] | None, optional: Sequence[str],
+                  first: str | None) -> None:
+    """The column names of a table file: unique, ``first`` first, exactly the ``required`` and ``optional`` ones."""
+    where = check.header_place(path)
     if len(set(header)) != len(header):
         dup = next(h for h in header if header.count(h) > 1)
-        raise InputError(f"duplicate column {dup!r}", source=path, where="line 1")
+        raise InputError(f"duplicate column {dup!r}", source=path, where=where)
     if first is not None and header[0] != first:
-        raise InputError(f"first column must be {first!r}, found {header[0]!r}", source=path, where="line 1")
+        raise InputError(f"first column must be {first!r}, found {header[0]!r}", source=path, where=where)
     if required is not None:
         missing = [c for c in required if c not in header]
         if missing:
-            raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where="line 1")
+            raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where=where)
         unknown = [c for c in header if c not in required and c not in optional]
         if unknown:
-            raise InputError(f"unknown column(s) {', '.join(unknown)}", source=path, where="line 1")
-    ncol = len(header)
-    data = _parse_fast(path, ncol)
-    if data is None:
-        data = _parse_slow(path, ncol)
+            raise InputError(f"unknown column(s) {', '.join(unknown)}", source=path, where=where)
+
+
+def _check_values(header: list[str], data: np.ndarray, path: str) -> None:
+    """The values (rows, cols) of a table file: some rows, finite, at most MAX_MAGNITUDE, first column increasing."""
     if data.shape[0] == 0:
-        raise InputError("no data rows", source=path, where="line 2")
+        raise InputError("no data rows", source=path, where=check.row_place(path, 0))
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
         why = "nan" if np.isnan(data[row, col]) else f"infinite, or beyond the largest float; {check.TOO_LARGE}"
-        raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path, where=f"line {row + 2}")
+        raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path,
+                         where=check.row_place(path, row))
     large = np.abs(data) > check.MAX_MAGNITUDE
     if large.any():
         row, col = np.argwhere(large)[0]
         raise InputError(f"column {header[col]!r}: {check.TOO_LARGE} ({data[row, col]:g})",
-                         source=path, where=f"line {row + 2}")
+                         source=path, where=check.row_place(path, row))
     t = data[:, 0]
     steps = np.diff(t)
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 1
         raise InputError(f"time does not increase ({float(t[row - 1])!r} then {float(t[row])!r})",
-                         source=path, where=f"line {row + 2}")
-    return header, data
+                         source=path, where=check.row_place(path, row))
+
+
+def _read_csv_header(path: str) -> list[str]:
+    """The column names on the first line of a CSV file."""
+    with open_input(path, "r") as handle:
+        header_line = handle.readline()
+    header = [h.strip() for h in header_line.strip().split(",")]
+    if header == [""]:
+        raise InputError("empty file: expected a header line", source=path, where="line 1")
+    return header
 
 
 def _parse_fast(path: str, ncol: int) -> np.ndarray | None:
-    """Fast path: numpy's C parser; None when anything is irregular (then the slow path explains)."""
+    """Fast path: pyarrow's multi-threaded CSV parser, strict (no quotes, no nulls, float64 columns); None when
+    anything is irregular (then the slow path explains, or reads what pyarrow's number syntax does not take)."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    names = [f"c{k}" for k in range(ncol)]
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "input contained no data" is handled by the caller
-            data = np.loadtxt(path, delimiter=",", dtype=float, skiprows=1, ndmin=2, comments=None)
-    except (ValueError, UnicodeDecodeError):
+        table = pcsv.read_csv(path, read_options=pcsv.ReadOptions(skip_rows=1, column_names=names),
+                              parse_options=pcsv.ParseOptions(quote_char=False),
+                              convert_options=pcsv.ConvertOptions(column_types=dict.fromkeys(names, pa.float64()),
+                                                                  null_values=[], strings_can_be_null=False))
+    except (pa.ArrowException, UnicodeDecodeError):
         return None
-    if data.size == 0:
-        return np.empty((0, ncol))
-    return data if data.shape[1] == ncol else None
+    data = np.empty((table.num_rows, ncol))
+    for k, column in enumerate(table.columns):
+        data[:, k] = column.to_numpy()
+    return data
 
 
 def _parse_slow(path: str, ncol: int) -> np.ndarray:
+    """Slow path: line by line with Python's float, naming the first line that is not ``ncol`` numbers."""
     rows = []
     with open(path, encoding="utf-8", errors="replace") as handle:
         handle.readline()
@@ -486,6 +539,39 @@ def _is_float(text: str) -> bool:
     return True
 
 
+def _read_parquet(path: str):
+    """The column names and the pyarrow table of a Parquet file; a file pyarrow cannot read is one InputError."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    with open_input(path, "rb") as handle:
+        try:
+            table = pq.read_table(handle)
+        except pa.ArrowException as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise InputError(f"not a Parquet file, or a damaged one ({reason})", source=path) from None
+    if table.num_columns == 0:
+        raise InputError("no columns", source=path, where="columns")
+    return list(table.column_names), table
+
+
+def _parquet_values(table, path: str) -> np.ndarray:
+    """The float64 values (rows, cols) of a pyarrow table: integer or floating-point columns without nulls."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    data = np.empty((table.num_rows, table.num_columns))
+    for k, (name, column) in enumerate(zip(table.column_names, table.columns)):
+        kind = column.type
+        if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+            raise InputError(f"column {name!r} holds {kind} values, not numbers", source=path, where="columns")
+        if column.null_count:
+            row = int(np.argmax(pc.is_null(column).to_numpy(zero_copy_only=False)))
+            raise InputError(f"column {name!r} has no value (null)", source=path, where=check.row_place(path, row))
+        data[:, k] = column.to_numpy()
+    return data
+
+
 def read_accel_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray]:
     """Sensor ids (N) as in the header, times (T,) and outputs (T, N) of an accel CSV read without an array."""
     header, data = read_numeric_csv(path, first="t")
@@ -493,7 +579,7 @@ def read_accel_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np
     if big.any():
         row, col = np.argwhere(big)[0]
         raise InputError(f"sensor {header[col + 1]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
-                         source=str(path), where=f"line {row + 2}")
+                         source=str(path), where=check.row_place(path, row))
     return header[1:], data[:, 0], data[:, 1:]
 
 
@@ -508,10 +594,10 @@ def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndar
     unknown = [c for c in ids if c not in array.ids]
     if unknown:
         raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}",
-                         source=path, where="line 1")
+                         source=path, where=check.header_place(path))
     missing = [c for c in array.ids if c not in ids]
     if missing:
-        raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where="line 1")
+        raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where=check.header_place(path))
     gaps, longest, median = check.sample_gaps(t, path)
     if gaps:
         print(f"gfnav: warning: {path}: {gaps} gap(s) in the log, the longest {longest:.6g} s ({longest / median:.3g} "
@@ -529,13 +615,15 @@ def trajectory_table(traj: Trajectory) -> np.ndarray:
     return np.column_stack([traj.t, traj.position, traj.velocity, traj.attitude, traj.angular_rate])
 
 
-def write_trajectory_csv(path: str | os.PathLike, traj: Trajectory, extra: dict[str, np.ndarray] | None = None) -> None:
-    """Trajectory CSV, optionally with extra columns after the standard ones."""
+def write_trajectory_csv(path: str | os.PathLike, traj: Trajectory, extra: dict[str, np.ndarray] | None = None,
+                         every: int = 1) -> None:
+    """Trajectory table (:func:`write_csv`: CSV, or Parquet for a ``.parquet`` path), optionally with extra columns
+    after the standard ones; only every ``every``-th sample (the first, then every ``every``-th after it)."""
     columns = list(TRAJECTORY_COLUMNS)
-    table = [trajectory_table(traj)]
+    table = [trajectory_table(traj)[::every]]
     for name, values in (extra or {}).items():
         columns.append(name)
-        table.append(np.asarray(values, dtype=float).reshape(len(traj.t), -1))
+        table.append(np.asarray(values, dtype=float).reshape(len(traj.t), -1)[::every])
     write_csv(path, columns, np.hstack(table))
 
 
@@ -545,7 +633,7 @@ def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     path = str(path)
     missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
     if missing:
-        raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where="line 1")
+        raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where=check.header_place(path))
     col = {name: header.index(name) for name in TRAJECTORY_COLUMNS}
 
     def cols(*names: str) -> np.ndarray:
@@ -571,7 +659,7 @@ def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) ->
         if bad.any():
             row = int(np.argmax(bad))
             raise InputError(f"sigma must be positive, at least {check.MIN_MAGNITUDE:g}, found {float(sigma[row])!r}",
-                             source=path, where=f"line {row + 2}")
+                             source=path, where=check.row_place(path, row))
     else:
         sigma = np.full(len(data), float(default_sigma))
     if kind == "attitude":
@@ -587,11 +675,11 @@ def read_zupt_csv(path: str | os.PathLike) -> np.ndarray:
     bad = iv[:, 1] <= iv[:, 0]
     if bad.any():
         row = int(np.argmax(bad))
-        raise InputError("t_end must be after t_start", source=path, where=f"line {row + 2}")
+        raise InputError("t_end must be after t_start", source=path, where=check.row_place(path, row))
     overlap = iv[1:, 0] < iv[:-1, 1]
     if overlap.any():
         row = int(np.argmax(overlap)) + 1
-        raise InputError("interval overlaps the previous one", source=path, where=f"line {row + 2}")
+        raise InputError("interval overlaps the previous one", source=path, where=check.row_place(path, row))
     return iv
 
 

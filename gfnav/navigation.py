@@ -8,7 +8,9 @@ out; the filter re-estimates the stepped biases and excludes stuck or saturated 
 (the open loop cannot drop a sensor of a square array).
 Outputs in ``--out DIR``: ``openloop.csv`` always; with any aiding ``ekf.csv``,
 ``sensor_errors.csv``, ``innovations.csv``, ``summary.json`` and PNG plots;
-``smoothed.csv`` with ``--smooth``.
+``smoothed.csv`` with ``--smooth``; the tables as ``.parquet`` with ``--format parquet``.
+``--output-rate HZ`` keeps every k-th sample of the per-sample tables (openloop, ekf, smoothed),
+k = round(sample rate / HZ).
 """
 
 from __future__ import annotations
@@ -21,15 +23,19 @@ import numpy as np
 
 from gfnav.exceptions import InputError
 from gfnav.filter.error_state import ErrorState
+from gfnav.io import TABLE_FORMATS, table_files
+from gfnav.validation import number
 
-__all__ = ["SIGMA_COLUMNS", "add_arguments", "run", "sensor_error_columns"]
+__all__ = ["SIGMA_COLUMNS", "add_arguments", "output_step", "run", "sensor_error_columns"]
 
 SIGMA_COLUMNS = ("sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",
                  "sigma_ax", "sigma_ay", "sigma_az")
 INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3")
+#: The tables ``navigate`` may write (``--format``: ``.csv`` or ``.parquet``); the first three have a row per sample.
+TABLE_OUTPUTS = ("openloop", "ekf", "smoothed", "sensor_errors", "innovations")
 #: Every file ``navigate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
-OUTPUT_FILES = ("openloop.csv", "ekf.csv", "smoothed.csv", "sensor_errors.csv", "innovations.csv", "summary.json",
-                "openloop_vs_ekf.png", "sensor_errors.png", "errors_3sigma.png")
+OUTPUT_FILES = (*table_files(TABLE_OUTPUTS), "summary.json", "openloop_vs_ekf.png", "sensor_errors.png",
+                "errors_3sigma.png")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", help="calibration file cal.json (corrects outputs, gives the EKF priors)")
     p.add_argument("--truth", help="truth trajectory CSV on the accel times (error plots and statistics)")
     p.add_argument("--smooth", action="store_true", help="also run the RTS smoother: smoothed.csv")
+    p.add_argument("--output-rate", type=float, metavar="HZ",
+                   help="write every k-th sample of openloop, ekf and smoothed, k = round(sample rate / HZ) "
+                        "(no averaging; default: every sample)")
     p.add_argument("--out", required=True, help="output directory")
 
 
@@ -66,6 +75,18 @@ def _sensor_error_table(result) -> np.ndarray:
         for name in state.blocks:
             cols += [est[name][:, k], sig[name][:, k]]
     return np.column_stack(cols)
+
+
+def output_step(t: np.ndarray, output_rate: float | None) -> int:
+    """k of ``--output-rate HZ``: every k-th sample of the log (times ``t``, s) is written, k = round(rate / HZ) with
+    the log's rate 1/median step; HZ must be positive and at most that rate (None: k = 1)."""
+    if output_rate is None:
+        return 1
+    hz = number(output_rate, "--output-rate", positive=True)
+    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else hz
+    if hz > rate * (1 + 1e-9):
+        raise InputError(f"{hz:g} Hz is above the log's sample rate, {rate:.6g} Hz", where="--output-rate")
+    return max(1, round(rate / hz))
 
 
 def _read_truth(path: str, t: np.ndarray):
@@ -130,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
                          f"t0 = {float(init.t0)!r}",
                          source=args.init, where="t0")
     truth = _read_truth(args.truth, t) if args.truth else None
+    every = output_step(t, args.output_rate)
     bias_sigma, mis_sigma, scale_sigma = None, None, None
     if cal is not None:
         from gfnav.calibration.calfile import apply_calibration
@@ -147,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     inputs = [path for path in (args.accel, args.init, args.position, args.velocity, args.attitude, args.zupt,
                                 args.filter, args.calibration, args.truth) if path]
+    suffix = TABLE_FORMATS[args.table_format]
     with io.run_outputs(out, "navigate", OUTPUT_FILES, inputs, args.command_line) as staged:
         stage = staged.dir
         screening = screen(t, y, solver, cfg)
@@ -169,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
         step(f"open-loop navigation over {len(t)} samples ({solver.method})")
         openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
         if not aided:
-            io.write_trajectory_csv(stage / "openloop.csv", openloop)
-            step(f"writing {out / 'openloop.csv'}")
+            io.write_trajectory_csv(stage / f"openloop{suffix}", openloop, every=every)
+            step(f"writing {out / f'openloop{suffix}'}")
             staged.record["exit_status"] = 0
             return 0
         from gfnav.filter.health import assess
@@ -207,15 +230,18 @@ def run(args: argparse.Namespace) -> int:
         # ---- write
         from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
 
-        io.write_trajectory_csv(stage / "openloop.csv", openloop)
-        io.write_trajectory_csv(stage / "ekf.csv", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)))
+        io.write_trajectory_csv(stage / f"openloop{suffix}", openloop, every=every)
+        io.write_trajectory_csv(stage / f"ekf{suffix}", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)),
+                                every=every)
         if smoothed is not None:
-            io.write_trajectory_csv(stage / "smoothed.csv", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)))
-        io.write_csv(stage / "sensor_errors.csv", sensor_error_columns(result.state, array.ids),
+            io.write_trajectory_csv(stage / f"smoothed{suffix}", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)),
+                                    every=every)
+        io.write_csv(stage / f"sensor_errors{suffix}", sensor_error_columns(result.state, array.ids),
                      _sensor_error_table(result))
         rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
                 for t_m, code, dim, nis, ok, nu, std in result.innovations]
-        io.write_csv(stage / "innovations.csv", INNOVATION_COLUMNS, np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
+        io.write_csv(stage / f"innovations{suffix}", INNOVATION_COLUMNS,
+                     np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
         io.write_json(stage / "summary.json", summary)
         plot_tracks(stage / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
         plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
@@ -223,8 +249,8 @@ def run(args: argparse.Namespace) -> int:
         if truth is not None:
             plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
                         result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
-        step(f"wrote openloop.csv, ekf.csv{', smoothed.csv' if smoothed is not None else ''}, sensor_errors.csv, "
-             f"innovations.csv, summary.json and plots to {out}")
+        tables = [stem + suffix for stem in TABLE_OUTPUTS if stem != "smoothed" or smoothed is not None]
+        step(f"wrote {', '.join(tables)}, summary.json and plots to {out}")
         if result.log.unused_aiding:
             print(f"gfnav: warning: {result.log.unused_aiding} aiding value(s) (fixes, ZUPT intervals) lie outside the "
                   f"log's time span [{t[0]:.6g}, {t[-1]:.6g}] s and were not used", file=sys.stderr)

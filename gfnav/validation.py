@@ -17,7 +17,9 @@ API:
   a default of None returns None) and runs the check at ``where.key``;
 * :func:`known_keys` refuses keys outside a list (a misspelt key would
   otherwise be silently ignored); :func:`sensor_ids` wants exactly an array's ids;
-* :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a CSV file;
+* :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a table file (CSV or Parquet);
+* :func:`row_place` and :func:`header_place` name a table file's row (``line 7`` in a CSV, ``row 6`` in a
+  Parquet file) and its column names (``line 1``, ``columns``);
 * :func:`sample_gaps` counts the gaps of a log's time column and refuses one longer than :data:`MAX_GAP` intervals.
 
 Messages are short predicates ("must be positive", "missing key", "cannot be
@@ -27,6 +29,7 @@ negative"); the place is in ``where``, never repeated in the message.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Iterable
 
 import numpy as np
@@ -47,10 +50,13 @@ __all__ = [
     "beyond",
     "boolean",
     "get",
+    "header_place",
+    "is_parquet",
     "known_keys",
     "number",
     "number_or_pair",
     "numbers",
+    "row_place",
     "sample_gaps",
     "sensor_ids",
     "string",
@@ -245,18 +251,34 @@ def unit_quaternion(value: object, where: str, source: str | None = None, tol: f
     return q / norm
 
 
-def unit_quaternion_rows(q: np.ndarray, source: str, tol: float | None = 1e-3, first_line: int = 2) -> np.ndarray:
-    """Quaternion rows (T, 4) of a CSV file normalised; errors name the line (row k is line ``first_line`` + k)."""
+def is_parquet(path: str | os.PathLike) -> bool:
+    """A table file is Parquet when its name ends in ``.parquet`` (any case), else CSV."""
+    return os.fspath(path).lower().endswith(".parquet")
+
+
+def row_place(source: str | os.PathLike, row: int) -> str:
+    """Where data row ``row`` (0-based) of the table file ``source`` is: ``line row+2`` of a CSV (after its header
+    line), ``row row+1`` of a Parquet file."""
+    return f"row {row + 1}" if is_parquet(source) else f"line {row + 2}"
+
+
+def header_place(source: str | os.PathLike) -> str:
+    """Where the column names of the table file ``source`` are: ``line 1`` of a CSV, ``columns`` of a Parquet file."""
+    return "columns" if is_parquet(source) else "line 1"
+
+
+def unit_quaternion_rows(q: np.ndarray, source: str, tol: float | None = 1e-3) -> np.ndarray:
+    """Quaternion rows (T, 4) of a table file normalised; errors name the row (:func:`row_place`)."""
     norms = np.linalg.norm(q, axis=1)
     bad = norms < _ZERO_NORM
     if bad.any():
-        raise InputError("zero quaternion", source=source, where=f"line {int(np.argmax(bad)) + first_line}")
+        raise InputError("zero quaternion", source=source, where=row_place(source, int(np.argmax(bad))))
     if tol is not None:
         bad = np.abs(norms - 1.0) > tol
         if bad.any():
             row = int(np.argmax(bad))
             raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
-                             where=f"line {row + first_line}")
+                             where=row_place(source, row))
     return q / norms[:, None]
 
 
@@ -290,11 +312,11 @@ GAP = 1.5
 MAX_GAP = 10.0
 
 
-def sample_gaps(t: np.ndarray, source: str, first_line: int = 2) -> tuple[int, float, float]:
+def sample_gaps(t: np.ndarray, source: str) -> tuple[int, float, float]:
     """The gaps of increasing sample times ``t`` (T,) in s: their count, the longest step and the median step (s).
 
-    A step longer than :data:`MAX_GAP` median steps is an InputError naming the line after it (row k is line
-    ``first_line`` + k) and what to do (split the log there).
+    A step longer than :data:`MAX_GAP` median steps is an InputError naming the row after it (:func:`row_place`)
+    and what to do (split the log there).
     """
     if len(t) < 2:
         return 0, 0.0, 0.0
@@ -304,6 +326,6 @@ def sample_gaps(t: np.ndarray, source: str, first_line: int = 2) -> tuple[int, f
     if steps[longest] > MAX_GAP * median:
         raise InputError(f"a gap of {steps[longest]:.6g} s after t = {t[longest]:.6g} s, more than {MAX_GAP:g} times "
                          f"the median sample interval {median:.6g} s: the motion in it is unknown (split the log at "
-                         "this line into logs without such gaps)", source=source,
-                         where=f"line {longest + 1 + first_line}")
+                         f"this {'row' if is_parquet(source) else 'line'} into logs without such gaps)", source=source,
+                         where=row_place(source, longest + 1))
     return int(np.count_nonzero(steps > GAP * median)), float(steps[longest]), median

@@ -12,11 +12,12 @@ from pathlib import Path
 
 from gfnav.exceptions import InputError
 from gfnav.importers import BOARDS, FORMATS
+from gfnav.io import table_files
 
 __all__ = ["OUTPUT_FILES", "add_arguments", "run"]
 
 #: Every file ``import`` writes into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
-OUTPUT_FILES = ("accel.csv", "gyro.csv", "array.toml", "import.json")
+OUTPUT_FILES = (*table_files(("accel", "gyro")), "array.toml", "import.json")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,8 +54,9 @@ def run(args: argparse.Namespace) -> None:
     report = {"format": args.format, "board": board.name, "file": str(args.data), **log.report}
     with io.run_outputs(Path(args.out), "import", OUTPUT_FILES, [args.data], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
-        io.write_accel_csv(stage / "accel.csv", board.array(), log.t, log.accel)
-        io.write_csv(stage / "gyro.csv", ("t", *board.gyro_ids), np.column_stack([log.t, log.gyro]))
+        suffix = io.TABLE_FORMATS[args.table_format]
+        io.write_accel_csv(stage / f"accel{suffix}", board.array(), log.t, log.accel)
+        io.write_csv(stage / f"gyro{suffix}", ("t", *board.gyro_ids), np.column_stack([log.t, log.gyro]))
         io.write_toml(stage / "array.toml", array_to_dict(board.array()),
                       f"nominal layout of board {board.name} (gfnav import): positions in m and sensitive axes, "
                       "array frame")
