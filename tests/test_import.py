@@ -117,6 +117,20 @@ def test_synthetic_stream_end_to_end(synthetic, tmp_path, capsys):
     np.testing.assert_array_equal(gyro[:, 0], t)
 
 
+def test_import_writes_parquet_with_the_csv_numbers(synthetic, tmp_path, capsys):
+    path = synthetic[0]
+    for fmt in ("csv", "parquet"):
+        assert run_cli(capsys, "import", "openshoe", str(path), "--board", "mimu4444-corners", "--out",
+                       str(tmp_path / fmt), "--format", fmt)[0] == 0
+    assert sorted(json.loads((tmp_path / "parquet" / "run.json").read_text())["files"]) == [
+        "accel.parquet", "array.toml", "gyro.parquet", "import.json"]
+    for stem in ("accel", "gyro"):
+        (header_csv, csv), (header_pq, pq) = (io.read_numeric_csv(tmp_path / fmt / f"{stem}.{fmt}")
+                                              for fmt in ("csv", "parquet"))
+        assert header_csv == header_pq
+        np.testing.assert_array_equal(csv, pq)
+
+
 def test_array_toml_is_the_board_of_the_data_readme(tmp_path, synthetic, capsys):
     """Positions of IMU_positions.csv; top IMUs (odd) on the array axes, bottom ones x → −y, y → −x, z → −z."""
     out = tmp_path / "imported"

@@ -48,12 +48,12 @@ def test_accel_columns_in_any_order(tmp_path, rng):
     np.testing.assert_array_equal(y_read, y)
 
 
-def test_accel_round_trip_keeps_15_digits(tmp_path, rng):
+def test_accel_round_trip_is_exact(tmp_path, rng):
     t, y = np.arange(100) * 1e-3 + 1234.5, rng.standard_normal((100, 10)) * 300
     write_accel_csv(tmp_path / "a.csv", ARRAY, t, y)
     t2, y2 = read_accel_csv(tmp_path / "a.csv", ARRAY)
-    np.testing.assert_allclose(t2, t, rtol=1e-14)
-    np.testing.assert_allclose(y2, y, rtol=1e-14)
+    np.testing.assert_array_equal(t2, t)
+    np.testing.assert_array_equal(y2, y)
 
 
 HEADER = ["t"] + list(ARRAY.ids)
