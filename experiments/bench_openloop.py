@@ -1,20 +1,29 @@
 """Open-loop throughput benchmark: ``python -m gfnav.experiments.bench_openloop [--samples N] [--repeats R]``.
 
 The paper's section-6 motion (f = [50, 10, 10] m/s², ω = [1, 2, 3] rad/s, no
-gravity) sampled by ``paper10`` at 1 kHz with white noise 10⁻⁴ (m/s²)/√Hz is
-written to an accel CSV in a temporary directory; then, each repeat:
+gravity) sampled by ``paper10`` at 1 kHz with white noise 10⁻⁴ (m/s²)/√Hz
+(600 000 samples: 10 min) is written to an accel CSV and an accel Parquet file in
+a temporary directory; then, each repeat, side by side:
 
-* **end to end**: read the accel CSV and the init TOML, solve, mechanize
-  (writing the output trajectory is not included);
+* **gfnav navigate** (CSV in, ``openloop.csv`` out): the command in a new process,
+  process start, fault screening and the staged outputs included;
+* **reference**: the simple reference in a new process — the accel CSV read with
+  Python's csv module, the per-sample loop below, the trajectory written with
+  Python's csv module (``repr``: exact, like gfnav's);
+* **read + compute + write**, CSV and Parquet, in this process:
+  :func:`gfnav.io.read_accel_csv`, ``navigate_open_loop``,
+  :func:`gfnav.io.write_trajectory_csv` (no screening);
 * **compute**: ``ArraySolver.solve`` + ``mechanize`` on the arrays in memory;
 * **loop**: a plain per-sample Python implementation of the same open-loop
   algorithm (closed form, sign choice with the block-anchored ω̇ reference,
   two-sample attitude update, trapezoid velocity) on the first
   ``--loop-samples`` samples, in the same process.
 
-Medians over the repeats are printed as samples/s and as ratios to the loop,
-with the largest difference between loop and vectorised results on the slice.
-BLAS is limited to one thread and the process is pinned to one CPU.
+Medians over the repeats are printed as seconds, samples/s and ratios, against the
+targets of issue 13 (gfnav navigate ≥ 3× the reference; read + compute + write
+≥ 4·10⁵ samples/s with CSV, ≥ 10⁶ with Parquet), with the largest difference
+between loop and vectorised results on the slice. BLAS is limited to one thread
+and the process (and its children) is pinned to one CPU.
 """
 
 from __future__ import annotations
@@ -26,8 +35,12 @@ from gfnav.blas import one_thread_by_default
 one_thread_by_default()  # before numpy is imported: one core
 
 import argparse  # noqa: E402
+import csv  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -128,18 +141,37 @@ def loop_open_loop(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: Init
     return Trajectory(t.copy(), out[:, 0:3], out[:, 3:6], out[:, 6:10], out[:, 10:13])
 
 
+def reference_main(accel: str, init_path: str, out: str) -> None:
+    """The simple reference, end to end: accel CSV → :func:`loop_open_loop` → trajectory CSV (Python's csv module)."""
+    with open(accel, newline="") as handle:
+        rows = csv.reader(handle)
+        next(rows)
+        data = np.array([[float(v) for v in row] for row in rows])
+    traj = loop_open_loop(ArraySolver(builtin_array("paper10")), data[:, 0], data[:, 1:], io.read_init_toml(init_path))
+    with open(out, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(io.TRAJECTORY_COLUMNS)
+        writer.writerows(io.trajectory_table(traj).tolist())
+
+
 def timed(call: Callable[[], object]) -> tuple[float, object]:
     start = time.perf_counter()
     result = call()
     return time.perf_counter() - start, result
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> dict:
+    """Run the benchmark (module doc); print the table and return the medians: seconds by name, ``rates``
+    (samples/s) and ``ratios``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=1_000_000, help="accel samples (default 10⁶)")
-    parser.add_argument("--repeats", type=int, default=5, help="repeats; medians are reported (default 5)")
-    parser.add_argument("--loop-samples", type=int, default=20_000, help="slice for the per-sample loop")
+    parser.add_argument("--samples", type=int, default=600_000, help="accel samples (default 600 000: 10 min)")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats; medians are reported (default 3)")
+    parser.add_argument("--loop-samples", type=int, default=20_000, help="slice for the in-process loop")
+    parser.add_argument("--reference", nargs=3, metavar=("ACCEL", "INIT", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.reference:
+        reference_main(*args.reference)
+        return {}
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     n, n_loop = args.samples, min(args.loop_samples, args.samples)
@@ -150,44 +182,71 @@ def main(argv: list[str] | None = None) -> None:
     errors = SensorErrors.none(10).with_values(noise_density=np.full(10, NOISE_DENSITY))
     sim = simulate(array, errors, motion, start, (n - 1) / SAMPLE_RATE, SAMPLE_RATE, np.random.default_rng(1))
     tmp = Path(tempfile.mkdtemp(prefix="gfnav-bench-"))
-    accel_path, init_path = tmp / "accel.csv", tmp / "init.toml"
-    print(f"writing {n} samples to {accel_path} ...", flush=True)
-    io.write_accel_csv(accel_path, array, sim.truth.t, sim.outputs)
+    init_path = tmp / "init.toml"
+    inputs = {suffix: tmp / f"accel{suffix}" for suffix in (".csv", ".parquet")}
+    print(f"writing {n} samples to {tmp} ...", flush=True)
+    for path in inputs.values():
+        io.write_accel_csv(path, array, sim.truth.t, sim.outputs)
     io.write_init_toml(init_path, sim.init)
+    command = [sys.executable, "-m", "gfnav.cli", "navigate", "--array", "paper10", "--accel", str(inputs[".csv"]),
+               "--init", str(init_path), "--out", str(tmp / "nav")]
+    reference = [sys.executable, "-m", "gfnav.experiments.bench_openloop", "--reference", str(inputs[".csv"]),
+                 str(init_path), str(tmp / "reference.csv")]
 
-    def end_to_end() -> Trajectory:
-        solver = ArraySolver(io.load_array("paper10"))
-        t, y = io.read_accel_csv(accel_path, solver.array)
-        return navigate_open_loop(solver, t, y, io.read_init_toml(init_path))
+    def pipeline(suffix: str) -> Trajectory:
+        t, y = io.read_accel_csv(inputs[suffix], array)
+        traj = navigate_open_loop(ArraySolver(array), t, y, io.read_init_toml(init_path))
+        io.write_trajectory_csv(tmp / f"openloop{suffix}", traj)
+        return traj
 
     solver = ArraySolver(array)
-    t, y = io.read_accel_csv(accel_path, array)
+    t, y = io.read_accel_csv(inputs[".csv"], array)
     init = io.read_init_toml(init_path)
-    times: dict[str, list[float]] = {"end to end": [], "compute": [], "loop": []}
+    names = ("navigate", "reference", "csv", "parquet", "compute", "loop")
+    times: dict[str, list[float]] = {name: [] for name in names}
     for _ in range(args.repeats):
-        times["end to end"].append(timed(end_to_end)[0])
+        times["navigate"].append(timed(lambda: subprocess.run(command, check=True, capture_output=True))[0])
+        times["reference"].append(timed(lambda: subprocess.run(reference, check=True, capture_output=True))[0])
+        times["csv"].append(timed(lambda: pipeline(".csv"))[0])
+        times["parquet"].append(timed(lambda: pipeline(".parquet"))[0])
         elapsed, vectorised = timed(lambda: navigate_open_loop(solver, t, y, init))
         times["compute"].append(elapsed)
         elapsed, looped = timed(lambda: loop_open_loop(solver, t[:n_loop], y[:n_loop], init))
         times["loop"].append(elapsed)
+    same = {name: io.read_trajectory_csv(path) for name, path in
+            (("navigate", tmp / "nav" / "openloop.csv"), ("reference", tmp / "reference.csv"),
+             ("parquet", tmp / "openloop.parquet"))}
 
-    rates = {name: (n_loop if name == "loop" else n) / float(np.median(v)) for name, v in times.items()}
-    print(f"open-loop throughput, paper10, {n} samples at {SAMPLE_RATE:g} Hz; medians of {args.repeats} repeats; "
-          f"one core ({platform.processor() or platform.machine()}, numpy {np.__version__})")
-    labels = {"end to end": "end to end (CSV read + solve + mechanize)", "compute": "compute (solve + mechanize)",
-              "loop": f"per-sample Python loop ({n_loop} samples)"}
+    median = {name: float(np.median(v)) for name, v in times.items()}
+    rates = {name: (n_loop if name == "loop" else n) / median[name] for name in names}
+    ratios = {"navigate_vs_reference": median["reference"] / median["navigate"],
+              "compute_vs_loop": rates["compute"] / rates["loop"]}
+    print(f"open loop, paper10, {n} samples at {SAMPLE_RATE:g} Hz; medians of {args.repeats} repeats; one core "
+          f"({platform.processor() or platform.machine()}, numpy {np.__version__})")
+    labels = {"navigate": "gfnav navigate, CSV in/out (new process)",
+              "reference": "simple reference, CSV in/out (new process)",
+              "csv": "read + compute + write, CSV", "parquet": "read + compute + write, Parquet",
+              "compute": "compute (solve + mechanize)", "loop": f"per-sample Python loop ({n_loop} samples)"}
     for name, label in labels.items():
-        print(f"  {label:44s} {rates[name]:12.4g} samples/s   {rates[name] / rates['loop']:8.1f} x loop")
-    ok = "meets" if rates["compute"] >= 1e6 else "misses"
-    print(f"  compute {ok} the target of 1e6 samples/s")
+        print(f"  {label:46s} {median[name]:8.3f} s {rates[name]:12.4g} samples/s")
+    targets = (("gfnav navigate vs the reference", ratios["navigate_vs_reference"], 3.0, "x"),
+               ("read + compute + write, CSV", rates["csv"], 4e5, "samples/s"),
+               ("read + compute + write, Parquet", rates["parquet"], 1e6, "samples/s"),
+               ("compute", rates["compute"], 1e6, "samples/s"))
+    for label, value, target, unit in targets:
+        print(f"  {label:46s} {value:12.4g} {unit:9s} target >= {target:g}: {'met' if value >= target else 'MISSED'}")
+    print(f"  compute vs the loop: {ratios['compute_vs_loop']:.1f} x")
     head = vectorised.slice(0, n_loop)
     diffs = {name: float(np.abs(getattr(head, name) - getattr(looped, name)).max())
              for name in ("position", "velocity", "attitude", "angular_rate")}
     print("  loop vs vectorised on the slice, max |difference|: "
           + ", ".join(f"{name} {value:.2e}" for name, value in diffs.items()))
-    for path in (accel_path, init_path):
-        path.unlink()
-    tmp.rmdir()
+    full = pipeline(".csv")
+    print("  the same trajectory in every output, max |difference| to read + compute + write: "
+          + ", ".join(f"{name} {float(np.abs(trajectory.position - full.position).max()):.1e} m"
+                      for name, trajectory in same.items()))
+    shutil.rmtree(tmp)
+    return {"seconds": median, "rates": rates, "ratios": ratios}
 
 
 if __name__ == "__main__":
