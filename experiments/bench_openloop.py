@@ -14,6 +14,9 @@ a temporary directory; then, each repeat, side by side:
   :func:`gfnav.io.read_accel_csv`, ``navigate_open_loop``,
   :func:`gfnav.io.write_trajectory_csv` (no screening);
 * **compute**: ``ArraySolver.solve`` + ``mechanize`` on the arrays in memory;
+* **writing** the (T, 14) trajectory table: ``numpy.savetxt`` with ``%.15g`` (the
+  writer before issue 13, not exact) against :func:`gfnav.io.write_csv` (pyarrow's
+  CSV writer, exact) and Parquet;
 * **loop**: a plain per-sample Python implementation of the same open-loop
   algorithm (closed form, sign choice with the block-anchored ω̇ reference,
   two-sample attitude update, trapezoid velocity) on the first
@@ -36,6 +39,7 @@ one_thread_by_default()  # before numpy is imported: one core
 
 import argparse  # noqa: E402
 import csv  # noqa: E402
+import functools  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
 import shutil  # noqa: E402
@@ -202,7 +206,8 @@ def main(argv: list[str] | None = None) -> dict:
     solver = ArraySolver(array)
     t, y = io.read_accel_csv(inputs[".csv"], array)
     init = io.read_init_toml(init_path)
-    names = ("navigate", "reference", "csv", "parquet", "compute", "loop")
+    names = ("navigate", "reference", "csv", "parquet", "compute", "savetxt", "write csv", "write parquet", "loop")
+    table = io.trajectory_table(sim.truth)
     times: dict[str, list[float]] = {name: [] for name in names}
     for _ in range(args.repeats):
         times["navigate"].append(timed(lambda: subprocess.run(command, check=True, capture_output=True))[0])
@@ -211,6 +216,10 @@ def main(argv: list[str] | None = None) -> dict:
         times["parquet"].append(timed(lambda: pipeline(".parquet"))[0])
         elapsed, vectorised = timed(lambda: navigate_open_loop(solver, t, y, init))
         times["compute"].append(elapsed)
+        times["savetxt"].append(timed(lambda: np.savetxt(tmp / "savetxt.csv", table, fmt="%.15g", delimiter=","))[0])
+        for suffix in (".csv", ".parquet"):
+            write = functools.partial(io.write_csv, tmp / f"written{suffix}", io.TRAJECTORY_COLUMNS, table)
+            times[f"write {suffix[1:]}"].append(timed(write)[0])
         elapsed, looped = timed(lambda: loop_open_loop(solver, t[:n_loop], y[:n_loop], init))
         times["loop"].append(elapsed)
     same = {name: io.read_trajectory_csv(path) for name, path in
@@ -220,13 +229,16 @@ def main(argv: list[str] | None = None) -> dict:
     median = {name: float(np.median(v)) for name, v in times.items()}
     rates = {name: (n_loop if name == "loop" else n) / median[name] for name in names}
     ratios = {"navigate_vs_reference": median["reference"] / median["navigate"],
-              "compute_vs_loop": rates["compute"] / rates["loop"]}
+              "compute_vs_loop": rates["compute"] / rates["loop"],
+              "savetxt_vs_csv_writer": median["savetxt"] / median["write csv"]}
     print(f"open loop, paper10, {n} samples at {SAMPLE_RATE:g} Hz; medians of {args.repeats} repeats; one core "
           f"({platform.processor() or platform.machine()}, numpy {np.__version__})")
     labels = {"navigate": "gfnav navigate, CSV in/out (new process)",
               "reference": "simple reference, CSV in/out (new process)",
               "csv": "read + compute + write, CSV", "parquet": "read + compute + write, Parquet",
-              "compute": "compute (solve + mechanize)", "loop": f"per-sample Python loop ({n_loop} samples)"}
+              "compute": "compute (solve + mechanize)", "savetxt": "write (T, 14): numpy.savetxt %.15g (inexact)",
+              "write csv": "write (T, 14): gfnav CSV (pyarrow, exact)", "write parquet": "write (T, 14): Parquet",
+              "loop": f"per-sample Python loop ({n_loop} samples)"}
     for name, label in labels.items():
         print(f"  {label:46s} {median[name]:8.3f} s {rates[name]:12.4g} samples/s")
     targets = (("gfnav navigate vs the reference", ratios["navigate_vs_reference"], 3.0, "x"),
@@ -235,7 +247,8 @@ def main(argv: list[str] | None = None) -> dict:
                ("compute", rates["compute"], 1e6, "samples/s"))
     for label, value, target, unit in targets:
         print(f"  {label:46s} {value:12.4g} {unit:9s} target >= {target:g}: {'met' if value >= target else 'MISSED'}")
-    print(f"  compute vs the loop: {ratios['compute_vs_loop']:.1f} x")
+    print(f"  compute vs the loop: {ratios['compute_vs_loop']:.1f} x; savetxt vs the CSV writer: "
+          f"{ratios['savetxt_vs_csv_writer']:.1f} x the time")
     head = vectorised.slice(0, n_loop)
     diffs = {name: float(np.abs(getattr(head, name) - getattr(looped, name)).max())
              for name in ("position", "velocity", "attitude", "angular_rate")}

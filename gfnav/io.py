@@ -10,9 +10,14 @@
   ``t,vx,vy,vz[,sigma]`` (m/s), attitude ``t,qw,qx,qy,qz[,sigma]`` (rad); zero-velocity
   intervals ``t_start,t_end`` (s).
 
+Every table (accel, trajectory, aiding, ZUPT, table log, results) is a CSV file or,
+when its name ends in ``.parquet``, a Parquet file with the same columns
+(:func:`read_numeric_csv`, :func:`write_csv`: float64, exact in both formats).
+
 Every reader raises :class:`gfnav.exceptions.InputError` naming the file, the
-line or key and what is wrong.  Writers write to a temporary file beside the
-target and rename it, so no half-written file is ever left behind.
+line (a Parquet file: the row or ``columns``) or key and what is wrong.  Writers
+write to a temporary file beside the target and rename it, so no half-written
+file is ever left behind.
 """
 
 from __future__ import annotations
