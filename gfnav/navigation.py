@@ -40,16 +40,16 @@ OUTPUT_FILES = (*table_files(TABLE_OUTPUTS), "summary.json", "openloop_vs_ekf.pn
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``gfnav navigate`` (the array options come from ``gfnav.cli``)."""
-    p.add_argument("--accel", required=True, help="accel CSV: t,<id>,<id>,...")
+    p.add_argument("--accel", required=True, help="accel log, CSV or .parquet: t,<id>,<id>,...")
     p.add_argument("--init", required=True,
                    help="init TOML: position, velocity, attitude, gravity, angular_rate (else estimated from the log)")
-    p.add_argument("--position", help="position fixes CSV: t,px,py,pz[,sigma] (navigation frame, m)")
-    p.add_argument("--velocity", help="velocity fixes CSV: t,vx,vy,vz[,sigma] (m/s)")
-    p.add_argument("--attitude", help="attitude fixes CSV: t,qw,qx,qy,qz[,sigma] (rad)")
-    p.add_argument("--zupt", help="zero-velocity intervals CSV: t_start,t_end (s)")
+    p.add_argument("--position", help="position fixes, CSV or .parquet: t,px,py,pz[,sigma] (navigation frame, m)")
+    p.add_argument("--velocity", help="velocity fixes, CSV or .parquet: t,vx,vy,vz[,sigma] (m/s)")
+    p.add_argument("--attitude", help="attitude fixes, CSV or .parquet: t,qw,qx,qy,qz[,sigma] (rad)")
+    p.add_argument("--zupt", help="zero-velocity intervals, CSV or .parquet: t_start,t_end (s)")
     p.add_argument("--filter", help="filter configuration TOML (defaults: gfnav/data/filter_default.toml)")
     p.add_argument("--calibration", help="calibration file cal.json (corrects outputs, gives the EKF priors)")
-    p.add_argument("--truth", help="truth trajectory CSV on the accel times (error plots and statistics)")
+    p.add_argument("--truth", help="truth trajectory (CSV or .parquet) on the accel times (error plots and statistics)")
     p.add_argument("--smooth", action="store_true", help="also run the RTS smoother: smoothed.csv")
     p.add_argument("--output-rate", type=float, metavar="HZ",
                    help="write every k-th sample of openloop, ekf and smoothed, k = round(sample rate / HZ) "
