@@ -13,12 +13,15 @@
   position error after 10 s uncalibrated, calibrated with the estimates, with the
   true values, and — the floor — ideal sensors with the same noise.
 
-``fast``: 30 runs on a 4.5-minute schedule, navigation for 5 draws, design at 20 Hz.
+``fast``: 30 runs on a 4.5-minute schedule, navigation for 5 draws, design at 20 Hz.  Run k of the Monte Carlo
+draws from ``run_rng(SEED, k)`` (:mod:`gfnav.experiments.campaign`).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +37,11 @@ from gfnav.calibration.design import (
 from gfnav.calibration.model import CLASS_LABELS, CLASSES, PARAMS, sensor_constants
 from gfnav.calibration.schedule import default_plan, schedule_from_plan
 from gfnav.calibration.solver import Factors, LeastSquares, estimate, free_parameters
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
 from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.io import write_json
-from gfnav.motion import ConstantMotion
-from gfnav.progress import progress, step
+from gfnav.motion import ConstantMotion, TableSchedule
+from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors, misaligned_axes, sensor_outputs
 from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
@@ -63,29 +67,50 @@ def _true_array(array: SensorArray, theta: np.ndarray) -> tuple[SensorArray, Sen
     return true, errors
 
 
-def monte_carlo(array: SensorArray, n_runs: int, schedule, seed: int = 4) -> dict:
-    """Run the Monte Carlo; per-run estimates, σ̂ and truths, and the CRB."""
+#: The Monte Carlo's seed: run k draws its true errors and noise from ``run_rng(SEED, k)``.
+SEED = 4
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every calibration run shares: the array and the schedule; each process builds the least-squares
+    problem once (:attr:`fit`, not pickled)."""
+
+    array: SensorArray
+    schedule: TableSchedule
+
+    @cached_property
+    def fit(self) -> tuple[np.ndarray, Factors, LeastSquares, np.ndarray, int]:
+        """The schedule's kinematic vector x (T, 12), its QR factors, the problem, the sensor constants, T."""
+        kin = schedule_kinematics(self.schedule, SAMPLE_RATE)
+        factors = Factors(self.array, kin, 13)
+        mask, _ = free_parameters(self.array, factors.r, tuple(CLASSES), explicit=True)
+        return (kinematic_vector(kin[:, 0:3], kin[:, 3:6], kin[:, 6:9]), factors,
+                LeastSquares(self.array.n, 13, mask), sensor_constants(self.array), len(kin))
+
+    def __getstate__(self) -> dict:
+        return {"array": self.array, "schedule": self.schedule}
+
+
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k``: draw the true errors, simulate the schedule, estimate (a Dask task)."""
+    x, factors, problem, consts, samples = ctx.fit
+    rng = run_rng(SEED, k)
+    theta = _draw(rng, ctx.array.n)
+    true, errors = _true_array(ctx.array, theta)
+    y, _ = sensor_outputs(true, errors, x, 1.0 / SAMPLE_RATE, rng)
+    e = estimate(problem, consts, factors.compress(y), samples)
+    return {"truth": theta, "estimate": e.theta, "sigma": np.sqrt(np.diagonal(e.covariance, axis1=1, axis2=2)),
+            "noise": e.noise_sigma,
+            "iterations": e.stats.get("iter_count", 0) if e.stats.get("success") else -1}  # −1: the solver failed
+
+
+def monte_carlo(array: SensorArray, n_runs: int, schedule, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the Monte Carlo (its runs as the ``campaign``'s tasks); per-run estimates, σ̂ and truths, and the CRB."""
+    runs = campaign.map(_run_task, RunContext(array, schedule), n_runs, "calibration", "calibration runs")
     kin = schedule_kinematics(schedule, SAMPLE_RATE)
-    x = kinematic_vector(kin[:, 0:3], kin[:, 3:6], kin[:, 6:9])
-    factors = Factors(array, kin, 13)
-    mask, _ = free_parameters(array, factors.r, tuple(CLASSES), explicit=True)
-    problem = LeastSquares(array.n, 13, mask)
-    consts = sensor_constants(array)
-    crb = crb_sigma(array, kin, NOISE_DENSITY * np.sqrt(SAMPLE_RATE))
-    rng = np.random.default_rng(seed)
-    truth, est, sig, noise, iters = [], [], [], [], []
-    for _ in progress(range(n_runs), n_runs, "calibration runs"):
-        theta = _draw(rng, array.n)
-        true, errors = _true_array(array, theta)
-        y, _ = sensor_outputs(true, errors, x, 1.0 / SAMPLE_RATE, rng)
-        e = estimate(problem, consts, factors.compress(y), len(kin))
-        truth.append(theta)
-        est.append(e.theta)
-        sig.append(np.sqrt(np.diagonal(e.covariance, axis1=1, axis2=2)))
-        noise.append(e.noise_sigma)
-        iters.append(e.stats.get("iter_count", 0) if e.stats.get("success") else -1)
-    return {"truth": np.array(truth), "estimate": np.array(est), "sigma": np.array(sig), "crb": crb,
-            "noise": np.array(noise), "iterations": np.array(iters)}  # iterations −1: the solver failed
+    return {key: np.array([r[key] for r in runs]) for key in runs[0]} | {
+        "crb": crb_sigma(array, kin, NOISE_DENSITY * np.sqrt(SAMPLE_RATE))}
 
 
 def class_statistics(mc: dict) -> dict:
@@ -188,8 +213,9 @@ def _plots(out_dir: Path, mc: dict, stats: dict, nav: dict) -> None:
     save_figure(fig, out_dir / "navigation.png")
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the experiment; writes results.json, zscores.png, rmse_vs_crb.png, schedules.png, navigation.png."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the experiment (the Monte Carlo's runs as the ``campaign``'s tasks); writes results.json, zscores.png,
+    rmse_vs_crb.png, schedules.png, navigation.png."""
     start = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -200,8 +226,10 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     else:
         schedule = schedule_from_plan(default_plan())
         n_runs, n_nav, design_rate = 200, 20, SAMPLE_RATE
+    n_runs = campaign.size(n_runs)
+    n_nav = min(n_nav, n_runs)  # the navigation uses the true errors and estimates of the first runs
     step(f"Monte Carlo: {n_runs} runs of {schedule.duration / 60:.1f} min at {SAMPLE_RATE:g} Hz")
-    mc = monte_carlo(array, n_runs, schedule)
+    mc = monte_carlo(array, n_runs, schedule, campaign)
     stats = class_statistics(mc)
     step("schedule comparison (Cramér-Rao bounds)")
     schedules = standard_schedules()

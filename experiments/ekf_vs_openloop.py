@@ -20,19 +20,21 @@ velocity and attitude (3-D norms; position also per axis); ANEES of each with
 its 95 % χ² band and the fraction of epochs inside it; final sensor-error
 estimation error against the filter's σ; the release ratio.  Figures
 ``rmse_d<d>.png``, ``anees_d<d>.png``, ``release_d<d>.png``.  ``fast``: 6 runs
-of 30 s, release at 20 s.
+of 30 s, release at 20 s.  Run k draws its errors, noise and fixes from ``run_rng(SEED, k)``
+(:mod:`gfnav.experiments.campaign`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
-from gfnav.filter.config import load_filter_config
+from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.health import assess
 from gfnav.filter.kalman import nis_band
 from gfnav.filter.measurements import AidingSeries
@@ -40,18 +42,21 @@ from gfnav.filter.model import true_sensor_errors
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
 from gfnav.filter.smoother import smooth_result
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array
 from gfnav.io import write_json
-from gfnav.progress import progress, step
+from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
+from gfnav.state import InitialState, Kinematics
 from gfnav.strapdown import navigate_open_loop
 
 RATE = 1000.0
 BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, FIX_SIGMA = 0.03, 1.5e-3, 5e-4, 1.0
 #: paper10 lever arms d (m) run by the experiment: the acceptance array first, then a smaller one.
 LEVER_ARMS = (0.2, 0.1)
+#: The campaign's seed: run k draws from ``run_rng(SEED, k)``, the same draws for every lever arm.
+SEED = 20260613
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,17 @@ class Setup:
     runs: int
     duration: float
     release: float
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every run of one array shares: the array, the true motion, its initial state, the filter, the sizes."""
+
+    arr: SensorArray
+    truth: Kinematics
+    init: InitialState
+    cfg: FilterConfig
+    setup: Setup
 
 
 def position_fixes(truth, rng, t_end: float) -> AidingSeries:
@@ -77,6 +93,11 @@ def block_nees(err: np.ndarray, cov: np.ndarray) -> np.ndarray:
     blocks = [slice(3 * b, 3 * b + 3) for b in range(err.shape[1] // 3)]
     return np.stack([np.einsum("ki,ki->k", err[:, s], np.linalg.solve(cov[:, s, s], err[:, s][..., None])[..., 0])
                      for s in blocks], axis=1)
+
+
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k`` of the campaign (a Dask task)."""
+    return _one_run(ctx.arr, ctx.truth, ctx.init, ctx.cfg, run_rng(SEED, k), ctx.setup)
 
 
 def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
@@ -119,9 +140,11 @@ def rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
     return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the Monte Carlo for every lever arm of LEVER_ARMS; writes results.json and figures; returns the results."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the Monte Carlo for every lever arm of LEVER_ARMS (its runs as the ``campaign``'s tasks); writes
+    results.json and figures; returns the results."""
     setup = Setup(6, 30.0, 20.0) if fast else Setup(50, 60.0, 50.0)
+    setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     step(f"ekf-vs-openloop: truth for {setup.duration:g} s at {RATE:g} Hz")
     truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
@@ -133,20 +156,19 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     out_dir = Path(out_dir)
     for d in LEVER_ARMS:
         step(f"ekf-vs-openloop: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, setup, out_dir, f"_d{d:g}")
+        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, setup, out_dir, f"_d{d:g}",
+                                                campaign)
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
     step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
 
 
-def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str) -> dict:
+def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str, campaign: Campaign) -> dict:
     """One Monte Carlo campaign for one array: its results and figures (names ending in ``suffix``)."""
-    init = truth.initial_state(GRAVITY)
     cfg = load_filter_config()
-    rng = np.random.default_rng(20260613)
-    runs = [_one_run(arr, truth, init, cfg, rng, setup)
-            for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
+    context = RunContext(arr, truth, truth.initial_state(GRAVITY), cfg, setup)
+    runs = campaign.map(_run_task, context, setup.runs, suffix.removeprefix("_"), "Monte Carlo run")
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
     res: dict = {}

@@ -37,6 +37,13 @@ EXPERIMENTS = {
 }
 #: Experiments on recorded data: they take ``--data`` (``run(out_dir, fast, data)``).
 DATA_EXPERIMENTS = ("mimu4444",)
+#: Experiments whose runs are Dask tasks (``run(out_dir, fast, campaign)``, :mod:`gfnav.experiments.campaign`): they
+#: take ``--workers`` and ``--scheduler``, and all but paper-section6 (four fixed error cases) take ``--runs``.
+CAMPAIGNS = ("ekf-vs-openloop", "calibration-montecarlo", "faults", "consistency", "oracle", "paper-section6")
+SIZED_CAMPAIGNS = tuple(name for name in CAMPAIGNS if name != "paper-section6")
+#: The folder in ``--out`` that keeps a campaign's finished runs until the campaign completes (then it is removed;
+#: an interrupted campaign restarted with the same name and ``--fast`` resumes from it).
+CAMPAIGN_WORK_DIR = ".gfnav-runs"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -122,17 +129,37 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
 
 
 def _cmd_experiment(args: argparse.Namespace) -> None:
+    import contextlib
+    import shutil
+
     from gfnav import io
+    from gfnav.experiments.campaign import Campaign, all_cores
     from gfnav.progress import step
 
     io.check_output(args.out, files=(io.RUN_MANIFEST,))
     if args.data is not None and args.name not in DATA_EXPERIMENTS:
         raise InputError(f"experiment {args.name} runs on simulated data: --data is for "
                          f"{', '.join(DATA_EXPERIMENTS)}", where="--data")
+    for option, value, names in (("--runs", args.runs, SIZED_CAMPAIGNS), ("--workers", args.workers, CAMPAIGNS),
+                                 ("--scheduler", args.scheduler, CAMPAIGNS)):
+        if value is not None and args.name not in names:
+            raise InputError(f"experiment {args.name} has no Monte Carlo runs to size or spread: {option} is for "
+                             f"{', '.join(names)}", where=option)
+    for option, value in (("--runs", args.runs), ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise InputError("must be a positive integer", where=option)
     module = importlib.import_module(EXPERIMENTS[args.name])
-    with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
-        module.run(staged.dir, fast=args.fast, **({} if args.data is None else {"data": Path(args.data)}))
-        staged.record["exit_status"] = 0
+    options: dict = {} if args.data is None else {"data": Path(args.data)}
+    work_dir = Path(args.out) / CAMPAIGN_WORK_DIR / f"{args.name}{'-fast' if args.fast else ''}"
+    with Campaign(args.runs, args.workers or all_cores(), args.scheduler, work_dir) as campaign:
+        if args.name in CAMPAIGNS:
+            options["campaign"] = campaign
+        with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
+            module.run(staged.dir, fast=args.fast, **options)
+            staged.record["exit_status"] = 0
+    shutil.rmtree(work_dir, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        work_dir.parent.rmdir()  # unless another experiment's interrupted campaign is kept there
     step(f"experiment {args.name}: moved its results into {args.out}")
 
 
@@ -208,6 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="experiment name")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--fast", action="store_true", help="a small, quick variant")
+    p.add_argument("--runs", type=int, help="Monte Carlo runs (per case; default: the experiment's, or --fast's) "
+                                            "of " + ", ".join(SIZED_CAMPAIGNS))
+    p.add_argument("--workers", type=int, help="local Dask worker processes for the runs (default: every core; "
+                                               "1 runs them in this process)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler to run the runs on (e.g. "
+                                       "tcp://host:8786; its workers need gfnav installed)")
     p.add_argument("--data", help="folder of recorded logs for " + ", ".join(DATA_EXPERIMENTS)
                                   + " (default ../shared/data/mimu4444-bcd)")
     p.set_defaults(func=_cmd_experiment)
