@@ -24,7 +24,8 @@ Then the slow motion once more with the statistics of a calibrated array (:data:
 draws alike) on :data:`CALIBRATED_ARRAYS` (``"<array> d=<d> slow calibrated"``, figure
 ``anees_slow_calibrated.png``).
 
-``fast``: 6 runs of 20 s of the manoeuvre on paper10 d = 0.2 m only.
+``fast``: 6 runs of 20 s of the manoeuvre on paper10 d = 0.2 m only.  Run k of a case of seed s draws from
+``run_rng(s, k)`` (:mod:`gfnav.experiments.campaign`).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
 from gfnav.experiments.ekf_vs_openloop import RATE, block_nees, position_fixes
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.filter.config import FilterConfig, load_filter_config
@@ -43,15 +45,15 @@ from gfnav.filter.kalman import nis_band
 from gfnav.filter.model import true_sensor_errors
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array
 from gfnav.io import write_json
 from gfnav.motion import Harmonic, HarmonicMotion
-from gfnav.progress import progress, step
+from gfnav.progress import step
 from gfnav.rotation import quat_from_rotvec, quat_multiply
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
-from gfnav.state import InitialState
+from gfnav.state import InitialState, Kinematics
 
 #: Correlation time τ_c (s) of the rule q_j = τ_c·E[ω̈²] for the angular-acceleration states.
 CORRELATION_TIME = 0.5
@@ -84,6 +86,17 @@ class Setup:
     arrays: tuple
     motions: tuple
     calibrated: tuple = ()  # arrays of the slow motion with CALIBRATED statistics
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every run of one case shares; run k draws from ``run_rng(seed, k)``."""
+
+    arr: SensorArray
+    truth: Kinematics
+    cfg: FilterConfig
+    duration: float
+    seed: int
 
 
 def _mean_square_derivative(motion: HarmonicMotion, order: int, axes: tuple[int, ...]) -> float:
@@ -120,6 +133,11 @@ def drawn_initial_state(truth_init: InitialState, cfg: FilterConfig, rng: np.ran
                    angular_rate=truth_init.angular_rate + rng.normal(0, cfg.initial_rate_sigma, 3))
 
 
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k`` of a case (a Dask task)."""
+    return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(ctx.seed, k), ctx.duration)
+
+
 def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: float) -> dict:
     errs = drawn_errors(arr.n, cfg, rng)
     y, _ = simulate_outputs(arr, errs, truth, RATE, rng)
@@ -138,16 +156,17 @@ def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: 
             "position_sq": np.sum(navigation_errors(res.trajectory, truth)[:, 0:3] ** 2, axis=1)}
 
 
-def _case(arr, motion_name: str, setup: Setup, seed: int, sensors: dict | None = None) -> dict:
-    """One case: ``sensors`` (FilterConfig fields) replaces the shipped sensor statistics, priors and draws alike."""
+def _case(arr, motion_name: str, setup: Setup, seed: int, campaign: Campaign, group: str,
+          sensors: dict | None = None) -> dict:
+    """One case (its runs kept as ``group``): ``sensors`` (FilterConfig fields) replaces the shipped sensor
+    statistics, priors and draws alike."""
     motion = MOTIONS[motion_name]
     solver = ArraySolver(arr)
     unsensed = tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3]))
     cfg = replace(load_filter_config(), **motion_class_settings(motion, unsensed), **(sensors or {}))
     truth = simulate_truth(motion, START, setup.duration, RATE)
-    rng = np.random.default_rng(seed)
-    runs = [_one_run(arr, truth, cfg, rng, setup.duration)
-            for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
+    runs = campaign.map(_run_task, RunContext(arr, truth, cfg, setup.duration, seed), setup.runs, group,
+                        "Monte Carlo run")
     stack = {key: np.stack([r[key] for r in runs]) for key in runs[0]}
     use = stack["epoch_t"][0] >= 1.0
     anees = stack["nees"].mean(axis=0)[use]
@@ -214,10 +233,12 @@ def acceptance(case: dict) -> bool:
     return nav and all(0.85 <= v <= 1.2 for v in case["sensor_error_over_sigma_rms"].values())
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the campaign; writes results.json and one ANEES figure per array; returns the results."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the campaign (its runs as the ``campaign``'s tasks); writes results.json and one ANEES figure per array;
+    returns the results."""
     setup = (Setup(6, 20.0, (("paper10", 0.2),), ("manoeuvre",)) if fast else
              Setup(30, 60.0, ARRAYS, tuple(MOTIONS), CALIBRATED_ARRAYS))
+    setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     out_dir = Path(out_dir)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "sample_rate_hz": RATE,
@@ -229,10 +250,10 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     band = nis_band(setup.runs, 3)
     for a, (name, d) in enumerate(setup.arrays):
         series = {motion: _run_case(res, f"{name} d={d:g} {motion}", builtin_array(name, d), motion, setup,
-                                    20261221 + 100 * a + m) for m, motion in enumerate(setup.motions)}
+                                    20261221 + 100 * a + m, campaign) for m, motion in enumerate(setup.motions)}
         _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, band, setup)
     series = {f"{name} d = {d:g} m, slow": _run_case(res, f"{name} d={d:g} slow calibrated", builtin_array(name, d),
-                                                      "slow", setup, 20262221 + a, CALIBRATED)
+                                                      "slow", setup, 20262221 + a, campaign, CALIBRATED)
               for a, (name, d) in enumerate(setup.calibrated)}
     if series:
         _figure(out_dir / "anees_slow_calibrated.png", "calibrated sensors", series, band, setup)
@@ -251,10 +272,11 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     return res
 
 
-def _run_case(res: dict, key: str, arr, motion: str, setup: Setup, seed: int, sensors: dict | None = None) -> tuple:
+def _run_case(res: dict, key: str, arr, motion: str, setup: Setup, seed: int, campaign: Campaign,
+              sensors: dict | None = None) -> tuple:
     """Run one case into ``res["cases"][key]`` (with its acceptance), say so; returns its ANEES series (t, (K, 4))."""
     step(f"consistency: {key}")
-    case = _case(arr, motion, setup, seed, sensors)
+    case = _case(arr, motion, setup, seed, campaign, key.replace(" ", "-"), sensors)
     series = case.pop("_series")
     case["accepted"] = acceptance(case)
     res["cases"][key] = case

@@ -21,7 +21,8 @@ within 2 s of the onset), isolation rate (and the right sensor), median and wors
 (other faults reported), RMSE and ANEES ratios against the twins, health, the runs not survived (RMSE after the
 fault above 2× the twin's or an ANEES above 2× the twin's) and of those the silent ones (health not failed); per
 array the false-alarm rate of the twins.  Figures ``faults_<array>.png``.  ``fast``: 2 runs per kind and array of
-20 s (faults in [8, 12] s).
+20 s (faults in [8, 12] s).  Run k of a kind draws from ``run_rng(SEED, kind's index, k)``
+(:mod:`gfnav.experiments.campaign`).
 """
 
 from __future__ import annotations
@@ -32,23 +33,27 @@ from pathlib import Path
 
 import numpy as np
 
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
 from gfnav.experiments.ekf_vs_openloop import block_nees, position_fixes, rms_norm
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.faults import FAULT_KINDS, Fault, inject_fault
-from gfnav.filter.config import load_filter_config
+from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.health import assess
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter, screen
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array
 from gfnav.io import write_json
-from gfnav.progress import progress, step
+from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
+from gfnav.state import InitialState, Kinematics
 
 RATE = 1000.0
 ARRAYS = (("paper10", 0.1), ("triad12", 0.1))
 STEP_SIZE, SPIKE_SIGMAS, SPIKES_PER_RUN, DETECT_WITHIN = 0.5, 20.0, 10, 2.0
+#: The campaign's seed: run k of the i-th kind of FAULT_KINDS draws from ``run_rng(SEED, i, k)`` (every array).
+SEED = 20261221
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,18 @@ class Setup:
     runs: int
     duration: float
     onsets: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every run of one array and fault kind shares."""
+
+    arr: SensorArray
+    kind: str
+    truth: Kinematics
+    init: InitialState
+    cfg: FilterConfig
+    setup: Setup
 
 
 def _draw_errors(n: int, cfg, rng: np.random.Generator) -> SensorErrors:
@@ -113,6 +130,12 @@ def _score(kind: str, injected: list[Fault], found: list[Fault]) -> dict:
     return {"faults": rows, "other_faults": len(other)}
 
 
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k`` of one array and kind (a Dask task)."""
+    rng = run_rng(SEED, FAULT_KINDS.index(ctx.kind), k)
+    return _one_run(ctx.arr, ctx.kind, ctx.truth, ctx.init, ctx.cfg, ctx.setup, rng)
+
+
 def _one_run(arr, kind: str, truth, init, cfg, setup: Setup, rng: np.random.Generator) -> dict:
     errs = _draw_errors(arr.n, cfg, rng)
     y, _ = simulate_outputs(arr, errs, truth, RATE, rng)
@@ -157,9 +180,11 @@ def _summary(runs: list[dict]) -> dict:
     }
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the campaign for every array of ARRAYS and kind of FAULT_KINDS; writes results.json and figures."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the campaign for every array of ARRAYS and kind of FAULT_KINDS (its runs as the ``campaign``'s tasks);
+    writes results.json and figures."""
     setup = Setup(2, 20.0, (8.0, 12.0)) if fast else Setup(50, 60.0, (15.0, 45.0))
+    setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
     init = truth.initial_state(GRAVITY)
@@ -173,12 +198,11 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     out_dir = Path(out_dir)
     for name, d in ARRAYS:
         arr = builtin_array(name, d)
-        rng = np.random.default_rng(20261221)
         by_kind, twins = {}, []
         for kind in FAULT_KINDS:
             step(f"faults: {name}, {kind}")
-            runs = [_one_run(arr, kind, truth, init, cfg, setup, rng)
-                    for _ in progress(range(setup.runs), setup.runs, f"{name} {kind} run")]
+            runs = campaign.map(_run_task, RunContext(arr, kind, truth, init, cfg, setup), setup.runs,
+                                f"{name}-{kind}", f"{name} {kind} run")
             by_kind[kind] = _summary(runs)
             twins += [r["twin"] for r in runs]
             s = by_kind[kind]

@@ -19,31 +19,34 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
 from gfnav.experiments.ekf_vs_openloop import (
     BIAS_SIGMA,
     LEVER_ARMS,
     MIS_SIGMA,
     NOISE_DENSITY,
     RATE,
+    SEED,
     position_fixes,
     rms_norm,
 )
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
-from gfnav.filter.config import load_filter_config
+from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.reference import Linearisation, ReferencePropagator
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
-from gfnav.geometry import builtin_array
+from gfnav.geometry import SensorArray, builtin_array
 from gfnav.io import write_json
-from gfnav.progress import progress, step
+from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
+from gfnav.state import Kinematics
 
 #: The filters compared: the EKF (compiled kernel), the numpy reference at its estimate, the truth-linearised one.
 FILTERS = ("ekf", "reference", "oracle")
@@ -58,6 +61,21 @@ class Setup:
 
     runs: int
     duration: float
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every run of one array shares."""
+
+    arr: SensorArray
+    truth: Kinematics
+    cfg: FilterConfig
+    duration: float
+
+
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k`` (a Dask task): the log of ekf-vs-openloop's run ``k`` (the same stream ``run_rng(SEED, k)``)."""
+    return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(SEED, k), ctx.duration)
 
 
 def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
@@ -84,10 +102,11 @@ def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
     return out
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the comparison for every lever arm of LEVER_ARMS; writes results.json and oracle.png; returns the
-    results."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the comparison for every lever arm of LEVER_ARMS (its runs as the ``campaign``'s tasks); writes
+    results.json and oracle.png; returns the results."""
     setup = Setup(3, 10.0) if fast else Setup(30, 60.0)
+    setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     step(f"oracle: truth for {setup.duration:g} s at {RATE:g} Hz")
     truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
@@ -98,7 +117,8 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     curves = {}
     for d in LEVER_ARMS:
         step(f"oracle: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(builtin_array("paper10", d), truth, setup)
+        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(builtin_array("paper10", d), truth, setup, campaign,
+                                                              f"d{d:g}")
     _figure(Path(out_dir) / "oracle.png", truth.t, curves, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
@@ -106,12 +126,11 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     return res
 
 
-def _campaign(arr, truth, setup: Setup) -> tuple[dict, dict]:
-    """The runs for one array: the summary and the RMS-over-runs curves (T, 3) of error and σ per filter."""
-    cfg = load_filter_config()
-    rng = np.random.default_rng(20260613)
-    runs = [_one_run(arr, truth, cfg, rng, setup.duration)
-            for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
+def _campaign(arr, truth, setup: Setup, campaign: Campaign, group: str) -> tuple[dict, dict]:
+    """The runs for one array (kept as ``group``): the summary and the RMS-over-runs curves (T, 3) of error and σ per
+    filter."""
+    runs = campaign.map(_run_task, RunContext(arr, truth, load_filter_config(), setup.duration), setup.runs, group,
+                        "Monte Carlo run")
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     res: dict = {}
     curves: dict = {}

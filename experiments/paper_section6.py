@@ -18,20 +18,22 @@ Run: ``gfnav experiment paper-section6 --out DIR`` → DIR/results.json and PNGs
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from gfnav.error_analysis import kinematic_errors, propagate_first_order
-from gfnav.geometry import builtin_array, kinematic_vector
+from gfnav.experiments.campaign import IN_PROCESS, Campaign
+from gfnav.geometry import SensorArray, builtin_array, kinematic_vector
 from gfnav.io import write_json
 from gfnav.motion import ConstantMotion
 from gfnav.progress import step
 from gfnav.rotation import quat_to_euler
 from gfnav.sensor_model import SensorErrors, sensor_outputs
-from gfnav.simulation import simulate
+from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver, paper10_terms
-from gfnav.state import InitialState
+from gfnav.state import InitialState, Kinematics
 from gfnav.strapdown import navigate_open_loop
 
 SPECIFIC_FORCE = np.array([50.0, 10.0, 10.0])  # m/s², body frame
@@ -71,38 +73,56 @@ def analytical_error(array, errors: SensorErrors, t: np.ndarray) -> tuple[np.nda
     return est.position - true.position, f_est - SPECIFIC_FORCE, w_est - RATE
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run every case, write results.json and the figures into ``out_dir``."""
+@dataclass(frozen=True)
+class CaseContext:
+    """What every error case shares: the array, its solver, the true motion (no noise: one truth for all) and the
+    cases by name."""
+
+    array: SensorArray
+    solver: ArraySolver
+    truth: Kinematics
+    cases: dict[str, SensorErrors]
+
+
+def _case_task(ctx: CaseContext, k: int) -> tuple[dict, tuple]:
+    """The ``k``-th error case (a Dask task): its entry of results.json and its series (numerical, analytical,
+    first-order position errors (T, 3), navigated trajectory)."""
+    errors = list(ctx.cases.values())[k]
+    truth = ctx.truth
+    outputs, _ = simulate_outputs(ctx.array, errors, truth, SAMPLE_RATE)
+    nav = navigate_open_loop(ctx.solver, truth.t, outputs, truth.initial_state(np.zeros(3)))
+    numerical = nav.position - truth.position
+    analytical, df, dw = analytical_error(ctx.array, errors, truth.t)
+    df1, _, dw1 = kinematic_errors(ctx.solver, errors, truth.specific_force, truth.angular_accel, truth.angular_rate)
+    first_order = propagate_first_order(truth.trajectory(), truth.specific_force, df1, dw1)[2]
+    rel = np.abs(numerical[-1] - analytical[-1]) / np.abs(analytical[-1])
+    entry = {
+        "analytical": analytical[-1], "numerical": numerical[-1], "first_order": first_order[-1],
+        "relative_difference_numerical_vs_analytical": rel,
+        "delta_f": df, "delta_w": dw, "delta_f_first_order": df1[0], "delta_w_first_order": dw1[0],
+        "bias": errors.bias, "misalignment_rad": errors.misalignment,
+        "tilt_deg": np.degrees(np.arctan(np.hypot(*errors.misalignment.T))),
+    }
+    return entry, (numerical, analytical, first_order, nav)
+
+
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run every case (each a task of the ``campaign``), write results.json and the figures into ``out_dir``."""
     out_dir = Path(out_dir)
     array = builtin_array("paper10", DISTANCE)
-    motion = ConstantMotion(SPECIFIC_FORCE, RATE)
     init = InitialState(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), RATE, np.zeros(3))
-    solver = ArraySolver(array)
     cases = error_cases(array.n, np.random.default_rng(SEED))
     results: dict = {"cases": {}, "paper": PAPER, "settings": {
         "array": "paper10", "d": DISTANCE, "specific_force": SPECIFIC_FORCE, "angular_rate": RATE,
         "duration": DURATION, "sample_rate": SAMPLE_RATE, "gravity": [0.0, 0.0, 0.0], "seed": SEED,
         "position_error": "estimate minus truth after 10 s, navigation (inertial) frame, m"}}
+    step(f"paper-section6: cases {', '.join(cases)}")
+    truth = simulate_truth(ConstantMotion(SPECIFIC_FORCE, RATE), init, DURATION, SAMPLE_RATE)
+    done = campaign.map(_case_task, CaseContext(array, ArraySolver(array), truth, cases), len(cases), "cases",
+                        "paper-section6 case")
     series = {}
-    truth = None
-    for name, errors in cases.items():
-        step(f"paper-section6: case {name}")
-        sim = simulate(array, errors, motion, init, DURATION, SAMPLE_RATE)
-        truth = sim.truth
-        nav = navigate_open_loop(solver, sim.truth.t, sim.outputs, sim.init)
-        numerical = nav.position - sim.truth.position
-        analytical, df, dw = analytical_error(array, errors, sim.truth.t)
-        df1, _, dw1 = kinematic_errors(solver, errors, truth.specific_force, truth.angular_accel, truth.angular_rate)
-        first_order = propagate_first_order(truth.trajectory(), truth.specific_force, df1, dw1)[2]
-        rel = np.abs(numerical[-1] - analytical[-1]) / np.abs(analytical[-1])
-        results["cases"][name] = {
-            "analytical": analytical[-1], "numerical": numerical[-1], "first_order": first_order[-1],
-            "relative_difference_numerical_vs_analytical": rel,
-            "delta_f": df, "delta_w": dw, "delta_f_first_order": df1[0], "delta_w_first_order": dw1[0],
-            "bias": errors.bias, "misalignment_rad": errors.misalignment,
-            "tilt_deg": np.degrees(np.arctan(np.hypot(*errors.misalignment.T))),
-        }
-        series[name] = (numerical, analytical, first_order, nav)
+    for name, (entry, curves) in zip(cases, done):
+        results["cases"][name], series[name] = entry, curves
     write_json(out_dir / "results.json", results)
     _figures(out_dir, truth, series)
     _print_table(results)
