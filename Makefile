@@ -27,6 +27,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m gfnav.experiments.bench_openloop
 	$(BIN)/python -m gfnav.experiments.bench_ekf
+	$(BIN)/python -m gfnav.experiments.bench_campaign
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -148,6 +148,9 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     for option, value in (("--runs", args.runs), ("--workers", args.workers)):
         if value is not None and value < 1:
             raise InputError("must be a positive integer", where=option)
+    if args.workers is not None and args.scheduler is not None:
+        raise InputError("the runs go to the --scheduler's workers: give --workers or --scheduler, not both",
+                         where="--workers")
     module = importlib.import_module(EXPERIMENTS[args.name])
     options: dict = {} if args.data is None else {"data": Path(args.data)}
     work_dir = Path(args.out) / CAMPAIGN_WORK_DIR / f"{args.name}{'-fast' if args.fast else ''}"

@@ -81,6 +81,7 @@ def test_workers_scheduler_and_resume_give_one_results_json(tmp_path, monkeypatc
 @pytest.mark.parametrize(("args", "message"), [
     (["consistency", "--runs", "0"], "--runs: must be a positive integer"),
     (["faults", "--workers", "0"], "--workers: must be a positive integer"),
+    (["oracle", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers: the runs go to the --scheduler's"),
     (["paper-section6", "--runs", "3"], "--runs: experiment paper-section6 has no Monte Carlo runs"),
     (["noise-coverage", "--workers", "2"], "--workers: experiment noise-coverage has no Monte Carlo runs"),
 ])
