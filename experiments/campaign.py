@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import os
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
+from gfnav.exceptions import InputError
 from gfnav.progress import Progress
 
 __all__ = ["IN_PROCESS", "Campaign", "all_cores", "run_rng"]
@@ -54,12 +56,21 @@ class Campaign:
         self.runs, self.workers, self.scheduler, self.work_dir = runs, workers, scheduler, work_dir
         self._client: Any = None
         self._cluster: Any = None
+        self._starting: Future | None = None  # the background start of the cluster (see __enter__)
 
     def size(self, default: int) -> int:
         """The number of runs: ``runs`` if given, else the experiment's ``default``."""
         return default if self.runs is None else self.runs
 
     def __enter__(self) -> Campaign:
+        """Start the cluster (if the campaign uses one) in the background: it comes up while the experiment
+        prepares its runs."""
+        if self.scheduler is not None or self.workers > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(1)
+            self._starting = pool.submit(self._start)
+            pool.shutdown(wait=False)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -67,6 +78,9 @@ class Campaign:
 
     def close(self) -> None:
         """Shut down the client and the cluster this campaign started (if any)."""
+        if self._starting is not None:
+            self._starting.exception()  # wait for it: a cluster still starting would be left running
+            self._starting = None
         if self._client is not None:
             self._client.close()
         if self._cluster is not None:
@@ -79,54 +93,88 @@ class Campaign:
         ``task`` must be importable by name (a module-level function) and ``context`` picklable: with Dask the
         context is sent once to every worker.  ``label`` names the runs in the progress lines.
         """
-        folder = None if self.work_dir is None else self.work_dir / group
-        results: dict[int, T] = {}
-        if folder is not None:
-            folder.mkdir(parents=True, exist_ok=True)
-            for k in range(runs):
-                if (folder / f"{k:04d}.pkl").exists():
-                    results[k] = pickle.loads((folder / f"{k:04d}.pkl").read_bytes())
-        report = Progress(f"{label} ({len(results)} kept from an interrupted campaign)" if results else label)
-        missing = [k for k in range(runs) if k not in results]
-        for k, result in self._run(task, context, missing):
-            results[k] = result
-            if folder is not None:
-                _write_atomically(folder / f"{k:04d}.pkl", pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
-            report(len(results), runs)
-        return [results[k] for k in range(runs)]
+        return next(self.map_groups(task, {group: context}, runs, label))[1]
 
-    def _run(self, task: Callable[[Any, int], T], context: Any, indices: list[int]):
-        """Yield ``(k, task(context, k))`` for each of ``indices``, in the order they complete."""
-        if not indices:
+    def map_groups(self, task: Callable[[Any, int], T], contexts: Mapping[str, Any], runs: int,
+                   label: str) -> Iterator[tuple[str, list[T]]]:
+        """:meth:`map` for several groups at once: yields ``(group, results)`` in the order of ``contexts``, each as
+        soon as its runs are done.  With Dask every group's tasks are submitted at the start, so what the caller
+        does with one group's results (a summary, figures) overlaps the other groups' runs."""
+        done = {group: self._kept(group, runs) for group in contexts}
+        missing = {group: [k for k in range(runs) if k not in done[group]] for group in contexts}
+        completed = self._run(task, contexts, missing)
+        try:
+            for group in contexts:
+                name, kept = label if len(contexts) == 1 else f"{label} {group}", len(done[group])
+                report = Progress(f"{name} ({kept} kept from an interrupted campaign)" if kept else name)
+                while len(done[group]) < runs:
+                    finished, k, result = next(completed)
+                    done[finished][k] = result
+                    if self.work_dir is not None:
+                        _write_atomically(self.work_dir / finished / f"{k:04d}.pkl",
+                                          pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
+                    if finished == group:
+                        report(len(done[group]), runs)
+                yield group, [done[group][k] for k in range(runs)]
+        finally:
+            completed.close()
+
+    def _kept(self, group: str, runs: int) -> dict[int, Any]:
+        """The results of ``group`` kept in the working folder (which it creates), by run index."""
+        if self.work_dir is None:
+            return {}
+        folder = self.work_dir / group
+        folder.mkdir(parents=True, exist_ok=True)
+        return {k: pickle.loads((folder / f"{k:04d}.pkl").read_bytes()) for k in range(runs)
+                if (folder / f"{k:04d}.pkl").exists()}
+
+    def _run(self, task: Callable[[Any, int], T], contexts: Mapping[str, Any],
+             indices: Mapping[str, list[int]]) -> Iterator[tuple[str, int, T]]:
+        """Yield ``(group, k, task(contexts[group], k))`` for each ``k`` of ``indices[group]``, in the order they
+        complete (in this process: group by group, in order)."""
+        if not any(indices.values()):
             return
         if self.scheduler is None and self.workers == 1:
-            for k in indices:
-                yield k, task(context, k)
+            for group, ks in indices.items():
+                for k in ks:
+                    yield group, k, task(contexts[group], k)
             return
         from distributed import as_completed
 
         client = self._connect()
-        shared = client.scatter(context, broadcast=True, hash=False)
-        futures = {client.submit(task, shared, k, pure=False): k for k in indices}
+        futures = {}
+        for group, ks in indices.items():
+            if ks:
+                shared = client.scatter(contexts[group], broadcast=True, hash=False)
+                futures |= {client.submit(task, shared, k, pure=False): (group, k) for k in ks}
         try:
             for future in as_completed(futures):
-                yield futures[future], future.result()
+                yield *futures[future], future.result()
         finally:
             client.cancel(list(futures))
 
     def _connect(self):
-        """The Dask client: to ``scheduler``, else to a LocalCluster of ``workers`` processes started once."""
-        if self._client is None:
-            import logging
+        """The Dask client (started by :meth:`__enter__`, or now)."""
+        if self._starting is not None:
+            return self._starting.result()
+        return self._client if self._client is not None else self._start()
 
-            from distributed import Client, LocalCluster
+    def _start(self):
+        """Connect to ``scheduler``, else start a LocalCluster of ``workers`` single-threaded processes."""
+        import logging
 
-            if self.scheduler is not None:
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            try:
                 self._client = Client(self.scheduler)
-            else:
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.ERROR)
-                self._client = Client(self._cluster)
+            except (OSError, ValueError) as exc:
+                raise InputError(f"cannot reach the Dask scheduler: {exc}", source=self.scheduler,
+                                 where="--scheduler") from None
+        else:
+            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=logging.ERROR)
+            self._client = Client(self._cluster)
         return self._client
 
 

@@ -90,7 +90,7 @@ class Setup:
 
 @dataclass(frozen=True)
 class RunContext:
-    """What every run of one case shares; run k draws from ``run_rng(seed, k)``."""
+    """What every filter run of one case shares (here and in the oracle); run k draws from ``run_rng(seed, k)``."""
 
     arr: SensorArray
     truth: Kinematics

@@ -154,21 +154,20 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
                            "noise_density": NOISE_DENSITY, "fix_sigma_m": FIX_SIGMA, "fix_rate_hz": 1.0,
                            "gravity": GRAVITY.tolist()}, "lever_arms": {}}
     out_dir = Path(out_dir)
-    for d in LEVER_ARMS:
-        step(f"ekf-vs-openloop: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"] = _campaign(builtin_array("paper10", d), truth, setup, out_dir, f"_d{d:g}",
-                                                campaign)
+    cfg, init = load_filter_config(), truth.initial_state(GRAVITY)
+    contexts = {f"d{d:g}": RunContext(builtin_array("paper10", d), truth, init, cfg, setup) for d in LEVER_ARMS}
+    for d, (group, runs) in zip(LEVER_ARMS, campaign.map_groups(_run_task, contexts, setup.runs, "Monte Carlo run")):
+        step(f"ekf-vs-openloop: paper10 with d = {d:g} m, {setup.runs} runs")
+        res["lever_arms"][f"{d:g}"] = _campaign(contexts[group], runs, out_dir, f"_{group}")
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
     step(f"ekf-vs-openloop: wrote {out_dir / 'results.json'} and figures ({res['run_time_s']:.0f} s)")
     return res
 
 
-def _campaign(arr, truth, setup: Setup, out_dir: Path, suffix: str, campaign: Campaign) -> dict:
-    """One Monte Carlo campaign for one array: its results and figures (names ending in ``suffix``)."""
-    cfg = load_filter_config()
-    context = RunContext(arr, truth, truth.initial_state(GRAVITY), cfg, setup)
-    runs = campaign.map(_run_task, context, setup.runs, suffix.removeprefix("_"), "Monte Carlo run")
+def _campaign(context: RunContext, runs: list[dict], out_dir: Path, suffix: str) -> dict:
+    """The results and figures (names ending in ``suffix``) of one array's Monte Carlo ``runs``."""
+    arr, truth, cfg, setup = context.arr, context.truth, context.cfg, context.setup
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
     res: dict = {}

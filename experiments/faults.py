@@ -196,13 +196,14 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
                            "fix_rate_hz": 1.0},
                  "arrays": {}}
     out_dir = Path(out_dir)
-    for name, d in ARRAYS:
-        arr = builtin_array(name, d)
+    contexts = {f"{name}-{kind}": RunContext(builtin_array(name, d), kind, truth, init, cfg, setup)
+                for name, d in ARRAYS for kind in FAULT_KINDS}
+    step(f"faults: {setup.runs} runs of each of {len(contexts)} arrays and kinds")
+    runs_of = dict(campaign.map_groups(_run_task, contexts, setup.runs, "run"))
+    for name, _d in ARRAYS:
         by_kind, twins = {}, []
         for kind in FAULT_KINDS:
-            step(f"faults: {name}, {kind}")
-            runs = campaign.map(_run_task, RunContext(arr, kind, truth, init, cfg, setup), setup.runs,
-                                f"{name}-{kind}", f"{name} {kind} run")
+            runs = runs_of[f"{name}-{kind}"]
             by_kind[kind] = _summary(runs)
             twins += [r["twin"] for r in runs]
             s = by_kind[kind]

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
+from gfnav.experiments.consistency import RunContext
 from gfnav.experiments.ekf_vs_openloop import (
     BIAS_SIGMA,
     LEVER_ARMS,
@@ -36,17 +37,16 @@ from gfnav.experiments.ekf_vs_openloop import (
     rms_norm,
 )
 from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
-from gfnav.filter.config import FilterConfig, load_filter_config
+from gfnav.filter.config import load_filter_config
 from gfnav.filter.reference import Linearisation, ReferencePropagator
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
-from gfnav.geometry import SensorArray, builtin_array
+from gfnav.geometry import builtin_array
 from gfnav.io import write_json
 from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
-from gfnav.state import Kinematics
 
 #: The filters compared: the EKF (compiled kernel), the numpy reference at its estimate, the truth-linearised one.
 FILTERS = ("ekf", "reference", "oracle")
@@ -63,19 +63,9 @@ class Setup:
     duration: float
 
 
-@dataclass(frozen=True)
-class RunContext:
-    """What every run of one array shares."""
-
-    arr: SensorArray
-    truth: Kinematics
-    cfg: FilterConfig
-    duration: float
-
-
 def _run_task(ctx: RunContext, k: int) -> dict:
-    """Run ``k`` (a Dask task): the log of ekf-vs-openloop's run ``k`` (the same stream ``run_rng(SEED, k)``)."""
-    return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(SEED, k), ctx.duration)
+    """Run ``k`` (a Dask task): with ``ctx.seed`` = SEED, the log of ekf-vs-openloop's run ``k`` (the same stream)."""
+    return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(ctx.seed, k), ctx.duration)
 
 
 def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
@@ -115,10 +105,12 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
                            "misalignment_sigma_rad": MIS_SIGMA, "noise_density": NOISE_DENSITY,
                            "filters": list(FILTERS), "tolerance": TOLERANCE}, "lever_arms": {}}
     curves = {}
-    for d in LEVER_ARMS:
-        step(f"oracle: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(builtin_array("paper10", d), truth, setup, campaign,
-                                                              f"d{d:g}")
+    cfg = load_filter_config()
+    contexts = {f"d{d:g}": RunContext(builtin_array("paper10", d), truth, cfg, setup.duration, SEED)
+                for d in LEVER_ARMS}
+    for d, (_group, runs) in zip(LEVER_ARMS, campaign.map_groups(_run_task, contexts, setup.runs, "Monte Carlo run")):
+        step(f"oracle: paper10 with d = {d:g} m, {setup.runs} runs")
+        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(runs)
     _figure(Path(out_dir) / "oracle.png", truth.t, curves, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
@@ -126,11 +118,8 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
     return res
 
 
-def _campaign(arr, truth, setup: Setup, campaign: Campaign, group: str) -> tuple[dict, dict]:
-    """The runs for one array (kept as ``group``): the summary and the RMS-over-runs curves (T, 3) of error and σ per
-    filter."""
-    runs = campaign.map(_run_task, RunContext(arr, truth, load_filter_config(), setup.duration), setup.runs, group,
-                        "Monte Carlo run")
+def _campaign(runs: list[dict]) -> tuple[dict, dict]:
+    """The summary of one array's runs and their RMS-over-runs curves (T, 3) of error and σ per filter."""
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     res: dict = {}
     curves: dict = {}
