@@ -172,8 +172,13 @@ class Campaign:
                 raise InputError(f"cannot reach the Dask scheduler: {exc}", source=self.scheduler,
                                  where="--scheduler") from None
         else:
-            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=logging.ERROR)
+            import dask
+
+            # The workers' statistical profiler samples every thread's stack each 10 ms: measured, it slowed the
+            # runs by a third on the 2-core machine.
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=logging.ERROR)
             self._client = Client(self._cluster)
         return self._client
 
