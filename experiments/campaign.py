@@ -27,9 +27,13 @@ import numpy as np
 from gfnav.exceptions import InputError
 from gfnav.progress import Progress
 
-__all__ = ["IN_PROCESS", "Campaign", "all_cores", "run_rng"]
+__all__ = ["IN_PROCESS", "NO_FIXED_PORT", "Campaign", "all_cores", "run_rng"]
 
 T = TypeVar("T")
+
+#: LocalCluster(scheduler_kwargs=…): the scheduler's HTTP server (metrics; no dashboard) on a free port, not 8787,
+#: which another cluster may hold (Dask then warns on the console).
+NO_FIXED_PORT = {"dashboard_address": ":0"}
 
 
 def run_rng(seed: int, *key: int) -> np.random.Generator:
@@ -178,7 +182,8 @@ class Campaign:
             # runs by a third on the 2-core machine.
             with dask.config.set({"distributed.worker.profile.enabled": False}):
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.ERROR)
+                                             silence_logs=logging.ERROR, dashboard_address=None,
+                                             scheduler_kwargs=NO_FIXED_PORT)
             self._client = Client(self._cluster)
         return self._client
 

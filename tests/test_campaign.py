@@ -10,7 +10,7 @@ import pytest
 
 from gfnav.cli import CAMPAIGN_WORK_DIR, main
 from gfnav.experiments import consistency
-from gfnav.experiments.campaign import Campaign, run_rng
+from gfnav.experiments.campaign import NO_FIXED_PORT, Campaign, run_rng
 
 FAST = ["experiment", "consistency", "--fast", "--runs", "2"]
 
@@ -56,7 +56,8 @@ def test_workers_scheduler_and_resume_give_one_results_json(tmp_path, monkeypatc
     reference = _summary(tmp_path / "two")
     assert not (tmp_path / "two" / CAMPAIGN_WORK_DIR).exists()
 
-    with LocalCluster(n_workers=1, processes=False, protocol="tcp", dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, processes=False, protocol="tcp", dashboard_address=None,
+                      scheduler_kwargs=NO_FIXED_PORT) as cluster:
         assert main([*FAST, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "cluster")]) == 0
     assert _summary(tmp_path / "cluster") == reference
 
