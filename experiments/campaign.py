@@ -150,7 +150,9 @@ class Campaign:
         for group, ks in indices.items():
             if ks:
                 shared = client.scatter(contexts[group], broadcast=True, hash=False)
-                futures |= {client.submit(task, shared, k, pure=False): (group, k) for k in ks}
+                # Higher priority first: the runs in submission order (Dask's own order favours none).
+                futures |= {client.submit(task, shared, k, pure=False, priority=-len(futures) - i): (group, k)
+                            for i, k in enumerate(ks)}
         try:
             for future in as_completed(futures):
                 yield *futures[future], future.result()
