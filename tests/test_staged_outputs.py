@@ -22,8 +22,9 @@ def kit(tmp_path_factory) -> Path:
 
 
 def _experiment(files: dict[str, str], terminate: bool = False):
-    """A stand-in for an experiment's ``run``: writes ``files`` into its folder, then (``terminate``) gets SIGTERM."""
-    def run(out_dir: Path, fast: bool = False) -> dict:
+    """A stand-in for a campaign experiment's ``run``: writes ``files`` into its folder, then (``terminate``) gets
+    SIGTERM."""
+    def run(out_dir: Path, fast: bool = False, campaign=None) -> dict:
         for name, text in files.items():
             (Path(out_dir) / name).write_text(text)
         if terminate:
@@ -42,33 +43,33 @@ def test_an_experiment_appears_as_one_set(tmp_path, monkeypatch, capsys):
     run into the same folder leaves the first one's files alone."""
     out = tmp_path / "out"
     monkeypatch.setattr(oracle, "run", _experiment({"results.json": "{}", "a.png": "A"}))
-    assert main(["experiment", "oracle", "--fast", "--out", str(out)]) == 0
+    assert main(["experiment", "oracle", "--fast", "--workers", "1", "--out", str(out)]) == 0
     record = json.loads((out / io.RUN_MANIFEST).read_text())
     assert (record["writer"], record["files"], record["exit_status"]) == ("experiment oracle",
                                                                           ["a.png", "results.json"], 0)
-    assert record["command"] == ["gfnav", "experiment", "oracle", "--fast", "--out", str(out)]
+    assert record["command"] == ["gfnav", "experiment", "oracle", "--fast", "--workers", "1", "--out", str(out)]
     before = _listing(out)
 
     monkeypatch.setattr(oracle, "run", _experiment({"results.json": "new", "b.png": "B"}, terminate=True))
-    assert main(["experiment", "oracle", "--out", str(out)]) == 143
+    assert main(["experiment", "oracle", "--workers", "1", "--out", str(out)]) == 143
     assert capsys.readouterr().err.strip().endswith("gfnav: terminated")
     assert _listing(out) == before  # no b.png, the old results.json, no staging directory or lock
 
     monkeypatch.setattr(oracle, "run", _experiment({"results.json": "2"}))
-    assert main(["experiment", "oracle", "--out", str(out)]) == 0
+    assert main(["experiment", "oracle", "--workers", "1", "--out", str(out)]) == 0
     assert sorted(_listing(out)) == ["results.json", io.RUN_MANIFEST]  # a.png of the earlier run removed
 
     from gfnav.experiments import faults
 
     monkeypatch.setattr(faults, "run", _experiment({"faults.png": "F"}))
-    assert main(["experiment", "faults", "--out", str(out)]) == 0
+    assert main(["experiment", "faults", "--workers", "1", "--out", str(out)]) == 0
     assert sorted(_listing(out)) == ["faults.png", "results.json", io.RUN_MANIFEST]  # oracle's file stays
-    assert main(["experiment", "faults", "--out", str(tmp_path / "fresh")]) == 0
+    assert main(["experiment", "faults", "--workers", "1", "--out", str(tmp_path / "fresh")]) == 0
 
 
 def test_an_interrupted_experiment_into_a_new_folder_leaves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(oracle, "run", _experiment({"results.json": "{}"}, terminate=True))
-    assert main(["experiment", "oracle", "--out", str(tmp_path / "a" / "b")]) == 143
+    assert main(["experiment", "oracle", "--workers", "1", "--out", str(tmp_path / "a" / "b")]) == 143
     assert list(tmp_path.iterdir()) == []  # neither --out nor the parent it created
 
 
