@@ -19,17 +19,20 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from gfnav.experiments.campaign import IN_PROCESS, Campaign, run_rng
+from gfnav.experiments.consistency import RunContext
 from gfnav.experiments.ekf_vs_openloop import (
     BIAS_SIGMA,
     LEVER_ARMS,
     MIS_SIGMA,
     NOISE_DENSITY,
     RATE,
+    SEED,
     position_fixes,
     rms_norm,
 )
@@ -40,7 +43,7 @@ from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
 from gfnav.geometry import builtin_array
 from gfnav.io import write_json
-from gfnav.progress import progress, step
+from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
 from gfnav.solvers import ArraySolver
@@ -58,6 +61,11 @@ class Setup:
 
     runs: int
     duration: float
+
+
+def _run_task(ctx: RunContext, k: int) -> dict:
+    """Run ``k`` (a Dask task): with ``ctx.seed`` = SEED, the log of ekf-vs-openloop's run ``k`` (the same stream)."""
+    return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(ctx.seed, k), ctx.duration)
 
 
 def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
@@ -84,10 +92,11 @@ def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
     return out
 
 
-def run(out_dir: Path, fast: bool = False) -> dict:
-    """Run the comparison for every lever arm of LEVER_ARMS; writes results.json and oracle.png; returns the
-    results."""
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+    """Run the comparison for every lever arm of LEVER_ARMS (its runs as the ``campaign``'s tasks); writes
+    results.json and oracle.png; returns the results."""
     setup = Setup(3, 10.0) if fast else Setup(30, 60.0)
+    setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     step(f"oracle: truth for {setup.duration:g} s at {RATE:g} Hz")
     truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
@@ -96,9 +105,12 @@ def run(out_dir: Path, fast: bool = False) -> dict:
                            "misalignment_sigma_rad": MIS_SIGMA, "noise_density": NOISE_DENSITY,
                            "filters": list(FILTERS), "tolerance": TOLERANCE}, "lever_arms": {}}
     curves = {}
-    for d in LEVER_ARMS:
-        step(f"oracle: paper10 with d = {d:g} m")
-        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(builtin_array("paper10", d), truth, setup)
+    cfg = load_filter_config()
+    contexts = {f"d{d:g}": RunContext(builtin_array("paper10", d), truth, cfg, setup.duration, SEED)
+                for d in LEVER_ARMS}
+    for d, (_group, runs) in zip(LEVER_ARMS, campaign.map_groups(_run_task, contexts, setup.runs, "Monte Carlo run")):
+        step(f"oracle: paper10 with d = {d:g} m, {setup.runs} runs")
+        res["lever_arms"][f"{d:g}"], curves[d] = _campaign(runs)
     _figure(Path(out_dir) / "oracle.png", truth.t, curves, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
@@ -106,12 +118,8 @@ def run(out_dir: Path, fast: bool = False) -> dict:
     return res
 
 
-def _campaign(arr, truth, setup: Setup) -> tuple[dict, dict]:
-    """The runs for one array: the summary and the RMS-over-runs curves (T, 3) of error and σ per filter."""
-    cfg = load_filter_config()
-    rng = np.random.default_rng(20260613)
-    runs = [_one_run(arr, truth, cfg, rng, setup.duration)
-            for _ in progress(range(setup.runs), setup.runs, "Monte Carlo run")]
+def _campaign(runs: list[dict]) -> tuple[dict, dict]:
+    """The summary of one array's runs and their RMS-over-runs curves (T, 3) of error and σ per filter."""
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     res: dict = {}
     curves: dict = {}
