@@ -42,9 +42,9 @@ axis sees little of a move (or of the knock when the array is set down) would ot
 show moving. A fault's few samples (a spike moves three values of the spike statistic, a step one of the step
 statistic) stay above that percentile; a move of a tenth of the block does not. With white noise alone no block of
 32 samples in 37 497 went above the limit. A jolt too short to move a block's percentile (the knock when the array
-is set down) moves several sensors at once: a sample where another sensor's statistic also exceeds its threshold
-within ±1 sample is not a fault either (independent faults at one sample are as improbable as the false-alarm
-rate squared; two real ones at once are then missed). ``Screening.untested`` lists the sensors with such samples
+is set down) moves several sensors at once: a sample where at least two other sensors' statistics also exceed
+their thresholds within ±1 sample (``JOLT_SENSORS``) is not a fault either (three real faults at once are then
+missed). ``Screening.untested`` lists the sensors with such samples
 and ``Screening.untested_s`` the seconds of log without one of the two tests, per sensor.
 * *saturation* — |y| ≥ ``sensors.range`` (0: no range): one fault per span of consecutive samples.
 
@@ -116,6 +116,9 @@ __all__ = [
 
 #: Block (s, and at least samples) over which the validity of the spike and step tests is judged.
 VALIDITY_BLOCK, VALIDITY_SAMPLES = 0.1, 32
+#: A jolt of the body moves at least this many sensors' statistics over their thresholds at once (two sensors with
+#: faults at one sample do happen when faults are dense, e.g. ten spikes in a few seconds).
+JOLT_SENSORS = 3
 #: Probability that a true single-sensor step is refused by the parity test's check that one sensor explains it.
 SINGLE_FAULT_PROBABILITY = 1e-3
 #: Window (s) of the parity step test: the mean parity residual over it against the one before.
@@ -301,14 +304,15 @@ def _where_valid(z: np.ndarray, block: int) -> np.ndarray:
 
 
 def _alone(exceeds: np.ndarray) -> np.ndarray:
-    """(T, N) False where another sensor's statistic also exceeds its threshold within ±1 sample: a jolt of the body
-    (the knock when the array is set down), not a fault of one sensor — independent faults at the same sample are
-    improbable (false-alarm rate squared)."""
+    """(T, N) False where at least :data:`JOLT_SENSORS` − 1 other sensors' statistics also exceed their thresholds
+    within ±1 sample: a jolt of the body (the knock when the array is set down), not a fault of one sensor —
+    independent faults of that many sensors at one sample are improbable."""
     e = exceeds.astype(np.int32)
     near = e.copy()
     near[1:] += e[:-1]
     near[:-1] += e[1:]
-    return near.sum(axis=1, keepdims=True) - near == 0
+    others = (near > 0).sum(axis=1, keepdims=True) - (near > 0)
+    return others < JOLT_SENSORS - 1
 
 
 def _spikes(found: Screening, t, sigma, ids, rate: float, h: float, block: int) -> np.ndarray:
