@@ -216,6 +216,8 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
         alarms = sum(bool(r["faults"]) for r in twins)
         res["arrays"][name] = {"kinds": by_kind, "fault_free_runs": len(twins), "fault_free_runs_with_alarm": alarms,
                                "false_alarm_fraction": alarms / len(twins),
+                               "false_alarms": [{"kind": f.kind, "sensor": f.sensor, "t_onset": f.t_onset,
+                                                 "size": f.size} for r in twins for f in r["faults"]],
                                "fault_free_health": {s: sum(r["health"] == s for r in twins)
                                                      for s in ("ok", "warning", "failed")}}
         step(f"{name}: false alarms in {alarms} of {len(twins)} fault-free runs")
