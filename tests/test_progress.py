@@ -150,4 +150,6 @@ def test_navigate_process_prints_only_gfnav_lines(tmp_path):
                           timeout=300)
     lines = done.stderr.splitlines()
     assert done.returncode == 0 and all(line.startswith("gfnav: ") for line in lines), done.stderr
-    assert any(re.fullmatch(r"gfnav: figure 3/3 \(\d+\.\d s, [\d.]+ s each\)", line) for line in lines), lines
+    # elapsed and rate as reporter.duration and the rate write them: "4.2 s" / "42 s", "1.5 s each" / "2.1/s"
+    figures = r"gfnav: figure 3/3 \(\d+(\.\d+)? s, ([\d.]+(\.\d+)? s each|[\d.]+/s)\)"
+    assert any(re.fullmatch(figures, line) for line in lines), lines
