@@ -56,6 +56,8 @@ GAUGES = ("array frame = the nominal axes' frame: the calibrated axes have no co
           "nominal axes onto the calibrated ones is zero); the per-pose gravity directions are in that frame; "
           "positions are nominal (not identifiable at rest)")
 POSITION_NOTE = "positions are not identifiable from poses at rest (ω = 0): kept nominal, not estimated"
+#: A mean scale error of the estimated sensors beyond this many σ/√n is a wrong gravity magnitude (refused).
+COMMON_SCALE_SIGMAS = 5.0
 #: The solver's unit of a pose-direction correction (rad).
 POSE_SCALE = 1e-2
 _NULL_TOL = 1e-8
@@ -268,6 +270,7 @@ def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, int
     clock["solve"] = time.perf_counter()
     cov_x = problem.covariance(x, params) * np.outer(problem.scale, problem.scale)
     theta = problem.theta(x)
+    _check_common_scale(theta[:, 1], mask[:, 1], budget["scale"], gravity_magnitude)
     directions = problem.directions(x, params)
     n, n_s = array.n, problem.n_sensor_variables
     covariance = np.zeros((n, 7, 7))
@@ -299,6 +302,20 @@ def calibrate_static(array: SensorArray, t: np.ndarray, outputs: np.ndarray, int
                                list(rest.labels), condition, messages, int(stats.get("iter_count", 0)), timings,
                                dict(budget))
     return StaticFit(result, fitted, directions, direction_sigma, chi2 / max(dof, 1))
+
+
+def _check_common_scale(scale: np.ndarray, estimated: np.ndarray, budget: float, gravity_magnitude: float) -> None:
+    """A wrong G goes into every scale factor alike: refuse a mean scale error (over the n estimated sensors, each
+    independent with σ = the scale budget) beyond COMMON_SCALE_SIGMAS · budget/√n, naming the G the sensors imply."""
+    n = int(np.count_nonzero(estimated))
+    if n < 2:
+        return
+    common = float(np.mean(scale[estimated]))
+    if abs(common) > COMMON_SCALE_SIGMAS * budget / np.sqrt(n):
+        raise InputError(f"wrong gravity magnitude? all {n} sensors read it {100 * common:+.2f} % off (a common "
+                         f"scale error, {abs(common) * np.sqrt(n) / budget:.0f}× what independent scale errors of σ "
+                         f"{budget:g} explain): the outputs imply G = {gravity_magnitude * (1 + common):.4f} m/s²",
+                         where="--gravity-magnitude")
 
 
 def _scatter_note(chi2: float, dof: int) -> list[str]:

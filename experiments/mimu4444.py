@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gfnav import io
+from gfnav import importers, io
 from gfnav.calibration.calfile import apply_calibration, write_calibration
 from gfnav.calibration.report import to_calibration
 from gfnav.calibration.rest_agreement import rest_agreement
@@ -51,9 +51,8 @@ from gfnav.calibration.static_command import static_summary
 from gfnav.error_analysis import rate_cramer_rao
 from gfnav.exceptions import InputError
 from gfnav.geometry import array_to_dict, design_matrix, kinematic_vector
-from gfnav.importers import openshoe
 from gfnav.importers.boards import BOARDS
-from gfnav.importers.stream import ImportedLog, assemble
+from gfnav.importers.stream import ImportedLog
 from gfnav.progress import step
 from gfnav.rotation import quat_from_two_vectors
 from gfnav.sensor_model import tangent_basis
@@ -80,10 +79,7 @@ def read_log(data: Path, name: str) -> ImportedLog:
     """One experiment's log, imported (board ``mimu4444-corners``)."""
     if name not in DEVELOPMENT:
         raise InputError(f"{name} is not one of the development experiments {', '.join(DEVELOPMENT)}")
-    path = data / name / "data.bin"
-    with io.open_input(path, "rb") as handle:
-        packets = openshoe.decode(handle.read(), BOARD.imus)
-    return assemble(packets, BOARD)
+    return importers.read_log(data / name / "data.bin", "openshoe", BOARD.name)
 
 
 def subset(intervals: StaticIntervals, poses: slice) -> StaticIntervals:

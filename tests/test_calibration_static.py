@@ -227,3 +227,29 @@ def test_real_logs_held_out_poses_agree_after_static_calibration(mimu4444_data, 
     after = rest_agreement(array, means, G, to_calibration(fit.result, {}))
     assert 0.15 < before.median_residual < 0.25
     assert after.median_residual <= 0.010 and after.magnitude_spread <= 0.005
+
+
+def test_a_wrong_gravity_magnitude_is_refused(mimu4444_data, capsys, tmp_path):
+    """exp_1 calibrated with G = 9.0 m/s² (Stockholm's is 9.818): every scale factor would absorb the −8 %, a common
+    error 15× beyond independent scale errors of the budget's σ: one line naming --gravity-magnitude and the G the
+    outputs imply (within 0.02 m/s² of 9.818), exit 2, nothing written."""
+    import re
+
+    from gfnav import io
+    from gfnav.cli import main
+    from gfnav.geometry import array_to_dict
+    from gfnav.importers import read_log
+    from gfnav.importers.boards import BOARDS
+
+    board = BOARDS["mimu4444-corners"]
+    log = read_log(mimu4444_data / "exp_1" / "data.bin", "openshoe", board.name)
+    io.write_accel_csv(tmp_path / "accel.csv", board.array(), log.t, log.accel)
+    io.write_toml(tmp_path / "array.toml", array_to_dict(board.array()))
+    capsys.readouterr()
+    code = main(["calibrate", "--static", "--array", str(tmp_path / "array.toml"), "--accel",
+                 str(tmp_path / "accel.csv"), "--gravity-magnitude", "9.0", "--budget", "0.5,0.03,0.05,0.001",
+                 "--out", str(tmp_path / "c" / "cal.json")])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("gfnav: error:")]
+    assert code == 2 and len(err) == 1 and "--gravity-magnitude: wrong gravity magnitude?" in err[0]
+    assert abs(float(re.search(r"imply G = ([\d.]+)", err[0]).group(1)) - 9.818) < 0.02
+    assert not (tmp_path / "c" / "cal.json").exists()

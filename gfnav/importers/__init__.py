@@ -10,7 +10,24 @@ from __future__ import annotations
 from gfnav.importers import openshoe
 from gfnav.importers.boards import BOARDS
 
-__all__ = ["BOARDS", "FORMATS"]
+__all__ = ["BOARDS", "FORMATS", "read_log"]
 
 #: Packet formats by command-line name.
 FORMATS = {"openshoe": openshoe}
+
+
+def read_log(path, format_name: str, board_name: str):
+    """The log in file ``path`` (packet format ``format_name``, board ``board_name``) as a
+    :class:`gfnav.importers.stream.ImportedLog`; InputError when the file cannot be read or holds no valid packet."""
+    from gfnav import io
+    from gfnav.exceptions import InputError
+    from gfnav.importers.stream import assemble
+
+    board = BOARDS[board_name]
+    with io.open_input(path, "rb") as handle:
+        data = handle.read()
+    packets = FORMATS[format_name].decode(data, board.imus)
+    if not len(packets.counter):
+        raise InputError(f"no valid {format_name} packet for board {board.name} ({board.imus} IMUs) in its "
+                         f"{len(data)} bytes", source=path)
+    return assemble(packets, board)

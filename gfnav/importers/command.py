@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gfnav.exceptions import InputError
 from gfnav.importers import BOARDS, FORMATS
 from gfnav.io import table_files
 
@@ -39,18 +38,12 @@ def run(args: argparse.Namespace) -> None:
 
     from gfnav import io
     from gfnav.geometry import array_to_dict
-    from gfnav.importers.stream import assemble
+    from gfnav.importers import read_log
     from gfnav.progress import step
 
     io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
     board = BOARDS[args.board]
-    with io.open_input(args.data, "rb") as handle:
-        data = handle.read()
-    packets = FORMATS[args.format].decode(data, board.imus)
-    if not len(packets.counter):
-        raise InputError(f"no valid {args.format} packet for board {board.name} ({board.imus} IMUs) in its "
-                         f"{len(data)} bytes", source=args.data)
-    log = assemble(packets, board)
+    log = read_log(args.data, args.format, args.board)
     report = {"format": args.format, "board": board.name, "file": str(args.data), **log.report}
     with io.run_outputs(Path(args.out), "import", OUTPUT_FILES, [args.data], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
