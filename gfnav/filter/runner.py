@@ -24,8 +24,11 @@ takes what that sensor no longer measures from its other states.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
+import os
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -174,14 +177,14 @@ class _Stepper:
     per-interval logs are allocated for all of them at once and filled stretch by stretch.
     """
 
-    def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
-                 state: ErrorState, prior_sigma: np.ndarray, updates: dict, epochs: np.ndarray, smooth: bool,
-                 propagator=None, screening: Screening | None = None):
-        self.solver, self.t, self.y, self.cfg, self.state, self.updates = solver, t, y, cfg, state, updates
+    def __init__(self, solver: ArraySolver, h: float, init: InitialState, cfg: FilterConfig, state: ErrorState,
+                 prior_sigma: np.ndarray, updates: dict, epochs: np.ndarray, propagator=None,
+                 screening: Screening | None = None):
+        self.solver, self.cfg, self.state, self.updates = solver, cfg, state, updates
         self.epochs, self.screening = epochs, screening
         self.propagate = kernel.propagate_stretch if propagator is None else propagator
         dim = state.dim
-        self.h = float(np.median(np.diff(t)))
+        self.h = h
         self.sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
         observable = solver.observable
         self.unobserved_accel = ~observable[0:3]
@@ -214,30 +217,51 @@ class _Stepper:
         unsensed = np.flatnonzero(~observable)  # the terms of unsensed_leakage; its products leak in the kernel
         self.leak_pairs = np.array([QUADRATIC_PAIRS[c - 6] for c in unsensed[unsensed >= 6]],
                                    dtype=np.int64).reshape(-1, 2)
-        # Logs.
-        n_s = len(t)
-        self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
-                                  np.empty((n_s, PVA_DIM)))
         self.innovations: list = []
         self.update_sigma_p: list = []  # position σ (m, norm) before each aiding update
         self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
         self.recoveries: list = []  # (t, kind, NIS) of every recovery
-        n_int = max(len(epochs) - 1, 0)
-        # per interval (the first ``intervals`` done): centripetal NIS, gate decision, the measured and predicted
-        # observed products and their noise σ
-        self.cnis = np.zeros(n_int)
-        self.c_accepted = np.ones(n_int, dtype=bool)
-        self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
-        self.intervals = 0
+        self.intervals = 0  # covariance intervals done (global count)
         self.reset_t: list = []
         self.sens_hist: list = []
         self.sens_sig: list = []
-        self.epoch_cov = np.empty((len(epochs), NAV_DIM, NAV_DIM))
-        self.store = ({"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []}
-                      if smooth else None)
+        self.store = None  # the smoother's quantities of the current batch (begin_batch(…, smooth=True))
         self.no_smoother = kernel.SmootherLog(np.empty((0, NAV_DIM, dim)), np.empty((0, dim)),
                                               np.empty((0, dim, dim)), np.empty((0, dim)), np.empty((0, dim, dim)))
         self.g_prev = np.eye(dim)
+
+    #: What a stretch reads and changes (a snapshot of these restarts the filter at a batch: :meth:`snapshot`) …
+    STATE = ("x", "p", "nominal", "sensor_hat", "streak", "ramp_memory", "g_prev", "frozen_now", "intervals")
+    #: … and what it only adds to (the run's logs).
+    LOGS = ("innovations", "update_sigma_p", "recoveries", "reset_t", "sens_hist", "sens_sig", "gate")
+
+    def snapshot(self) -> dict:
+        """A copy of the filter's state (:data:`STATE`) to restart a batch from (:meth:`restore`)."""
+        return copy.deepcopy({name: getattr(self, name) for name in self.STATE})
+
+    def restore(self, snapshot: dict) -> None:
+        """Restart from a :meth:`snapshot` (a copy of it: the snapshot can be restored again)."""
+        for name, value in copy.deepcopy(snapshot).items():
+            setattr(self, name, value)
+
+    def begin_batch(self, base: int, t: np.ndarray, y: np.ndarray, smooth: bool = False) -> None:
+        """Take the samples base … base + S − 1 (global indices; t (S,) s, y (S, N)) for the stretches that follow,
+        which must lie inside them: this batch's per-sample outputs (local index = global − base) and the logs of
+        its epochs (local index = global epoch − ``e_base``) and of the intervals between them are allocated here;
+        with ``smooth`` the smoother's quantities are kept too (``store``)."""
+        self.base, self.t, self.y = base, t, y
+        n_s, m = len(t), len(self.obs)
+        self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
+                                  np.empty((n_s, PVA_DIM)))
+        self.e_base = int(np.searchsorted(self.epochs, base))
+        n_ep = int(np.searchsorted(self.epochs, base + n_s - 1, side="right")) - self.e_base
+        self.epoch_cov = np.empty((n_ep, NAV_DIM, NAV_DIM))
+        n_int = max(n_ep - 1, 0)  # per interval: centripetal NIS, gate decision, measured and predicted observed
+        self.cnis = np.zeros(n_int)  # products and their noise σ
+        self.c_accepted = np.ones(n_int, dtype=bool)
+        self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
+        self.store = ({"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []}
+                      if smooth else None)
 
     # ---- at a sample: aiding updates, the reset, the outputs
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
@@ -257,8 +281,8 @@ class _Stepper:
                                                          gate=(self.gate, kind))
             self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
             if not ok and self.streak[kind] % self.recover_after == 0:
-                self._recover(kind, nis, nu, hh, rr, self.t[k] + dt)
-            self.innovations.append((self.t[k] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
+                self._recover(kind, nis, nu, hh, rr, self.t[k - self.base] + dt)
+            self.innovations.append((self.t[k - self.base] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
 
     def _recover(self, kind: str, nis: float, nu: np.ndarray, hh: np.ndarray, rr: np.ndarray, t: float) -> None:
         """After ``aiding.recover_after`` consecutive rejections of ``kind``: re-open the block it measures
@@ -291,12 +315,12 @@ class _Stepper:
         self.sensor_hat = self.sensor_hat - x[state.sensors]
         self.p = g_reset @ self.p @ g_reset.T
         self.x = np.zeros(state.dim)
-        self.reset_t.append(self.t[k])
+        self.reset_t.append(self.t[k - self.base])
         self.sens_hist.append(self.sensor_hat.copy())
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
-        self.out.sigma[k] = np.sqrt(np.diag(self.p)[:PVA_DIM])
-        self.epoch_cov[epoch] = self.p[:NAV_DIM, :NAV_DIM]
+        self.out.sigma[k - self.base] = np.sqrt(np.diag(self.p)[:PVA_DIM])
+        self.epoch_cov[epoch - self.e_base] = self.p[:NAV_DIM, :NAV_DIM]
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
@@ -326,12 +350,12 @@ class _Stepper:
         for ex in (self.screening.exclusions if self.screening is not None else ()):
             if ex.start <= s0 and s1 <= ex.stop:
                 past = self.ramp_memory.setdefault(ex, [])
-                past.append((self.t[s0], self.sensor_hat[bias + ex.sensor]))
+                past.append((self.t[s0 - self.base], self.sensor_hat[bias + ex.sensor]))
                 while past[-1][0] - past[0][0] > RAMP_BASELINE:
                     past.pop(0)
                 (t_old, b_old), (t_now, b_now) = past[0], past[-1]
                 if t_now - t_old >= 0.5 * RAMP_BASELINE:
-                    ramps[:, ex.sensor] = (b_now - b_old) / (t_now - t_old) * (self.t[s0:s1 + 1] - t_now)
+                    ramps[:, ex.sensor] = (b_now - b_old) / (t_now - t_old) * (self.t[s0 - self.base:s1 - self.base + 1] - t_now)
         return ramps
 
     def _exclusions(self, s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
@@ -380,18 +404,20 @@ class _Stepper:
         design = estimated_design(self.solver, self.state, self.sensor_hat, self.basis)
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y, design)
         ramps = self._excluded_ramps(s0, s1)
-        terms = (self.y[s0:s1 + 1] - offset - ramps) @ umix.T
+        b, eb = self.base, self.e_base
+        terms = (self.y[s0 - b:s1 - b + 1] - offset - ramps) @ umix.T
         cols, leak = unsensed_leakage(self.solver, self.state, self.sensor_hat, umix, design)
         accel = cols < 3
         terms -= leak[:, accel] @ self.nominal.a[cols[accel]]  # the leak of â (the products': in the kernel)
         # P at the interval ends, the last one replaced by the reset's
-        measured, predicted, products_sigma = (a[e0:e1] for a in self.products)
-        log = kernel.IntervalLog(self.epoch_cov[e0 + 1:e1 + 1], self.cnis[e0:e1], self.c_accepted[e0:e1],
+        measured, predicted, products_sigma = (a[e0 - eb:e1 - eb] for a in self.products)
+        log = kernel.IntervalLog(self.epoch_cov[e0 + 1 - eb:e1 + 1 - eb], self.cnis[e0 - eb:e1 - eb],
+                                 self.c_accepted[e0 - eb:e1 - eb],
                                  np.empty((n_int, 13)), measured, predicted)
         kept = self.no_smoother if self.store is None else kernel.SmootherLog(
             np.empty((n_int, NAV_DIM, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)),
             np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
-        ks = slice(s0, s1 + 1)
+        ks = slice(s0 - b, s1 - b + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
         status = self.propagate(self.nominal, self.x, self.p, kernel.Stretch(self.t[ks], terms, ep, self.gravity),
                                 self._stretch_model(umix, leak, cols, rw_var), out, log, kept)
@@ -413,7 +439,7 @@ class _Stepper:
         self.reset(s1, e1)
         self._jumps(s1)
         nom = self.nominal
-        self.out.p[s1], self.out.v[s1], self.out.q[s1], self.out.w[s1] = nom.p, nom.v, nom.q, nom.w
+        self.out.p[s1 - b], self.out.v[s1 - b], self.out.q[s1 - b], self.out.w[s1 - b] = nom.p, nom.v, nom.q, nom.w
 
     def _keep_for_smoother(self, kept, nominal_end: np.ndarray) -> None:
         """The smoother's transitions A = Φ G (G the reset before the first interval), predictions, posteriors."""
@@ -445,6 +471,193 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
                           design_matrix(arr.positions, arr.axes)[:, solver.observable])
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """When the filter does what over a log of ``n`` samples at step ``h`` (s): the sample indices of the covariance
+    epochs and of the stretch ends, the aiding updates per sample and the number of aiding values not used
+    (:func:`event_schedule`)."""
+
+    n: int
+    h: float
+    epochs: np.ndarray
+    ends: np.ndarray
+    updates: dict
+    unused: int
+
+
+def event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
+                   screening: Screening | None = None) -> Schedule:
+    """The :class:`Schedule` of a log with sample times t (T,) s (see :func:`_event_schedule`)."""
+    t = np.asarray(t, dtype=float)
+    zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
+    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts, screening)
+    return Schedule(len(t), float(np.median(np.diff(t))) if len(t) > 1 else 1.0, epochs, ends, updates, unused)
+
+
+@dataclass(frozen=True)
+class FilterChunk:
+    """The filter's output over the samples ``start`` … ``start`` + S − 1 of a log: the estimate and σ (S, 9) at
+    each, the covariance (E, 12, 12) of [δp, δv, φ, δω] at the covariance epochs among them (global sample indices
+    ``epoch_index`` (E,)), and per covariance interval ending among them (K) its end time, centripetal NIS, gate
+    decision, measured and predicted observed products ωₐω_b (K, m) and their noise σ (K, m)."""
+
+    start: int
+    trajectory: Trajectory
+    sigma: np.ndarray
+    epoch_index: np.ndarray
+    epoch_cov: np.ndarray
+    centripetal_t: np.ndarray
+    centripetal_nis: np.ndarray
+    centripetal_accepted: np.ndarray
+    products_measured: np.ndarray
+    products_predicted: np.ndarray
+    products_sigma: np.ndarray
+
+
+class Checkpoints:
+    """A filter run's batches kept for the smoother (:meth:`FilterRun.chunks` with ``keep``): the filter's state
+    before each batch in memory, the batch's samples in ``directory`` (one ``.npz`` file per batch, so memory does
+    not grow with the log)."""
+
+    def __init__(self, directory: str | os.PathLike):
+        self.directory = Path(directory)
+        self.batches: list[tuple[int, int, dict, Path]] = []
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def add(self, done: int, b_new: int, snapshot: dict, t: np.ndarray, y: np.ndarray) -> None:
+        """Keep the batch after sample ``done`` to ``b_new``: the state before it and its samples t (S,), y (S, N)."""
+        path = self.directory / f"batch{len(self.batches):06d}.npz"
+        np.savez(path, t=t, y=y)
+        self.batches.append((done, b_new, snapshot, path))
+
+    def rerun(self, run: FilterRun):
+        """Each batch, last first, run again by ``run`` (:meth:`FilterRun.rerun`): (chunk, smoother quantities)."""
+        for done, b_new, snapshot, path in reversed(self.batches):
+            with np.load(path) as data:
+                t, y = data["t"], data["y"]
+            yield run.rerun(done, b_new, snapshot, t, y)
+
+
+class FilterRun:
+    """The closed-loop error-state EKF run over a log given in chunks (:meth:`chunks`), in memory bounded by the
+    chunks' size: per chunk only its samples and its epochs' logs are held.  Arguments as :func:`run_filter`,
+    with the log's :class:`Schedule` (from all its sample times) instead of the times, aiding and ZUPTs."""
+
+    def __init__(self, solver: ArraySolver, schedule: Schedule, init: InitialState, cfg: FilterConfig,
+                 bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
+                 scale_sigma: np.ndarray | None = None, rate_cov: np.ndarray | None = None, propagator=None,
+                 screening: Screening | None = None):
+        n = solver.array.n
+        state = replace(cfg.error_state(n), accel_axes=tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3])))
+        prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma,
+                                              "scale": scale_sigma})
+        self.schedule, self.screening = schedule, screening
+        self.step = _Stepper(solver, schedule.h, init, cfg, state, prior_sigma, schedule.updates, schedule.epochs,
+                             propagator, screening)
+        if rate_cov is not None:
+            self.step.p[state.rate, state.rate] = rate_cov
+        self.diverged: dict | None = None
+        self.stretches_done = 0
+        self.smoother_store: dict | None = None  # a one-batch run's smoother quantities (chunks(…, smooth=True))
+
+    def chunks(self, samples, progress=None, smooth: bool = False, keep: Checkpoints | None = None):
+        """Run over ``samples``, an iterable of (start, t (S,), y (S, N)) in order covering the log, yielding a
+        :class:`FilterChunk` for the samples of every run of whole stretches the input reaches; ``progress(i, n)``
+        after stretch i of n.  After a divergence the last chunk ends at the last reset and nothing follows.  With
+        ``smooth`` the smoother's quantities of one batch are kept (``smoother_store``: for a log given whole); with
+        ``keep`` every batch's samples and the filter's state before it are kept there instead, for
+        :func:`gfnav.filter.smoother.smooth_batches`."""
+        ends, step = self.schedule.ends, self.step
+        done = -1  # the last sample of the last batch (its reset done)
+        t_buf, y_buf, first = np.zeros(0), np.zeros((0, step.solver.array.n)), 0
+        for start, t, y in samples:
+            t_buf = np.concatenate([t_buf, t]) if len(t_buf) else np.asarray(t, dtype=float)
+            y_buf = np.concatenate([y_buf, y]) if len(y_buf) else np.asarray(y, dtype=float)
+            last = first + len(t_buf) - 1
+            reach = ends[(ends > done) & (ends <= last)]
+            if not len(reach):
+                continue
+            b_new = int(reach[-1])
+            if keep is not None:
+                keep.add(done, b_new, step.snapshot(), t_buf[:b_new - first + 1], y_buf[:b_new - first + 1])
+            chunk = self._batch(done, b_new, t_buf[:b_new - first + 1], y_buf[:b_new - first + 1], progress, smooth)
+            yield chunk
+            if self.diverged is not None:
+                return
+            t_buf, y_buf, first, done = t_buf[b_new - first:], y_buf[b_new - first:], b_new, b_new
+
+    def rerun(self, done: int, b_new: int, snapshot: dict, t: np.ndarray, y: np.ndarray) -> tuple[FilterChunk, dict]:
+        """The batch after sample ``done`` to ``b_new`` run again from ``snapshot`` (:meth:`_Stepper.snapshot`
+        taken before it) keeping its smoother's quantities: (its chunk, those quantities).  The run's state and
+        logs are left as they were."""
+        step = self.step
+        now, logs = step.snapshot(), {name: getattr(step, name) for name in step.LOGS}
+        counters = self.diverged, self.stretches_done, self.smoother_store
+        step.restore(snapshot)
+        for name, value in logs.items():  # what the batch adds to the logs is thrown away
+            setattr(step, name, copy.deepcopy(value) if name == "gate" else type(value)())
+        try:
+            chunk = self._batch(done, b_new, t, y, None, True)
+            return chunk, step.store
+        finally:
+            step.restore(now)
+            for name, value in logs.items():
+                setattr(step, name, value)
+            self.diverged, self.stretches_done, self.smoother_store = counters
+
+    def result(self, chunks: list[FilterChunk]) -> FilterResult:
+        """The run as one :class:`FilterResult`, from all its chunks."""
+        step, join = self.step, np.concatenate
+        return FilterResult(Trajectory.joined([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
+                            step.state, np.array(step.reset_t), np.array(step.sens_hist), np.array(step.sens_sig),
+                            step.innovations, join([c.centripetal_nis for c in chunks]), len(step.obs),
+                            step.gate.counts, step.prior_sensor, step.p, join([c.epoch_index for c in chunks]),
+                            join([c.epoch_cov for c in chunks]), self.smoother_store,
+                            FilterLog(join([c.centripetal_t for c in chunks]),
+                                      join([c.centripetal_accepted for c in chunks]), np.array(step.update_sigma_p),
+                                      step.recoveries, *(join([getattr(c, name) for c in chunks]) for name in
+                                                         ("products_measured", "products_predicted", "products_sigma")),
+                                      self.diverged, self.schedule.unused,
+                                      list(self.screening.faults) if self.screening is not None else []))
+
+    def _batch(self, done: int, b_new: int, t: np.ndarray, y: np.ndarray, progress, smooth: bool) -> FilterChunk:
+        """The stretches from sample max(done, 0) to b_new (t, y from there), as one :class:`FilterChunk` of the
+        samples after ``done`` (from 0 when done is −1)."""
+        step, ends = self.step, self.schedule.ends
+        base = max(done, 0)
+        step.begin_batch(base, t, y, smooth)
+        compiling = announce_compile(kernel.propagate_stretch, "the filter kernel", kernel.COMPILE_SECONDS) if (
+            step.propagate is kernel.propagate_stretch and self.stretches_done == 0) else contextlib.nullcontext()
+        s0, last = base, b_new + 1
+        try:
+            if done < 0:
+                step.first_epoch()
+            for s1 in ends[(ends > done) & (ends <= b_new)]:
+                with compiling if self.stretches_done == 0 else contextlib.nullcontext():
+                    step.stretch(s0, int(s1))
+                s0 = int(s1)
+                self.stretches_done += 1
+                if progress is not None:
+                    progress(self.stretches_done, len(ends))
+        except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
+            last = int(s0) + 1 if step.reset_t else 1
+            self.diverged = {"t": float(t[last - 1 - base]), "reason": str(exc)}
+            step.store = None
+        self.smoother_store = step.store
+        lo = base if done < 0 else base + 1
+        out, ks = step.out, slice(lo - base, last - base)
+        epochs = self.schedule.epochs
+        e_lo = step.e_base if done < 0 else step.e_base + 1
+        e_hi = int(np.searchsorted(epochs, last - 1, side="right"))
+        n_int = max(min(step.intervals, step.e_base + len(step.cnis)) - step.e_base, 0) if len(step.obs) else 0
+        ints = slice(0, n_int)
+        return FilterChunk(lo, Trajectory(t[ks], out.p[ks], out.v[ks], out.q[ks], out.w[ks]), out.sigma[ks],
+                           epochs[e_lo:e_hi], step.epoch_cov[e_lo - step.e_base:e_hi - step.e_base],
+                           t[epochs[step.e_base + 1:step.e_base + 1 + n_int] - base], step.cnis[ints],
+                           step.c_accepted[ints], *(a[ints] for a in step.products))
+
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
                bias_sigma: np.ndarray | None = None, misalignment_sigma: np.ndarray | None = None,
@@ -468,41 +681,13 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    n = y.shape[1]
-    zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
-    state = replace(cfg.error_state(n), accel_axes=tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3])))
-    prior_sigma = cfg.prior_sigma(state, {"bias": bias_sigma, "misalignment": misalignment_sigma,
-                                          "scale": scale_sigma})
-    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts, screening)
-    if smooth and 3 * len(epochs) * state.dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
-        need = 3 * len(epochs) * state.dim**2 * 8 / 2**30
-        raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(epochs)} epochs); smooth a "
-                         "shorter log or raise numerics.covariance_interval")
-    run = _Stepper(solver, t, y, init, cfg, state, prior_sigma, updates, epochs, smooth, propagator, screening)
-    if rate_cov is not None:
-        run.p[state.rate, state.rate] = rate_cov
-    starts = np.concatenate([[0], ends[:-1]])
-    last, diverged = len(t), None
-    compiling = announce_compile(kernel.propagate_stretch, "the filter kernel", kernel.COMPILE_SECONDS) if (
-        run.propagate is kernel.propagate_stretch) else contextlib.nullcontext()
-    try:
-        run.first_epoch()
-        for i, (s0, s1) in enumerate(zip(starts, ends)):
-            with compiling if i == 0 else contextlib.nullcontext():
-                run.stretch(s0, s1)
-            if progress is not None:
-                progress(i + 1, len(ends))
-    except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
-        last = int(s0) + 1 if run.reset_t else 1
-        diverged = {"t": float(t[last - 1]), "reason": str(exc)}
-        run.store = None
-    out, kept = run.out, slice(0, last)
-    done = run.intervals if len(run.obs) else 0  # the intervals with a centripetal update
-    products = [a[:done] for a in run.products] if done else [np.zeros((0, 0))] * 3
-    return FilterResult(Trajectory(t[kept], out.p[kept], out.v[kept], out.q[kept], out.w[kept]), out.sigma[kept],
-                        state, np.array(run.reset_t), np.array(run.sens_hist), np.array(run.sens_sig),
-                        run.innovations, run.cnis[:done], len(run.obs), run.gate.counts, run.prior_sensor, run.p,
-                        epochs[epochs < last], run.epoch_cov[:int(np.sum(epochs < last))], run.store,
-                        FilterLog(t[epochs[1:done + 1]], run.c_accepted[:done], np.array(run.update_sigma_p),
-                                  run.recoveries, *products, diverged, unused,
-                                  list(screening.faults) if screening is not None else []))
+    schedule = event_schedule(t, cfg, aiding, zupts, screening)
+    run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
+                    screening)
+    dim = run.step.state.dim
+    if smooth and 3 * len(schedule.epochs) * dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
+        need = 3 * len(schedule.epochs) * dim**2 * 8 / 2**30
+        raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(schedule.epochs)} epochs); smooth "
+                         "a shorter log or raise numerics.covariance_interval")
+    chunks = list(run.chunks([(0, t, y)], progress, smooth))
+    return run.result(chunks)
