@@ -355,7 +355,8 @@ class _Stepper:
                     past.pop(0)
                 (t_old, b_old), (t_now, b_now) = past[0], past[-1]
                 if t_now - t_old >= 0.5 * RAMP_BASELINE:
-                    ramps[:, ex.sensor] = (b_now - b_old) / (t_now - t_old) * (self.t[s0 - self.base:s1 - self.base + 1] - t_now)
+                    times = self.t[s0 - self.base:s1 - self.base + 1]
+                    ramps[:, ex.sensor] = (b_now - b_old) / (t_now - t_old) * (times - t_now)
         return ramps
 
     def _exclusions(self, s0: int, s1: int) -> tuple[np.ndarray, np.ndarray]:
@@ -572,7 +573,7 @@ class FilterRun:
         ends, step = self.schedule.ends, self.step
         done = -1  # the last sample of the last batch (its reset done)
         t_buf, y_buf, first = np.zeros(0), np.zeros((0, step.solver.array.n)), 0
-        for start, t, y in samples:
+        for _start, t, y in samples:  # consecutive: the start is where the buffer ends
             t_buf = np.concatenate([t_buf, t]) if len(t_buf) else np.asarray(t, dtype=float)
             y_buf = np.concatenate([y_buf, y]) if len(y_buf) else np.asarray(y, dtype=float)
             last = first + len(t_buf) - 1
