@@ -55,20 +55,27 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 __all__ = [
+    "AttitudeTally",
+    "CentripetalTally",
     "Check",
     "Health",
     "HealthLimits",
     "allowed_rejections",
     "assess",
     "attitude_sigma_check",
+    "attitude_tally_check",
     "centripetal_check",
+    "centripetal_tally_check",
     "consecutive_gated_check",
     "divergence_check",
     "fault_check",
+    "gated_count_check",
     "gated_fraction_check",
     "nis_check",
     "rate_sign_check",
+    "rate_sign_tally_check",
     "sigma_growth_check",
+    "tallies",
 ]
 
 _ORDER = {"ok": 0, "warning": 1, "failed": 2}
@@ -160,26 +167,84 @@ def nis_check(kind: str, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, d
     return Check(name, "ok", mean, list(band), f"{kind}: mean NIS {mean:.3g} inside [{band[0]:.3g}, {band[1]:.3g}]")
 
 
+class CentripetalTally:
+    """A run's centripetal updates reduced, chunk by chunk (:meth:`add`), to what ``nis_centripetal``,
+    ``gated_fraction_centripetal``, ``rate_sign`` and the summary read: per window of ``lim.window`` s from the
+    first update the sum and number of NIS values (rejected ones included), the sum and number of all and of the
+    accepted ones, the updates and rejections after ``lim.settle_time`` with the first rejection, and the intervals
+    after it whose rate has the wrong sign with the first.  The sums are sequential (``np.add.at``), so every
+    chunking of a run gives the same numbers."""
+
+    def __init__(self, lim: HealthLimits):
+        self.lim = lim
+        self.t0: float | None = None
+        self.window_sum, self.window_count = np.zeros(0), np.zeros(0, dtype=np.int64)
+        self.total, self.accepted_total = np.zeros(1), np.zeros(1)
+        self.n = self.n_accepted = self.late = self.late_rejected = self.wrong_sign = 0
+        self.first_late_rejected: float | None = None
+        self.first_wrong_sign: float | None = None
+
+    def add(self, t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, measured: np.ndarray,
+            predicted: np.ndarray, sigma: np.ndarray) -> CentripetalTally:
+        """Add the intervals ending at t (K,) s: NIS (K,), gate decisions (K,), measured and predicted observed
+        products (K, m) and the measurement σ (m,) or (K, m)."""
+        if not len(t):
+            return self
+        lim = self.lim
+        if self.t0 is None:
+            self.t0 = float(t[0])
+        which = np.floor((t - self.t0) / lim.window).astype(np.int64)
+        if which[-1] >= len(self.window_sum):
+            grow = int(which[-1]) + 1 - len(self.window_sum)
+            self.window_sum = np.concatenate([self.window_sum, np.zeros(grow)])
+            self.window_count = np.concatenate([self.window_count, np.zeros(grow, dtype=np.int64)])
+        np.add.at(self.window_sum, which, np.minimum(nis, 1e12))
+        np.add.at(self.window_count, which, 1)
+        np.add.at(self.total, np.zeros(len(nis), dtype=np.int64), nis)
+        ok = nis[accepted]
+        np.add.at(self.accepted_total, np.zeros(len(ok), dtype=np.int64), ok)
+        self.n, self.n_accepted = self.n + len(nis), self.n_accepted + len(ok)
+        late = t >= self.t0 + lim.settle_time
+        rejected = late & ~accepted
+        wrong = ((np.abs(measured) > 3 * sigma) & (np.abs(predicted) > 3 * sigma)
+                 & (np.sign(measured) != np.sign(predicted))).any(axis=1) & late
+        self.late += int(late.sum())
+        self.late_rejected += int(rejected.sum())
+        self.wrong_sign += int(wrong.sum())
+        if self.first_late_rejected is None:
+            self.first_late_rejected = _first(t, rejected)
+        if self.first_wrong_sign is None:
+            self.first_wrong_sign = _first(t, wrong)
+        return self
+
+    @property
+    def mean(self) -> float:
+        """Mean NIS of all the updates (rejected ones included)."""
+        return float(self.total[0] / self.n) if self.n else math.nan
+
+
 def centripetal_check(t: np.ndarray, nis: np.ndarray, accepted: np.ndarray, dim: int, lim: HealthLimits) -> Check:
+    """``nis_centripetal`` of the updates at times t (K,) s with NIS (K,) and gate decisions (K,)."""
+    none = np.zeros((len(t), 0))
+    return centripetal_tally_check(CentripetalTally(lim).add(t, nis, accepted, none, none, none), dim)
+
+
+def centripetal_tally_check(tally: CentripetalTally, dim: int) -> Check:
     """``nis_centripetal``: mean NIS in the widened band, and no window mean (gated included) above the fail ratio."""
-    name = "nis_centripetal"
+    name, lim = "nis_centripetal", tally.lim
     fail = lim.nis_fail_ratio * dim
-    edges = np.arange(t[0], t[-1] + lim.window, lim.window)
-    which = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
-    sums = np.bincount(which, weights=np.minimum(nis, 1e12), minlength=len(edges))
-    counts = np.bincount(which, minlength=len(edges))
-    means = np.where(counts > 0, sums / np.maximum(counts, 1), 0.0)
+    means = np.where(tally.window_count > 0, tally.window_sum / np.maximum(tally.window_count, 1), 0.0)
     if (means > fail).any():
-        k = int(np.argmax(means > fail))
+        start = tally.t0 + int(np.argmax(means > fail)) * lim.window
         return Check(name, "failed", float(means.max()), fail,
                      f"centripetal rate measurement: mean NIS {means.max():.3g} over {lim.window:g} s windows from "
-                     f"t = {edges[k]:.6g} s for {dim} degrees of freedom: the rate estimate lost the data (rate sign "
+                     f"t = {start:.6g} s for {dim} degrees of freedom: the rate estimate lost the data (rate sign "
                      "or magnitude wrong, wrong array size --d, a calibration file of other sensors, or a faulty "
-                     "sensor)", float(edges[k]))
-    mean = float(np.mean(nis[accepted])) if accepted.any() else math.inf
+                     "sensor)", float(start))
+    mean = float(tally.accepted_total[0] / tally.n_accepted) if tally.n_accepted else math.inf
     from gfnav.filter.kalman import nis_band
 
-    chi = nis_band(max(int(accepted.sum()), 1), dim, lim.band_probability)
+    chi = nis_band(max(tally.n_accepted, 1), dim, lim.band_probability)
     band = [min(chi[0], dim * (1 - lim.centripetal_tolerance)), max(chi[1], dim * (1 + lim.centripetal_tolerance))]
     if not band[0] <= mean <= band[1]:
         return Check(name, "warning", mean, band, f"centripetal rate measurement: mean NIS {mean:.3g} outside "
@@ -206,14 +271,19 @@ def allowed_rejections(n: int, rate: float, probability: float) -> int:
 
 
 def gated_fraction_check(kind: str, t: np.ndarray, accepted: np.ndarray, lim: HealthLimits) -> Check:
-    """``gated_fraction_<kind>``: share of rejected updates after the settling time."""
-    name = f"gated_fraction_{kind}"
+    """``gated_fraction_<kind>`` of the updates at times t (M,) s with gate decisions (M,)."""
     late = t >= t[0] + lim.settle_time if len(t) else np.zeros(0, bool)
-    if not late.any():
+    return gated_count_check(kind, int(late.sum()), int(np.sum(~accepted[late])), _first(t[late], ~accepted[late]),
+                             lim)
+
+
+def gated_count_check(kind: str, n: int, rejected: int, first: float | None, lim: HealthLimits) -> Check:
+    """``gated_fraction_<kind>``: share of rejected updates after the settling time (``n`` updates, ``rejected``
+    of them rejected, the first at ``first`` s)."""
+    name = f"gated_fraction_{kind}"
+    if not n:
         return Check(name, "ok", 0.0, lim.gated_warning, f"{kind}: no update after the first {lim.settle_time:g} s")
-    n, rejected = int(late.sum()), int(np.sum(~accepted[late]))
     frac = rejected / n
-    first = _first(t[late], ~accepted[late])
     msg = f"{kind}: {rejected} of {n} updates rejected by the gate after {lim.settle_time:g} s ({frac:.1%})"
     if frac > lim.gated_failure:
         return Check(name, "failed", frac, lim.gated_failure, msg + ": the filter no longer agrees with this aiding "
@@ -271,32 +341,56 @@ def sigma_growth_check(t_updates: np.ndarray, accepted: np.ndarray, sigma_at_upd
     return Check(name, "ok", worst, lim.sigma_growth, f"position σ grew at most {worst:.3g}× while aiding was rejected")
 
 
+class AttitudeTally:
+    """The largest attitude σ of a run and the first times it exceeds ``lim``'s warning and failure limits, added
+    chunk by chunk (:meth:`add`)."""
+
+    def __init__(self, lim: HealthLimits):
+        self.lim, self.worst = lim, -math.inf
+        self.first: dict[str, float | None] = {"warning": None, "failed": None}
+
+    def add(self, t: np.ndarray, attitude_sigma: np.ndarray) -> AttitudeTally:
+        """Add the samples at t (S,) s with attitude σ (S, 3) rad."""
+        if not len(t):
+            return self
+        per_t = np.max(attitude_sigma, axis=1)
+        self.worst = max(self.worst, float(np.max(per_t)))
+        for status, limit in (("failed", self.lim.attitude_failure), ("warning", self.lim.attitude_warning)):
+            if self.first[status] is None:
+                self.first[status] = _first(t, per_t > limit)
+        return self
+
+
 def attitude_sigma_check(t: np.ndarray, attitude_sigma: np.ndarray, lim: HealthLimits) -> Check:
+    """``attitude_sigma`` of the samples at t (S,) s with attitude σ (S, 3) rad."""
+    return attitude_tally_check(AttitudeTally(lim).add(t, attitude_sigma))
+
+
+def attitude_tally_check(tally: AttitudeTally) -> Check:
     """``attitude_sigma``: the largest attitude σ (rad) of the run against the linear range."""
-    name = "attitude_sigma"
-    per_t = np.max(attitude_sigma, axis=1)
-    worst = float(np.max(per_t))
+    name, lim, worst = "attitude_sigma", tally.lim, tally.worst
     for status, limit in (("failed", lim.attitude_failure), ("warning", lim.attitude_warning)):
         if worst > limit:
             return Check(name, status, worst, limit,
-                         f"attitude σ reaches {worst:.3g} rad (from t = {_first(t, per_t > limit):.6g} s): beyond "
+                         f"attitude σ reaches {worst:.3g} rad (from t = {tally.first[status]:.6g} s): beyond "
                          f"{limit:g} rad the small-angle error model is "
-                         f"{'not valid' if status == 'failed' else 'poor'}",
-                         _first(t, per_t > limit))
+                         f"{'not valid' if status == 'failed' else 'poor'}", tally.first[status])
     return Check(name, "ok", worst, lim.attitude_warning, f"attitude σ at most {worst:.3g} rad")
 
 
 def rate_sign_check(t: np.ndarray, measured: np.ndarray, predicted: np.ndarray, sigma: np.ndarray,
                     lim: HealthLimits) -> Check:
-    """``rate_sign``: share of intervals with significant products of opposite sign.
+    """``rate_sign`` of the intervals ending at t (K,) s: measured and predicted products (K, m), measurement σ
+    (m,) or (K, m)."""
+    accepted = np.ones(len(t), dtype=bool)
+    return rate_sign_tally_check(CentripetalTally(lim).add(t, np.zeros(len(t)), accepted, measured, predicted, sigma))
 
-    Interval times t (K,), measured and predicted products (K, m), measurement σ (m,) or (K, m)."""
-    name = "rate_sign"
-    late = t >= t[0] + lim.settle_time
-    wrong = ((np.abs(measured) > 3 * sigma) & (np.abs(predicted) > 3 * sigma)
-             & (np.sign(measured) != np.sign(predicted))).any(axis=1) & late
-    frac = float(wrong.sum() / max(int(late.sum()), 1))
-    first = _first(t, wrong)
+
+def rate_sign_tally_check(tally: CentripetalTally) -> Check:
+    """``rate_sign``: share of intervals with significant products of opposite sign."""
+    name, lim = "rate_sign", tally.lim
+    frac = float(tally.wrong_sign / max(tally.late, 1))
+    first = tally.first_wrong_sign
     for status, limit in (("failed", lim.sign_failure), ("warning", lim.sign_warning)):
         if frac > limit:
             return Check(name, status, frac, limit,
@@ -332,10 +426,22 @@ def fault_check(faults: list) -> Check:
                  first)
 
 
-def assess(result, lim: HealthLimits) -> Health:
-    """The verdict of a filter run (:class:`gfnav.filter.runner.FilterResult`) under the limits ``lim``."""
+def tallies(result, lim: HealthLimits) -> tuple[CentripetalTally, AttitudeTally]:
+    """The centripetal and attitude tallies of a whole :class:`gfnav.filter.runner.FilterResult`."""
+    log = result.log
+    centripetal = CentripetalTally(lim).add(log.centripetal_t, result.centripetal_nis, log.centripetal_accepted,
+                                            log.products_measured, log.products_predicted, log.products_sigma)
+    return centripetal, AttitudeTally(lim).add(result.trajectory.t, result.sigma[:, 6:9])
+
+
+def assess(result, lim: HealthLimits, centripetal: CentripetalTally | None = None,
+           attitude: AttitudeTally | None = None) -> Health:
+    """The verdict of a filter run (:class:`gfnav.filter.runner.FilterResult`) under the limits ``lim``; its
+    per-interval and per-sample parts from the tallies when given (a run in chunks), else from ``result``."""
     from gfnav.filter.measurements import KIND_CODES
 
+    if centripetal is None or attitude is None:
+        centripetal, attitude = tallies(result, lim)
     names = {code: kind for kind, code in KIND_CODES.items()}
     log = result.log
     checks = [divergence_check(log.diverged), fault_check(log.faults)]
@@ -353,11 +459,10 @@ def assess(result, lim: HealthLimits) -> Health:
     if len(rows):
         order = np.argsort(t_all, kind="stable")
         checks.append(sigma_growth_check(t_all[order], ok_all[order], log.update_sigma_p[order], lim))
-    if len(result.centripetal_nis):
-        checks.append(centripetal_check(log.centripetal_t, result.centripetal_nis, log.centripetal_accepted,
-                                        result.centripetal_dim, lim))
-        checks.append(gated_fraction_check("centripetal", log.centripetal_t, log.centripetal_accepted, lim))
-        checks.append(rate_sign_check(log.centripetal_t, log.products_measured, log.products_predicted,
-                                      log.products_sigma, lim))
-    checks.append(attitude_sigma_check(result.trajectory.t, result.sigma[:, 6:9], lim))
+    if centripetal.n:
+        checks.append(centripetal_tally_check(centripetal, result.centripetal_dim))
+        checks.append(gated_count_check("centripetal", centripetal.late, centripetal.late_rejected,
+                                        centripetal.first_late_rejected, lim))
+        checks.append(rate_sign_tally_check(centripetal))
+    checks.append(attitude_tally_check(attitude))
     return Health(tuple(checks))

@@ -55,8 +55,9 @@ def observability_report(result: FilterResult, ids: tuple[str, ...]) -> dict:
     }
 
 
-def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
-    """Innovation and NIS statistics, gate counts, final sensor errors with σ, observability."""
+def filter_summary(result: FilterResult, ids: tuple[str, ...], centripetal=None) -> dict:
+    """Innovation and NIS statistics, gate counts, final sensor errors with σ, observability; the centripetal
+    statistics from ``centripetal`` (:class:`gfnav.filter.health.CentripetalTally`, a run in chunks) when given."""
     kinds = {code: kind for kind, code in KIND_CODES.items()}
     by_kind: dict = {}
     for _t, code, dim, nis, ok, _nu, std in result.innovations:
@@ -75,12 +76,12 @@ def filter_summary(result: FilterResult, ids: tuple[str, ...]) -> dict:
                 "mean_nis": float(np.mean(entry["nis"])), "nis_band_95": nis_band(n, entry["dim"]),
                 "standardised_innovation_rms": float(np.sqrt(np.mean(np.square(entry["std"])))),
             })
-    if len(result.centripetal_nis):
-        c = result.gate_counts.get("centripetal", {"accepted": len(result.centripetal_nis), "rejected": 0})
-        nis = result.centripetal_nis
+    n_c = centripetal.n if centripetal is not None else len(result.centripetal_nis)
+    if n_c:
+        c = result.gate_counts.get("centripetal", {"accepted": n_c, "rejected": 0})
+        mean = centripetal.mean if centripetal is not None else float(np.mean(result.centripetal_nis))
         stats["centripetal"] = {"accepted": c["accepted"], "rejected": c["rejected"], "dim": result.centripetal_dim,
-                                "mean_nis": float(np.mean(nis)),
-                                "nis_band_95": nis_band(len(nis), result.centripetal_dim)}
+                                "mean_nis": mean, "nis_band_95": nis_band(n_c, result.centripetal_dim)}
     state = result.state
     est, sig = state.unpack_sensors(result.sensor_estimates[-1]), state.unpack_sensors(result.sensor_sigma[-1])
     sensors = {sid: {key: float(value) for b in state.blocks
