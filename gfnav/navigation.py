@@ -16,6 +16,7 @@ k = round(sample rate / HZ).
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -23,7 +24,9 @@ import numpy as np
 
 from gfnav.exceptions import InputError
 from gfnav.filter.error_state import ErrorState
-from gfnav.io import TABLE_FORMATS, table_files
+from gfnav.io import TABLE_FORMATS, TRAJECTORY_COLUMNS, table_files, trajectory_table
+from gfnav.strapdown import OpenLoop
+from gfnav.streaming import CHUNK_SAMPLES, AlignedTruth, Pieces, Thinned, TruthErrors
 from gfnav.validation import number
 
 __all__ = ["SIGMA_COLUMNS", "add_arguments", "output_step", "run", "sensor_error_columns"]
@@ -77,52 +80,25 @@ def _sensor_error_table(result) -> np.ndarray:
     return np.column_stack(cols)
 
 
-def output_step(t: np.ndarray, output_rate: float | None) -> int:
-    """k of ``--output-rate HZ``: every k-th sample of the log (times ``t``, s) is written, k = round(rate / HZ) with
-    the log's rate 1/median step; HZ must be positive and at most that rate (None: k = 1)."""
+def output_step(h: float, n: int, output_rate: float | None) -> int:
+    """k of ``--output-rate HZ``: every k-th sample of a log of n samples at step h (s) is written, k = round(rate /
+    HZ) with the log's rate 1/h; HZ must be positive and at most that rate (None: k = 1)."""
     if output_rate is None:
         return 1
     hz = number(output_rate, "--output-rate", positive=True)
-    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else hz
+    rate = 1.0 / h if n > 1 else hz
     if hz > rate * (1 + 1e-9):
         raise InputError(f"{hz:g} Hz is above the log's sample rate, {rate:.6g} Hz", where="--output-rate")
     return max(1, round(rate / hz))
 
 
-def _read_truth(path: str, t: np.ndarray):
-    from gfnav import io
-
-    truth = io.read_trajectory_csv(path)
-    if len(truth.t) != len(t) or np.max(np.abs(truth.t - t)) > 1e-6:
-        raise InputError("truth times must equal the accel times (same samples)", source=path)
-    return truth
-
-
-def _truth_stats(truth, runs: dict) -> dict:
-    """RMSE and RMS(error/σ) of each run against the truth (over the run's samples: a diverged filter stops early)."""
-    from gfnav.filter.report import navigation_errors
-
-    out = {}
-    for name, (traj, sigma) in runs.items():
-        err = navigation_errors(traj, truth.slice(0, len(traj.t)))
-        entry = {"rmse_position_m": float(np.sqrt(np.mean(np.sum(err[:, 0:3] ** 2, axis=1)))),
-                 "rmse_velocity_mps": float(np.sqrt(np.mean(np.sum(err[:, 3:6] ** 2, axis=1)))),
-                 "rmse_attitude_rad": float(np.sqrt(np.mean(np.sum(err[:, 6:9] ** 2, axis=1))))}
-        if sigma is not None:
-            entry["rms_error_over_sigma"] = [float(v) for v in np.sqrt(np.mean((err / sigma) ** 2, axis=0))]
-        out[name] = entry
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``gfnav navigate`` (see module doc); the exit code: 0, or 3 when the filter failed its health checks."""
     from gfnav import io
+    from gfnav.faults import screen_chunks
     from gfnav.filter.config import load_filter_config
-    from gfnav.filter.initial_rate import with_initial_rate
-    from gfnav.filter.runner import screen
-    from gfnav.progress import Progress, step, waiting
+    from gfnav.progress import step, waiting
     from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver
-    from gfnav.strapdown import navigate_open_loop
 
     # ---- read and check everything first
     io.check_output(args.out, files=(*OUTPUT_FILES, io.RUN_MANIFEST))
@@ -139,33 +115,52 @@ def run(args: argparse.Namespace) -> int:
     aided = bool(aiding) or zupts is not None
     if args.smooth and not aided:
         raise InputError("--smooth needs at least one aiding file (--position, --velocity, --attitude, --zupt)")
-    cal = None
+    cal, correct = None, None
+    log = io.open_accel(args.accel, array)
+    priors = (None, None, None)  # bias, misalignment, scale σ of the filter's sensor errors (None: the config's)
     if args.calibration:
-        from gfnav.calibration.calfile import read_calibration
+        from gfnav.calibration.calfile import apply_calibration, read_calibration
 
         cal = read_calibration(args.calibration, array)
-    with waiting(f"reading {args.accel}"):
-        t, y = io.read_accel_csv(args.accel, array)
-    step(f"read {len(t)} samples from {args.accel}")
-    if abs(t[0] - init.t0) > 1e-9 * max(1.0, abs(t[0])):
-        raise InputError(f"the first accel sample is at t = {float(t[0])!r} but the initial state is at "
-                         f"t0 = {float(init.t0)!r}",
-                         source=args.init, where="t0")
-    with waiting(f"reading {args.truth}"):
-        truth = _read_truth(args.truth, t) if args.truth else None
-    every = output_step(t, args.output_rate)
-    bias_sigma, mis_sigma, scale_sigma = None, None, None
-    if cal is not None:
-        from gfnav.calibration.calfile import apply_calibration
-
         nav_array, correct = apply_calibration(array, cal)
-        y = correct(y)
         solver = ArraySolver(nav_array, nominal=array, **weighting)
-        bias_sigma = np.where(np.isfinite(cal.bias_sigma), cal.bias_sigma, cfg.sensors_bias_sigma)
-        mis_sigma = np.where(np.isfinite(cal.axis_sigma), cal.axis_sigma, cfg.sensors_misalignment_sigma)
-        scale_sigma = np.where(np.isfinite(cal.scale_sigma), cal.scale_sigma, cfg.sensors_scale_sigma)
+        priors = tuple(np.where(np.isfinite(c), c, d) for c, d in (
+            (cal.bias_sigma, cfg.sensors_bias_sigma), (cal.axis_sigma, cfg.sensors_misalignment_sigma),
+            (cal.scale_sigma, cfg.sensors_scale_sigma)))
     else:
         solver = ArraySolver(array, **weighting)
+
+    def outputs():  # the log's chunks, calibrated
+        for start, t, y in log.chunks(CHUNK_SAMPLES):
+            yield start, t, (correct(y) if correct is not None else y)
+
+    # ---- first pass: the sample times and the fault screening
+    times: list[np.ndarray] = []
+
+    def timed():
+        for start, t, y in outputs():
+            times.append(t)
+            yield start, t, y
+
+    with waiting(f"reading {args.accel} and screening its outputs"):
+        screening = screen_chunks(timed(), log.h, cfg.noise_density(array.ids) / np.sqrt(log.h), array.ids,
+                                  cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
+                                  _solved_design(solver), enabled=cfg.faults_screen)
+    t_all = np.concatenate(times)
+    times.clear()
+    step(f"read {len(t_all)} samples from {args.accel}")
+    if abs(t_all[0] - init.t0) > 1e-9 * max(1.0, abs(t_all[0])):
+        raise InputError(f"the first accel sample is at t = {float(t_all[0])!r} but the initial state is at "
+                         f"t0 = {float(init.t0)!r}",
+                         source=args.init, where="t0")
+    every = output_step(log.h, len(t_all), args.output_rate)
+    schedule = None
+    if aided:
+        from gfnav.filter.runner import event_schedule
+
+        schedule = event_schedule(t_all, cfg, aiding, zupts, screening)
+    n, span = len(t_all), (float(t_all[0]), float(t_all[-1]))
+    del t_all
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)
@@ -173,94 +168,174 @@ def run(args: argparse.Namespace) -> int:
                                 args.filter, args.calibration, args.truth) if path]
     suffix = TABLE_FORMATS[args.table_format]
     with io.run_outputs(out, "navigate", OUTPUT_FILES, inputs, args.command_line) as staged:
-        stage = staged.dir
-        screening = screen(t, y, solver, cfg)
-        y = screening.outputs
-        for f in screening.faults:
-            print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
-                  f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}"
-                  + ("" if f.handled else ", NOT HANDLED (more sensors excluded at once than the array can spare)"),
-                  file=sys.stderr)
-        if screening.noise_ratio is not None:
-            print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density "
-                  "says: no stuck-output test (set noise_density to the sensors' noise)", file=sys.stderr)
-        if screening.untested:
-            longest = max(screening.untested_s.values())
-            print(f"gfnav: warning: no spike or step test for up to {longest:.3g} s of the {t[-1] - t[0]:.3g} s log in "
-                  f"{len(screening.untested)} sensor(s) ({', '.join(screening.untested)}): their outputs change more "
-                  "from one sample to the next than sensors.noise_density allows there (motion fast for the sample "
-                  "rate, or the noise density too small)", file=sys.stderr)
-        init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
-        step(f"open-loop navigation over {len(t)} samples ({solver.method})")
-        with waiting(f"open-loop navigation over {len(t)} samples"):
-            openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
-        if not aided:
-            io.write_trajectory_csv(stage / f"openloop{suffix}", openloop, every=every)
-            step(f"writing {out / f'openloop{suffix}'}")
-            staged.record["exit_status"] = 0
+        _print_screening(screening, span)
+        nav = _Navigation(args, solver, log, cfg, init, screening, schedule, priors, n, staged.dir, suffix, every)
+        nav.span = span
+        nav.filter_line = (f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT "
+                           "interval(s)")
+        try:
+            status = nav.run(outputs())
+        finally:
+            nav.close()
+        staged.record["exit_status"] = status
+        return status
+
+
+def _solved_design(solver) -> np.ndarray:
+    """The design-matrix columns of the terms ``solver`` solves for (the fault screening's parity space)."""
+    from gfnav.geometry import design_matrix
+
+    arr = solver.array
+    return design_matrix(arr.positions, arr.axes)[:, solver.observable]
+
+
+def _print_screening(screening, span: tuple[float, float]) -> None:
+    """One warning line per fault found, and about the tests that could not be made."""
+    for f in screening.faults:
+        print(f"gfnav: warning: sensor {f.sensor}: {f.kind} from t = {f.t_onset:.6g} s (detected at "
+              f"{f.t_detect:.6g} s, size {f.size:.4g} m/s²): {f.action}"
+              + ("" if f.handled else ", NOT HANDLED (more sensors excluded at once than the array can spare)"),
+              file=sys.stderr)
+    if screening.noise_ratio is not None:
+        print(f"gfnav: warning: the outputs show {screening.noise_ratio:.2g}× the noise sensors.noise_density "
+              "says: no stuck-output test (set noise_density to the sensors' noise)", file=sys.stderr)
+    if screening.untested:
+        longest = max(screening.untested_s.values())
+        print(f"gfnav: warning: no spike or step test for up to {longest:.3g} s of the {span[1] - span[0]:.3g} s log "
+              f"in {len(screening.untested)} sensor(s) ({', '.join(screening.untested)}): their outputs change more "
+              "from one sample to the next than sensors.noise_density allows there (motion fast for the sample "
+              "rate, or the noise density too small)", file=sys.stderr)
+
+
+class _Navigation:
+    """The second pass of ``navigate`` over the log's chunks: the initial rate from the first seconds, the open
+    loop and the filter chunk by chunk with their rows written as they come, then the smoother (batches, last
+    first), the summary, the health verdict and the figures (see :mod:`gfnav.streaming`)."""
+
+    def __init__(self, args, solver, log, cfg, init, screening, schedule, priors, n: int, stage: Path, suffix: str,
+                 every: int):
+        from gfnav import io
+
+        self.args, self.solver, self.log, self.cfg, self.init = args, solver, log, cfg, init
+        self.screening, self.schedule, self.priors, self.n = screening, schedule, priors, n
+        self.stage, self.suffix, self.every = stage, suffix, every
+        self.aided = schedule is not None
+        self.writers = {"openloop": io.TableWriter(stage / f"openloop{suffix}", TRAJECTORY_COLUMNS, every)}
+        if self.aided:
+            self.writers["ekf"] = io.TableWriter(stage / f"ekf{suffix}", (*TRAJECTORY_COLUMNS, *SIGMA_COLUMNS), every)
+        self.truth = {}
+        if args.truth and self.aided:
+            for name in ("openloop", "ekf", "smoother"):
+                self.truth[name] = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES), args.truth)
+        self.errors = {name: TruthErrors() for name in self.truth}
+        self.thinned = {name: Thinned(n) for name in ("openloop", "ekf", "smoother", "truth")}
+        self.scratch: list = []  # temporary folders in the staging folder
+        self.filter_line, self.span = "", (0.0, 0.0)
+
+    def close(self) -> None:
+        for writer in self.writers.values():
+            writer.close()
+        for scratch in self.scratch:
+            scratch.cleanup()
+
+    def run(self, chunks) -> int:
+        from gfnav.filter.initial_rate import with_initial_rate
+        from gfnav.progress import step
+
+        chunks = iter(self._screened(chunks))
+        head = _take_head(chunks, self.log.h)
+        t_head, y_head = np.concatenate([c[1] for c in head]), np.concatenate([c[2] for c in head])
+        b_s, m_s = self.priors[0], self.priors[1]
+        self.init, rate_cov, found_rate = with_initial_rate(self.solver, t_head, y_head, self.init, self.cfg, b_s,
+                                                             m_s, source=self.args.init)
+        del t_head, y_head
+        step(f"open-loop navigation over {self.n} samples ({self.solver.method})")
+        open_loop = OpenLoop(self.solver, self.init, self.log.h)
+        stream = self._open_loop(itertools.chain(head, chunks), open_loop)
+        if not self.aided:
+            for _ in stream:
+                pass
+            step(f"writing {Path(self.args.out) / f'openloop{self.suffix}'}")
             return 0
-        from gfnav.filter.health import assess
+        return self._filter(stream, rate_cov, found_rate)
+
+    def _screened(self, chunks):
+        """(start, t, y screened, y screened and without the steps' jumps) of each chunk."""
+        for start, t, y in chunks:
+            yield start, t, self.screening.screened(start, y), self.screening.without_jumps(start, y)
+
+    def _open_loop(self, chunks, open_loop):
+        """The open loop over each chunk (rows written, reductions added); the chunks passed on for the filter."""
+        for start, t, y, y_open in chunks:
+            traj = open_loop.advance(t, y_open)
+            self.writers["openloop"].write(start, trajectory_table(traj))
+            if self.aided:
+                self._reduce("openloop", start, traj)
+                if self.truth:
+                    self.thinned["truth"].add(start, self.truth["openloop"].taken)
+            yield start, t, y
+
+    def _filter(self, chunks, rate_cov, found_rate) -> int:
+        """The filter over the chunks (and the smoother), the tables, summary, verdict and figures; the exit code."""
+        from gfnav import io
+        from gfnav.filter.health import AttitudeTally, CentripetalTally, assess
         from gfnav.filter.report import filter_summary
-        from gfnav.filter.runner import run_filter
+        from gfnav.filter.runner import Checkpoints, FilterRun
+        from gfnav.progress import Progress, step
 
-        step(f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT interval(s)")
-        result = run_filter(solver, t, y, init, cfg, aiding, zupts, bias_sigma, mis_sigma, scale_sigma,
-                            smooth=args.smooth, progress=Progress("EKF stretch", every=5.0), rate_cov=rate_cov,
-                            screening=screening)
-        health = assess(result, cfg.health_limits())
-        smoothed = None
-        if args.smooth and result.smoother is not None:
-            from gfnav.filter.smoother import smooth_result
-
-            step("RTS smoother")
-            smoothed, smoothed_sigma = smooth_result(result, Progress("RTS smoother epoch", every=5.0))
-        summary = filter_summary(result, array.ids)
+        args, cfg, stage = self.args, self.cfg, self.stage
+        step(self.filter_line)
+        run = FilterRun(self.solver, self.schedule, self.init, cfg, *self.priors, rate_cov=rate_cov,
+                        screening=self.screening)
+        lim = cfg.health_limits()
+        centripetal, attitude = CentripetalTally(lim), AttitudeTally(lim)
+        keep = Checkpoints(self._scratch("smoother")) if args.smooth else None
+        for chunk in run.chunks(chunks, Progress("EKF stretch", every=5.0), keep=keep):
+            self.writers["ekf"].write(chunk.start, np.hstack([io.trajectory_table(chunk.trajectory), chunk.sigma]))
+            centripetal.add(chunk.centripetal_t, chunk.centripetal_nis, chunk.centripetal_accepted,
+                            chunk.products_measured, chunk.products_predicted, chunk.products_sigma)
+            attitude.add(chunk.trajectory.t, chunk.sigma[:, 6:9])
+            self._reduce("ekf", chunk.start, chunk.trajectory, chunk.sigma)
+        for _ in chunks:  # after a divergence the open loop goes on to the end of the log
+            pass
+        self.writers["ekf"].close()
+        result = run.result([])
+        health = assess(result, lim, centripetal, attitude)
+        smoothed = args.smooth and run.diverged is None
+        if smoothed:
+            self._smooth(run, keep)
+        summary = filter_summary(result, self.solver.nominal.ids, centripetal)
         summary["calibration"] = args.calibration
+        screening = self.screening
         summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
                                       "spike_and_step_tests_not_made_s": screening.untested_s,
                                       "stuck_test_not_made": screening.noise_ratio is not None,
                                       "noise_over_configured": screening.noise_ratio}
         summary["initial_rate"] = found_rate.as_dict() if found_rate is not None else {
-            "source": "init file", "rate": np.asarray(init.angular_rate).tolist(),
+            "source": "init file", "rate": np.asarray(self.init.angular_rate).tolist(),
             "sigma": [cfg.initial_rate_sigma] * 3}
         summary["health"] = health.as_dict()
-        if truth is not None:
-            runs = {"openloop": (openloop, None), "ekf": (result.trajectory, result.sigma)}
-            if smoothed is not None:
-                runs["smoother"] = (smoothed, smoothed_sigma)
-            summary["truth"] = _truth_stats(truth, runs)
+        if self.truth:
+            self.truth["openloop"].finish(self.n)
+            summary["truth"] = {name: self.errors[name].as_dict() for name in ("openloop", "ekf", "smoother")
+                                if name != "smoother" or smoothed}
 
         # ---- write
-        from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
-
-        io.write_trajectory_csv(stage / f"openloop{suffix}", openloop, every=every)
-        io.write_trajectory_csv(stage / f"ekf{suffix}", result.trajectory, dict(zip(SIGMA_COLUMNS, result.sigma.T)),
-                                every=every)
-        if smoothed is not None:
-            io.write_trajectory_csv(stage / f"smoothed{suffix}", smoothed, dict(zip(SIGMA_COLUMNS, smoothed_sigma.T)),
-                                    every=every)
-        io.write_csv(stage / f"sensor_errors{suffix}", sensor_error_columns(result.state, array.ids),
+        ids = self.solver.nominal.ids
+        io.write_csv(stage / f"sensor_errors{self.suffix}", sensor_error_columns(result.state, ids),
                      _sensor_error_table(result))
         rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
                 for t_m, code, dim, nis, ok, nu, std in result.innovations]
-        io.write_csv(stage / f"innovations{suffix}", INNOVATION_COLUMNS,
+        io.write_csv(stage / f"innovations{self.suffix}", INNOVATION_COLUMNS,
                      np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
         io.write_json(stage / "summary.json", summary)
-        figures, drawn = 2 if truth is None else 3, Progress("figure", every=5.0)
-        plot_tracks(stage / "openloop_vs_ekf.png", openloop, result.trajectory, truth, smoothed)
-        drawn(1, figures)
-        plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                           result.state, array.ids, faults=screening.faults)
-        drawn(2, figures)
-        if truth is not None:
-            plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(result.trajectory.t)), result.trajectory,
-                        result.sigma, smoothed, smoothed_sigma if smoothed is not None else None)
-            drawn(3, figures)
-        tables = [stem + suffix for stem in TABLE_OUTPUTS if stem != "smoothed" or smoothed is not None]
+        self._figures(result, smoothed)
+        out = Path(args.out)
+        tables = [stem + self.suffix for stem in TABLE_OUTPUTS if stem != "smoothed" or smoothed]
         step(f"wrote {', '.join(tables)}, summary.json and plots to {out}")
         if result.log.unused_aiding:
-            print(f"gfnav: warning: {result.log.unused_aiding} aiding value(s) (fixes, ZUPT intervals) lie outside the "
-                  f"log's time span [{t[0]:.6g}, {t[-1]:.6g}] s and were not used", file=sys.stderr)
+            print(f"gfnav: warning: {result.log.unused_aiding} aiding value(s) (fixes, ZUPT intervals) lie outside "
+                  f"the log's time span [{self.span[0]:.6g}, {self.span[1]:.6g}] s and were not used", file=sys.stderr)
         for check in health.problems():
             if check.name == "faults" and check.status == "warning":  # one line per fault above
                 continue
@@ -268,5 +343,69 @@ def run(args: argparse.Namespace) -> int:
         if health.status == "failed":
             print(f"gfnav: the filter failed its health checks (see {out / 'summary.json'} → health): its estimates "
                   "and σ cannot be trusted", file=sys.stderr)
-        staged.record["exit_status"] = 3 if health.status == "failed" else 0
-        return staged.record["exit_status"]
+        return 3 if health.status == "failed" else 0
+
+    def _scratch(self, name: str) -> Path:
+        """A temporary folder in the staging folder (removed by :meth:`close`)."""
+        import tempfile
+
+        scratch = tempfile.TemporaryDirectory(prefix=f".{name}-", dir=self.stage)
+        self.scratch.append(scratch)
+        return Path(scratch.name)
+
+    def _reduce(self, name: str, start: int, trajectory, sigma=None) -> None:
+        """Add a chunk of output ``name`` to its figure's samples and its errors against the truth."""
+        self.thinned[name].add(start, trajectory, sigma)
+        if name in self.truth:
+            self.errors[name].add(trajectory, self.truth[name].take(start, trajectory.t), sigma)
+
+    def _smooth(self, run, keep) -> None:
+        """The smoother over the batches kept (last first, into pieces on disk), then its table in time order."""
+        from gfnav import io
+        from gfnav.filter.smoother import smooth_batches
+        from gfnav.progress import Progress, step
+
+        step("RTS smoother")
+        pieces = Pieces(self._scratch("smoothed"))
+        for start, traj, sigma in smooth_batches(run, keep, Progress("RTS smoother batch", every=5.0)):
+            pieces.add(start, traj, sigma)
+        with io.TableWriter(self.stage / f"smoothed{self.suffix}", (*TRAJECTORY_COLUMNS, *SIGMA_COLUMNS),
+                            self.every) as writer:
+            for start, traj, sigma in pieces.in_order():
+                writer.write(start, np.hstack([io.trajectory_table(traj), sigma]))
+                self._reduce("smoother", start, traj, sigma)
+
+    def _figures(self, result, smoothed: bool) -> None:
+        from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
+        from gfnav.progress import Progress
+
+        stage, thin = self.stage, self.thinned
+        ekf, smooth = thin["ekf"].trajectory, thin["smoother"].trajectory if smoothed else None
+        truth = thin["truth"].trajectory if self.truth else None
+        figures, drawn = 2 if truth is None else 3, Progress("figure", every=5.0)
+        plot_tracks(stage / "openloop_vs_ekf.png", thin["openloop"].trajectory, ekf, truth, smooth)
+        drawn(1, figures)
+        plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
+                           result.state, self.solver.nominal.ids, faults=self.screening.faults)
+        drawn(2, figures)
+        if truth is not None:
+            plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(ekf.t)), ekf, thin["ekf"].sigma, smooth,
+                        thin["smoother"].sigma if smoothed else None)
+            drawn(3, figures)
+
+
+def _take_head(chunks, h: float) -> list:
+    """The first chunks of ``chunks`` (an iterator) covering a second more than the initial rate's longest window
+    and more than :data:`gfnav.validation.SAMPLE_INTERVAL_SPAN` samples, or all of them: what the initial rate is
+    found from, with the log's sample interval."""
+    from gfnav.filter.initial_rate import REFINE_WINDOW, WINDOWS
+    from gfnav.validation import SAMPLE_INTERVAL_SPAN
+
+    seconds = max((*WINDOWS, REFINE_WINDOW)) + 1.0
+    head, samples = [], 0
+    for chunk in chunks:
+        head.append(chunk)
+        samples += len(chunk[1])
+        if samples > SAMPLE_INTERVAL_SPAN and chunk[1][-1] - head[0][1][0] >= seconds:
+            break
+    return head
