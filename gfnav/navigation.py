@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
             times.append(t)
             yield start, t, y
 
+    began = time.perf_counter()
     with waiting(f"reading {args.accel} and screening its outputs"):
         screening = screen_chunks(timed(), log.h, cfg.noise_density(array.ids) / np.sqrt(log.h), array.ids,
                                   cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
@@ -171,10 +173,14 @@ def run(args: argparse.Namespace) -> int:
         _print_screening(screening, span)
         nav = _Navigation(args, solver, log, cfg, init, screening, schedule, priors, n, staged.dir, suffix, every)
         nav.span = span
+        nav.phases = staged.record.setdefault("phases_s", {})
+        nav.phases["read and screen (first pass)"] = time.perf_counter() - began
         nav.filter_line = (f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT "
                            "interval(s)")
+        began = time.perf_counter()
         try:
             status = nav.run(outputs())
+            nav.phases["total"] = sum(nav.phases.values()) + time.perf_counter() - began
         finally:
             nav.close()
         staged.record["exit_status"] = status
@@ -231,6 +237,7 @@ class _Navigation:
         self.thinned = {name: Thinned(n) for name in ("openloop", "ekf", "smoother", "truth")}
         self.scratch: list = []  # temporary folders in the staging folder
         self.filter_line, self.span = "", (0.0, 0.0)
+        self.phases: dict[str, float] = {}  # seconds per phase (run.json → phases_s)
 
     def close(self) -> None:
         for writer in self.writers.values():
@@ -299,6 +306,7 @@ class _Navigation:
         for _ in chunks:  # after a divergence the open loop goes on to the end of the log
             pass
         self.writers["ekf"].close()
+        self.phases["filter"] = run.seconds
         result = run.result([])
         health = assess(result, lim, centripetal, attitude)
         smoothed = args.smooth and run.diverged is None
@@ -366,20 +374,23 @@ class _Navigation:
         from gfnav.progress import Progress, step
 
         step("RTS smoother")
-        pieces = Pieces(self._scratch("smoothed"))
+        pieces, began = Pieces(self._scratch("smoothed")), time.perf_counter()
         for start, traj, sigma in smooth_batches(run, keep, Progress("RTS smoother batch", every=5.0)):
             pieces.add(start, traj, sigma)
+        self.phases["smoother (filter rerun and RTS)"] = time.perf_counter() - began
+        began = time.perf_counter()
         with io.TableWriter(self.stage / f"smoothed{self.suffix}", (*TRAJECTORY_COLUMNS, *SIGMA_COLUMNS),
                             self.every) as writer:
             for start, traj, sigma in pieces.in_order():
                 writer.write(start, np.hstack([io.trajectory_table(traj), sigma]))
                 self._reduce("smoother", start, traj, sigma)
+        self.phases["smoothed table"] = time.perf_counter() - began
 
     def _figures(self, result, smoothed: bool) -> None:
         from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
         from gfnav.progress import Progress
 
-        stage, thin = self.stage, self.thinned
+        began, stage, thin = time.perf_counter(), self.stage, self.thinned
         ekf, smooth = thin["ekf"].trajectory, thin["smoother"].trajectory if smoothed else None
         truth = thin["truth"].trajectory if self.truth else None
         figures, drawn = 2 if truth is None else 3, Progress("figure", every=5.0)
@@ -392,6 +403,7 @@ class _Navigation:
             plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(ekf.t)), ekf, thin["ekf"].sigma, smooth,
                         thin["smoother"].sigma if smoothed else None)
             drawn(3, figures)
+        self.phases["figures"] = time.perf_counter() - began
 
 
 def _take_head(chunks, h: float) -> list:

@@ -27,6 +27,7 @@ import contextlib
 import copy
 import math
 import os
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -562,6 +563,7 @@ class FilterRun:
         self.diverged: dict | None = None
         self.stretches_done = 0
         self.smoother_store: dict | None = None  # a one-batch run's smoother quantities (chunks(…, smooth=True))
+        self.seconds = 0.0  # time spent filtering (s; reruns for the smoother included)
 
     def chunks(self, samples, progress=None, smooth: bool = False, keep: Checkpoints | None = None):
         """Run over ``samples``, an iterable of (start, t (S,), y (S, N)) in order covering the log, yielding a
@@ -595,7 +597,7 @@ class FilterRun:
         logs are left as they were."""
         step = self.step
         now, logs = step.snapshot(), {name: getattr(step, name) for name in step.LOGS}
-        counters = self.diverged, self.stretches_done, self.smoother_store
+        counters = self.diverged, self.stretches_done, self.smoother_store, self.seconds
         step.restore(snapshot)
         for name, value in logs.items():  # what the batch adds to the logs is thrown away
             setattr(step, name, copy.deepcopy(value) if name == "gate" else type(value)())
@@ -606,7 +608,7 @@ class FilterRun:
             step.restore(now)
             for name, value in logs.items():
                 setattr(step, name, value)
-            self.diverged, self.stretches_done, self.smoother_store = counters
+            self.diverged, self.stretches_done, self.smoother_store, self.seconds = counters
 
     def result(self, chunks: list[FilterChunk]) -> FilterResult:
         """The run as one :class:`FilterResult`, from all its chunks."""
@@ -626,6 +628,13 @@ class FilterRun:
     def _batch(self, done: int, b_new: int, t: np.ndarray, y: np.ndarray, progress, smooth: bool) -> FilterChunk:
         """The stretches from sample max(done, 0) to b_new (t, y from there), as one :class:`FilterChunk` of the
         samples after ``done`` (from 0 when done is −1)."""
+        began = time.perf_counter()
+        try:
+            return self._stretches(done, b_new, t, y, progress, smooth)
+        finally:
+            self.seconds += time.perf_counter() - began
+
+    def _stretches(self, done: int, b_new: int, t: np.ndarray, y: np.ndarray, progress, smooth: bool) -> FilterChunk:
         step, ends = self.step, self.schedule.ends
         base = max(done, 0)
         step.begin_batch(base, t, y, smooth)
