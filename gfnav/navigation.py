@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         began = time.perf_counter()
         try:
             status = nav.run(outputs())
-            nav.phases["total"] = sum(nav.phases.values()) + time.perf_counter() - began
+            nav.phases["total"] = nav.phases["read and screen (first pass)"] + time.perf_counter() - began
         finally:
             nav.close()
         staged.record["exit_status"] = status
