@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import os
 import sys
 import tempfile
@@ -43,17 +44,25 @@ from gfnav.state import InitialState, Trajectory
 
 __all__ = [
     "AIDING_COLUMNS",
+    "CHUNK_ROWS",
     "RUN_MANIFEST",
     "TABLE_FORMATS",
     "TRAJECTORY_COLUMNS",
+    "AccelLog",
     "StagedRun",
+    "TableLog",
+    "TableWriter",
+    "TrajectoryLog",
     "atomic_write",
     "check_output",
     "file_outputs",
     "file_record",
     "init_from_dict",
     "load_array",
+    "open_accel",
     "open_input",
+    "open_table",
+    "open_trajectory",
     "read_accel_csv",
     "read_aiding_csv",
     "read_init_toml",
@@ -64,6 +73,7 @@ __all__ = [
     "run_outputs",
     "table_files",
     "to_toml",
+    "trajectory_columns",
     "trajectory_table",
     "write_accel_csv",
     "write_csv",
@@ -328,23 +338,85 @@ def check_output(path: str | os.PathLike, where: str = "--out", directory: bool 
                          source=source, where=where) from None
 
 
-def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray) -> None:
-    """Write a numeric table ``data`` (rows, len(columns)) as float64 (atomic): a CSV with a header line, or Parquet
-    when the name ends in ``.parquet`` (:func:`gfnav.validation.is_parquet`).  Both are exact: the CSV holds the
-    shortest decimal text of each value that reads back to the same float64 (pyarrow's CSV writer).  Parquet without
-    dictionary encoding (measurements rarely repeat: 2.5 times faster to write 600 000 × 14 values, and smaller)."""
-    import pyarrow as pa
-    import pyarrow.csv as pcsv
-    import pyarrow.parquet as pq
+class TableWriter:
+    """A numeric table written block by block (a context manager): CSV with a header line, or Parquet when the name
+    ends in ``.parquet`` (:func:`gfnav.validation.is_parquet`); float64, exact in both.
 
-    data = np.asarray(data, dtype=float).reshape(-1, len(columns))
-    table = pa.Table.from_arrays([pa.array(data[:, k]) for k in range(len(columns))], names=list(columns))
-    with atomic_write(path, "wb") as handle:
-        if check.is_parquet(path):
-            pq.write_table(table, handle, use_dictionary=False)
+    :meth:`write` appends the rows of a block whose first row has the global index ``first_index``; with
+    ``every = k`` only the rows whose global index is a multiple of k are kept, so the way a table is cut into blocks
+    never changes the file (the same bytes for CSV, the same row groups for Parquet: rows are gathered into groups
+    of :data:`CHUNK_ROWS`).  The CSV holds the shortest decimal text of each value that reads back to the same
+    float64 (pyarrow's CSV writer); Parquet without dictionary encoding (measurements rarely repeat: 2.5 times
+    faster to write 600 000 × 14 values, and smaller).  The file is written beside ``path`` and renamed onto it
+    when the block ends without an exception (:func:`atomic_write`); memory O(CHUNK_ROWS).
+    """
+
+    def __init__(self, path: str | os.PathLike, columns: Sequence[str], every: int = 1):
+        if every < 1:
+            raise ValueError("every must be a positive integer")
+        self.path, self.columns, self.every = path, list(columns), int(every)
+        self.rows = 0  # rows written
+        self._pending: list[np.ndarray] = []
+        self._held = 0
+
+    def __enter__(self) -> TableWriter:
+        self._file = atomic_write(self.path, "wb")
+        self._handle = self._file.__enter__()
+        if check.is_parquet(self.path):
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            schema = pa.schema([(name, pa.float64()) for name in self.columns])
+            self._parquet = pq.ParquetWriter(self._handle, schema, use_dictionary=False)
         else:
-            handle.write((",".join(columns) + "\n").encode())
-            pcsv.write_csv(table, handle, pcsv.WriteOptions(include_header=False, quoting_style="none"))
+            self._parquet = None
+            self._handle.write((",".join(self.columns) + "\n").encode())
+        return self
+
+    def write(self, first_index: int, block: np.ndarray) -> None:
+        """Append the kept rows of ``block`` (n, columns), float64, whose first row has the global index
+        ``first_index``."""
+        block = np.asarray(block, dtype=float).reshape(-1, len(self.columns))
+        kept = block[(-first_index) % self.every::self.every]
+        while len(kept):
+            take = min(CHUNK_ROWS - self._held, len(kept))
+            self._pending.append(kept[:take])
+            self._held += take
+            kept = kept[take:]
+            if self._held == CHUNK_ROWS:
+                self._flush()
+
+    def _flush(self) -> None:
+        """Write the gathered rows (one Parquet row group)."""
+        import pyarrow as pa
+        import pyarrow.csv as pcsv
+
+        if not self._held:
+            return
+        data = _concatenate(self._pending, (0, len(self.columns)))
+        table = pa.Table.from_arrays([pa.array(data[:, k]) for k in range(len(self.columns))], names=self.columns)
+        if self._parquet is not None:
+            self._parquet.write_table(table, row_group_size=CHUNK_ROWS)
+        else:
+            pcsv.write_csv(table, self._handle, pcsv.WriteOptions(include_header=False, quoting_style="none"))
+        self.rows += self._held
+        self._pending, self._held = [], 0
+
+    def __exit__(self, kind, value, traceback) -> bool:
+        try:
+            if kind is None:
+                self._flush()
+        finally:
+            if self._parquet is not None:
+                self._parquet.close()
+        return self._file.__exit__(kind, value, traceback)
+
+
+def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray, every: int = 1) -> None:
+    """Write a numeric table ``data`` (rows, len(columns)) at once: :class:`TableWriter` (CSV, or Parquet for a
+    ``.parquet`` name; float64, exact; atomic), only the rows whose index is a multiple of ``every``."""
+    with TableWriter(path, columns, every) as writer:
+        writer.write(0, data)
 
 
 #: The table file formats a command writes (``--format``), by the name ending of their files.
@@ -418,6 +490,56 @@ def read_toml(path: str | os.PathLike) -> dict:
                          source=path) from None
 
 
+#: Rows per chunk of the chunked readers and :class:`TableWriter` (memory O(chunk)).
+CHUNK_ROWS = 65536
+_CSV_BLOCK_BYTES = 1 << 22  # pyarrow's streaming CSV reader: bytes per block (a block is parsed at once)
+
+
+class TableLog:
+    """A numeric table file (CSV, or Parquet for a ``.parquet`` name) read in chunks: :func:`open_table`.
+
+    ``header`` the column names; ``n_rows`` the number of data rows, exact for Parquet (its metadata), for CSV an
+    estimate from the file size and the first lines (``n_rows_exact`` False: for a progress ETA only).
+    """
+
+    def __init__(self, path: str | os.PathLike, required: Sequence[str] | None = None, optional: Sequence[str] = (),
+                 first: str | None = None):
+        self.path = str(path)
+        if check.is_parquet(self.path):
+            self.header, self.n_rows, self._kinds = _parquet_schema(self.path)
+            self.n_rows_exact = True
+        else:
+            self.header, self.n_rows = _csv_header_and_estimate(self.path)
+            self.n_rows_exact = False
+        _check_header(self.header, self.path, required, optional, first)
+        if self.n_rows_exact:
+            _check_parquet_kinds(self.header, self._kinds, self.path)
+
+    def chunks(self, rows: int = CHUNK_ROWS) -> Iterator[tuple[int, np.ndarray]]:
+        """``(start, data)`` per chunk: the index of its first data row and its float64 values (n, columns), n =
+        ``rows`` but for the last chunk.  Every check of :func:`read_numeric_csv` holds across chunk joins (an
+        error is raised when the chunk holding it is read, naming the line or row)."""
+        blocks = _parquet_blocks(self.path, rows) if self.n_rows_exact else _csv_blocks(self.path, len(self.header))
+        start, last = 0, None
+        for data in _rechunk(blocks, rows):
+            last = _check_values(self.header, data, self.path, start, last)
+            yield start, data
+            start += len(data)
+        if start == 0:
+            raise InputError("no data rows", source=self.path, where=check.row_place(self.path, 0))
+
+    def read(self) -> np.ndarray:
+        """All the data rows (T, columns): the concatenation of :meth:`chunks`."""
+        return _concatenate([data for _, data in self.chunks()], (0, len(self.header)))
+
+
+def open_table(path: str | os.PathLike, required: Sequence[str] | None = None, optional: Sequence[str] = (),
+               first: str | None = None) -> TableLog:
+    """A numeric table file for reading in chunks (:class:`TableLog`; the checks of :func:`read_numeric_csv`, the
+    column names checked at once)."""
+    return TableLog(path, required, optional, first)
+
+
 def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = None,
                      optional: Sequence[str] = (), first: str | None = None) -> tuple[list[str], np.ndarray]:
     """Column names and float64 data (rows, cols) of a numeric table file: a comma-separated CSV with a header line,
@@ -428,20 +550,36 @@ def read_numeric_csv(path: str | os.PathLike, required: Sequence[str] | None = N
     only (CSV: every row with the header's number of fields, Python's float syntax without ``#`` comments or ``1_0``
     digit separators; Parquet: integer or floating-point columns without nulls); no NaN or infinity; magnitudes at
     most :data:`gfnav.validation.MAX_MAGNITUDE`; at least one data row; a strictly increasing first column (time).
+    The concatenation of :meth:`TableLog.chunks`.
     """
-    path = str(path)
-    if check.is_parquet(path):
-        header, table = _read_parquet(path)
-        _check_header(header, path, required, optional, first)
-        data = _parquet_values(table, path)
-    else:
-        header = _read_csv_header(path)
-        _check_header(header, path, required, optional, first)
-        data = _parse_fast(path, len(header))
-        if data is None:
-            data = _parse_slow(path, len(header))
-    _check_values(header, data, path)
-    return header, data
+    table = open_table(path, required, optional, first)
+    return table.header, table.read()
+
+
+def _concatenate(parts: list[np.ndarray], empty: tuple[int, ...]) -> np.ndarray:
+    """The arrays ``parts`` one after the other (no copy for one part); an empty array of shape ``empty`` for none."""
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(empty)
+
+
+def _rechunk(blocks: Iterator[np.ndarray], rows: int) -> Iterator[np.ndarray]:
+    """The rows of ``blocks`` (each (n, C)) as arrays of exactly ``rows`` rows (the last one shorter, none empty)."""
+    if rows < 1:
+        raise ValueError("rows must be positive")
+    pending: list[np.ndarray] = []
+    held = 0
+    for block in blocks:
+        while len(block):
+            take = min(rows - held, len(block))
+            pending.append(block[:take])
+            held += take
+            block = block[take:]
+            if held == rows:
+                yield _concatenate(pending, (0, 0))
+                pending, held = [], 0
+    if held:
+        yield _concatenate(pending, (0, 0))
 
 
 def _check_header(header: list[str], path: str, required: Sequence[str] | None, optional: Sequence[str],
@@ -462,66 +600,83 @@ def _check_header(header: list[str], path: str, required: Sequence[str] | None, 
             raise InputError(f"unknown column(s) {', '.join(unknown)}", source=path, where=where)
 
 
-def _check_values(header: list[str], data: np.ndarray, path: str) -> None:
-    """The values (rows, cols) of a table file: some rows, finite, at most MAX_MAGNITUDE, first column increasing."""
-    if data.shape[0] == 0:
-        raise InputError("no data rows", source=path, where=check.row_place(path, 0))
-    bad = ~np.isfinite(data)
-    if bad.any():
-        row, col = np.argwhere(bad)[0]
-        why = "nan" if np.isnan(data[row, col]) else f"infinite, or beyond the largest float; {check.TOO_LARGE}"
-        raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path,
-                         where=check.row_place(path, row))
-    large = np.abs(data) > check.MAX_MAGNITUDE
-    if large.any():
-        row, col = np.argwhere(large)[0]
+def _check_values(header: list[str], data: np.ndarray, path: str, start: int = 0,
+                  previous: float | None = None) -> float:
+    """The values (rows, cols) of a chunk of a table file whose first row is data row ``start``: finite, at most
+    MAX_MAGNITUDE, first column increasing (also from ``previous``, the previous chunk's last one, when given).
+    Returns the chunk's last first-column value."""
+    if not (np.abs(data) <= check.MAX_MAGNITUDE).all():  # one pass: NaN, infinities and large values fail it
+        bad = ~np.isfinite(data)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            why = "nan" if np.isnan(data[row, col]) else f"infinite, or beyond the largest float; {check.TOO_LARGE}"
+            raise InputError(f"column {header[col]!r} is not a finite number ({why})", source=path,
+                             where=check.row_place(path, start + row))
+        row, col = np.argwhere(np.abs(data) > check.MAX_MAGNITUDE)[0]
         raise InputError(f"column {header[col]!r}: {check.TOO_LARGE} ({data[row, col]:g})",
-                         source=path, where=check.row_place(path, row))
-    t = data[:, 0]
+                         source=path, where=check.row_place(path, start + row))
+    t = data[:, 0] if previous is None else np.r_[previous, data[:, 0]]
     steps = np.diff(t)
-    if np.any(steps <= 0):
+    if not (steps > 0).all():
         row = int(np.argmax(steps <= 0)) + 1
         raise InputError(f"time does not increase ({float(t[row - 1])!r} then {float(t[row])!r})",
-                         source=path, where=check.row_place(path, row))
+                         source=path, where=check.row_place(path, start + row - (previous is not None)))
+    return float(data[-1, 0])
 
 
-def _read_csv_header(path: str) -> list[str]:
-    """The column names on the first line of a CSV file."""
+def _csv_header_and_estimate(path: str) -> tuple[list[str], int]:
+    """The column names on the first line of a CSV file and an estimate of its number of data rows (from the file
+    size and the length of its first lines)."""
     with open_input(path, "r") as handle:
         header_line = handle.readline()
+        sample = handle.read(1 << 16)
     header = [h.strip() for h in header_line.strip().split(",")]
     if header == [""]:
         raise InputError("empty file: expected a header line", source=path, where="line 1")
-    return header
+    lines = sample.count("\n")
+    size = os.path.getsize(path) - len(header_line.encode())
+    return header, (round(size * lines / len(sample.encode())) if lines else int(bool(sample.strip())))
 
 
-def _parse_fast(path: str, ncol: int) -> np.ndarray | None:
-    """Fast path: pyarrow's multi-threaded CSV parser, strict (no quotes, no nulls, float64 columns); None when
-    anything is irregular (then the slow path explains, or reads what pyarrow's number syntax does not take)."""
+def _csv_blocks(path: str, ncol: int) -> Iterator[np.ndarray]:
+    """The data rows of a CSV file as float64 blocks (n, ncol): pyarrow's streaming parser, strict (no quotes, no
+    nulls, float64 columns); from the first irregular block on (a malformed row, a number syntax pyarrow does not
+    take) line by line with Python's float (:func:`_parse_slow`), which names the first bad line."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
     names = [f"c{k}" for k in range(ncol)]
+    done = 0
     try:
-        table = pcsv.read_csv(path, read_options=pcsv.ReadOptions(skip_rows=1, column_names=names),
-                              parse_options=pcsv.ParseOptions(quote_char=False),
-                              convert_options=pcsv.ConvertOptions(column_types=dict.fromkeys(names, pa.float64()),
-                                                                  null_values=[], strings_can_be_null=False))
+        with open_input(path, "rb") as handle:
+            reader = pcsv.open_csv(handle, read_options=pcsv.ReadOptions(skip_rows=1, column_names=names,
+                                                                          block_size=_CSV_BLOCK_BYTES),
+                                   parse_options=pcsv.ParseOptions(quote_char=False),
+                                   convert_options=pcsv.ConvertOptions(column_types=dict.fromkeys(names, pa.float64()),
+                                                                       null_values=[], strings_can_be_null=False))
+            for batch in reader:
+                block = np.empty((batch.num_rows, ncol))
+                for k, column in enumerate(batch.columns):
+                    block[:, k] = column.to_numpy()
+                done += len(block)
+                yield block
+        return
     except (pa.ArrowException, UnicodeDecodeError):
-        return None
-    data = np.empty((table.num_rows, ncol))
-    for k, column in enumerate(table.columns):
-        data[:, k] = column.to_numpy()
-    return data
+        pass
+    yield from _parse_slow(path, ncol, skip=done)
 
 
-def _parse_slow(path: str, ncol: int) -> np.ndarray:
-    """Slow path: line by line with Python's float, naming the first line that is not ``ncol`` numbers."""
+def _parse_slow(path: str, ncol: int, skip: int = 0) -> Iterator[np.ndarray]:
+    """Data rows after the first ``skip`` ones, line by line with Python's float, in blocks of :data:`CHUNK_ROWS`
+    rows, naming the first line that is not ``ncol`` numbers."""
     rows = []
     with open(path, encoding="utf-8", errors="replace") as handle:
         handle.readline()
         for number, line in enumerate(handle, start=2):
             if not line.strip():
+                continue
+            if skip:
+                skip -= 1
                 continue
             fields = line.split(",")
             if len(fields) != ncol:
@@ -531,7 +686,11 @@ def _parse_slow(path: str, ncol: int) -> np.ndarray:
             if bad is not None:
                 raise InputError(f"not a number: {bad.strip()!r}", source=path, where=f"line {number}")
             rows.append([float(f) for f in fields])
-    return np.array(rows, dtype=float).reshape(-1, ncol)
+            if len(rows) == CHUNK_ROWS:
+                yield np.array(rows, dtype=float)
+                rows = []
+    if rows:
+        yield np.array(rows, dtype=float)
 
 
 def _is_float(text: str) -> bool:
@@ -545,70 +704,142 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def _read_parquet(path: str):
-    """The column names and the pyarrow table of a Parquet file; a file pyarrow cannot read is one InputError."""
+def _damaged_parquet(exc: Exception, path: str) -> InputError:
+    """A file pyarrow cannot read as Parquet: one InputError with pyarrow's first line."""
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return InputError(f"not a Parquet file, or a damaged one ({reason})", source=path)
+
+
+def _parquet_schema(path: str) -> tuple[list[str], int, list]:
+    """The column names, the number of rows (metadata) and the column types of a Parquet file."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     with open_input(path, "rb") as handle:
         try:
-            table = pq.read_table(handle)
+            meta = pq.ParquetFile(handle)
+            schema, n_rows = meta.schema_arrow, meta.metadata.num_rows
         except pa.ArrowException as exc:
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise InputError(f"not a Parquet file, or a damaged one ({reason})", source=path) from None
-    if table.num_columns == 0:
+            raise _damaged_parquet(exc, path) from None
+    if len(schema) == 0:
         raise InputError("no columns", source=path, where="columns")
-    return list(table.column_names), table
+    return list(schema.names), int(n_rows), list(schema.types)
 
 
-def _parquet_values(table, path: str) -> np.ndarray:
-    """The float64 values (rows, cols) of a pyarrow table: integer or floating-point columns without nulls."""
+def _check_parquet_kinds(header: list[str], kinds: list, path: str) -> None:
+    """Integer or floating-point columns only."""
     import pyarrow as pa
-    import pyarrow.compute as pc
 
-    data = np.empty((table.num_rows, table.num_columns))
-    for k, (name, column) in enumerate(zip(table.column_names, table.columns)):
-        kind = column.type
+    for name, kind in zip(header, kinds):
         if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
             raise InputError(f"column {name!r} holds {kind} values, not numbers", source=path, where="columns")
-        if column.null_count:
-            row = int(np.argmax(pc.is_null(column).to_numpy(zero_copy_only=False)))
-            raise InputError(f"column {name!r} has no value (null)", source=path, where=check.row_place(path, row))
-        data[:, k] = column.to_numpy()
-    return data
+
+
+def _parquet_blocks(path: str, rows: int) -> Iterator[np.ndarray]:
+    """The rows of a Parquet file as float64 blocks (n, columns) of about ``rows`` rows; a null is an InputError
+    naming its row."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    start = 0
+    with open_input(path, "rb") as handle:
+        try:
+            for batch in pq.ParquetFile(handle).iter_batches(batch_size=rows):
+                block = np.empty((batch.num_rows, batch.num_columns))
+                for k, (name, column) in enumerate(zip(batch.schema.names, batch.columns)):
+                    if column.null_count:
+                        row = start + int(np.argmax(pc.is_null(column).to_numpy(zero_copy_only=False)))
+                        raise InputError(f"column {name!r} has no value (null)", source=path,
+                                         where=check.row_place(path, row))
+                    block[:, k] = column.to_numpy()
+                start += len(block)
+                yield block
+        except pa.ArrowException as exc:
+            raise _damaged_parquet(exc, path) from None
+
+
+def _check_accelerations(ids: Sequence[str], y: np.ndarray, path: str, start: int) -> None:
+    """Sensor outputs (n, N) of a chunk starting at data row ``start`` within the physical limit."""
+    big = np.abs(y) > check.MAX_ACCELERATION
+    if big.any():
+        row, col = np.argwhere(big)[0]
+        raise InputError(f"sensor {ids[col]}: {y[row, col]:g} is {check.beyond(*check.ACCELERATION)}",
+                         source=path, where=check.row_place(path, start + row))
 
 
 def read_accel_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """Sensor ids (N) as in the header, times (T,) and outputs (T, N) of an accel CSV read without an array."""
-    header, data = read_numeric_csv(path, first="t")
-    big = np.abs(data[:, 1:]) > check.MAX_ACCELERATION
-    if big.any():
-        row, col = np.argwhere(big)[0]
-        raise InputError(f"sensor {header[col + 1]}: {data[row, col + 1]:g} is {check.beyond(*check.ACCELERATION)}",
-                         source=str(path), where=check.row_place(path, row))
-    return header[1:], data[:, 0], data[:, 1:]
+    """Sensor ids (N) as in the header, times (T,) and outputs (T, N) of an accel CSV read without an array (no gap
+    check)."""
+    table = open_table(path, first="t")
+    ids, parts = table.header[1:], []
+    for start, data in table.chunks():
+        _check_accelerations(ids, data[:, 1:], table.path, start)
+        parts.append(data)
+    data = _concatenate(parts, (0, len(table.header)))
+    return ids, data[:, 0], data[:, 1:]
+
+
+class AccelLog:
+    """An accel log (:func:`open_accel`) read in chunks, outputs in the array's sensor order.
+
+    ``h`` the sample interval (:func:`gfnav.validation.sample_interval`, from the first
+    ``SAMPLE_INTERVAL_SPAN + 1`` samples, read when opened); ``n_rows``, ``n_rows_exact`` as in :class:`TableLog`.
+    """
+
+    def __init__(self, path: str | os.PathLike, array: SensorArray):
+        self.table = open_table(path, first="t")
+        self.path, self.ids = self.table.path, self.table.header[1:]
+        unknown = [c for c in self.ids if c not in array.ids]
+        if unknown:
+            raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}",
+                             source=self.path, where=check.header_place(self.path))
+        missing = [c for c in array.ids if c not in self.ids]
+        if missing:
+            raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=self.path,
+                             where=check.header_place(self.path))
+        self.order = [self.ids.index(sid) + 1 for sid in array.ids]  # data columns in the array's order
+        self.n_rows, self.n_rows_exact = self.table.n_rows, self.table.n_rows_exact
+        self._stream = self.table.chunks(check.SAMPLE_INTERVAL_SPAN + 1)
+        self._head = next(self._stream)  # a file without data rows raises here
+        self.h = check.sample_interval(self._head[1][:, 0])
+
+    def chunks(self, rows: int = CHUNK_ROWS) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """``(start, t (n,), y (n, N))`` per chunk of ``rows`` samples (the last one shorter): the index of its first
+        sample, times (s) and outputs (m/s², the array's order).  The checks of :func:`read_accel_csv` hold across
+        chunk joins; the gaps' one warning line is printed after the last chunk."""
+        if self._stream is not None:  # the first pass goes on from the chunk read when opened
+            stream, self._stream = itertools.chain([self._head], self._stream), None
+        else:
+            stream = self.table.chunks(check.SAMPLE_INTERVAL_SPAN + 1)
+        gaps, longest, previous = 0, 0.0, np.empty(0)
+        start = 0
+        for data in _rechunk((data for _, data in stream), rows):
+            _check_accelerations(self.ids, data[:, 1:], self.path, start)
+            count, step = check.gap_steps(np.r_[previous, data[:, 0]], self.h, self.path, start - len(previous))
+            gaps, longest, previous = gaps + count, max(longest, step), data[-1:, 0]
+            yield start, data[:, 0].copy(), data[:, self.order]
+            start += len(data)
+        if gaps:
+            print(f"gfnav: warning: {self.path}: {gaps} gap(s) in the log, the longest {longest:.6g} s "
+                  f"({longest / self.h:.3g} median sample intervals): integrated across", file=sys.stderr)
+
+
+def open_accel(path: str | os.PathLike, array: SensorArray) -> AccelLog:
+    """An accel log (CSV, or Parquet for a ``.parquet`` name) for reading in chunks (:class:`AccelLog`): the column
+    names checked against the array and the first chunk read (errors as :func:`read_accel_csv`)."""
+    return AccelLog(path, array)
 
 
 def read_accel_csv(path: str | os.PathLike, array: SensorArray) -> tuple[np.ndarray, np.ndarray]:
-    """Times (T,) and outputs (T, N) in the array's sensor order.
+    """Times (T,) and outputs (T, N) in the array's sensor order: the concatenation of :meth:`AccelLog.chunks`.
 
-    Gaps (:func:`gfnav.validation.sample_gaps`): up to ``MAX_GAP`` median sample intervals they are integrated
-    across, with one warning line giving their count and the longest; a longer one is an InputError (split the log).
+    Gaps (:func:`gfnav.validation.gap_steps`): up to ``MAX_GAP`` sample intervals they are integrated across, with
+    one warning line giving their count and the longest; a longer one is an InputError (split the log).
     """
-    ids, t, y = read_accel_table(path)
-    path = str(path)
-    unknown = [c for c in ids if c not in array.ids]
-    if unknown:
-        raise InputError(f"unknown sensor id(s) {', '.join(unknown)} for array {array.name}",
-                         source=path, where=check.header_place(path))
-    missing = [c for c in array.ids if c not in ids]
-    if missing:
-        raise InputError(f"missing sensor column(s) {', '.join(missing)}", source=path, where=check.header_place(path))
-    gaps, longest, median = check.sample_gaps(t, path)
-    if gaps:
-        print(f"gfnav: warning: {path}: {gaps} gap(s) in the log, the longest {longest:.6g} s ({longest / median:.3g} "
-              f"median sample intervals): integrated across", file=sys.stderr)
-    return t, y[:, [ids.index(sid) for sid in array.ids]]
+    parts = list(open_accel(path, array).chunks())
+    return (_concatenate([t for _, t, _ in parts], (0,)),
+            _concatenate([y for _, _, y in parts], (0, array.n)))
 
 
 def write_accel_csv(path: str | os.PathLike, array: SensorArray, t: np.ndarray, outputs: np.ndarray) -> None:
@@ -621,32 +852,59 @@ def trajectory_table(traj: Trajectory) -> np.ndarray:
     return np.column_stack([traj.t, traj.position, traj.velocity, traj.attitude, traj.angular_rate])
 
 
+def trajectory_columns(extra: Sequence[str] = ()) -> list[str]:
+    """The columns of a trajectory table with ``extra`` columns after the standard ones."""
+    return [*TRAJECTORY_COLUMNS, *extra]
+
+
 def write_trajectory_csv(path: str | os.PathLike, traj: Trajectory, extra: dict[str, np.ndarray] | None = None,
                          every: int = 1) -> None:
     """Trajectory table (:func:`write_csv`: CSV, or Parquet for a ``.parquet`` path), optionally with extra columns
     after the standard ones; only every ``every``-th sample (the first, then every ``every``-th after it)."""
-    columns = list(TRAJECTORY_COLUMNS)
-    table = [trajectory_table(traj)[::every]]
-    for name, values in (extra or {}).items():
-        columns.append(name)
-        table.append(np.asarray(values, dtype=float).reshape(len(traj.t), -1)[::every])
-    write_csv(path, columns, np.hstack(table))
+    extra = extra or {}
+    table = [trajectory_table(traj), *(np.asarray(v, dtype=float).reshape(len(traj.t), -1) for v in extra.values())]
+    write_csv(path, trajectory_columns(extra), np.hstack(table), every)
+
+
+class TrajectoryLog:
+    """A trajectory table (:func:`open_trajectory`) read in chunks; ``n_rows``, ``n_rows_exact`` as in
+    :class:`TableLog`."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.table = open_table(path, first="t")
+        self.path = self.table.path
+        missing = [c for c in TRAJECTORY_COLUMNS if c not in self.table.header]
+        if missing:
+            raise InputError(f"missing column(s) {', '.join(missing)}", source=self.path,
+                             where=check.header_place(self.path))
+        self.columns = {name: self.table.header.index(name) for name in TRAJECTORY_COLUMNS}
+        self.n_rows, self.n_rows_exact = self.table.n_rows, self.table.n_rows_exact
+
+    def chunks(self, rows: int = CHUNK_ROWS) -> Iterator[Trajectory]:
+        """The trajectory in pieces of ``rows`` samples (the last one shorter), quaternions normalised; the checks of
+        :func:`read_trajectory_csv` hold across chunk joins."""
+        place = {name: [self.columns[n] for n in names] for name, names in
+                 (("p", ("px", "py", "pz")), ("v", ("vx", "vy", "vz")), ("q", ("qw", "qx", "qy", "qz")),
+                  ("w", ("wx", "wy", "wz")))}
+        for start, data in self.table.chunks(rows):
+            q = check.unit_quaternion_rows(data[:, place["q"]], self.path, tol=None, first_row=start)
+            yield Trajectory(data[:, 0].copy(), data[:, place["p"]], data[:, place["v"]], q, data[:, place["w"]])
+
+
+def open_trajectory(path: str | os.PathLike) -> TrajectoryLog:
+    """A trajectory table (CSV, or Parquet for a ``.parquet`` name; extra columns after the standard ones are
+    ignored) for reading in chunks (:class:`TrajectoryLog`)."""
+    return TrajectoryLog(path)
 
 
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
-    """Read a trajectory CSV (extra columns after the standard ones are ignored)."""
-    header, data = read_numeric_csv(path, first="t")
-    path = str(path)
-    missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
-    if missing:
-        raise InputError(f"missing column(s) {', '.join(missing)}", source=path, where=check.header_place(path))
-    col = {name: header.index(name) for name in TRAJECTORY_COLUMNS}
-
-    def cols(*names: str) -> np.ndarray:
-        return data[:, [col[n] for n in names]]
-
-    q = check.unit_quaternion_rows(cols("qw", "qx", "qy", "qz"), path, tol=None)
-    return Trajectory(data[:, 0], cols("px", "py", "pz"), cols("vx", "vy", "vz"), q, cols("wx", "wy", "wz"))
+    """Read a trajectory table (extra columns after the standard ones are ignored): the concatenation of
+    :meth:`TrajectoryLog.chunks`."""
+    parts = list(open_trajectory(path).chunks())
+    if len(parts) == 1:
+        return parts[0]
+    return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
+                        for name in ("t", "position", "velocity", "attitude", "angular_rate")))
 
 
 def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) -> AidingSeries:

@@ -20,7 +20,9 @@ API:
 * :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a table file (CSV or Parquet);
 * :func:`row_place` and :func:`header_place` name a table file's row (``line 7`` in a CSV, ``row 6`` in a
   Parquet file) and its column names (``line 1``, ``columns``);
-* :func:`sample_gaps` counts the gaps of a log's time column and refuses one longer than :data:`MAX_GAP` intervals.
+* :func:`sample_interval` is THE sample interval of a log (the median of its first :data:`SAMPLE_INTERVAL_SPAN`
+  intervals: a chunked reader knows it from its first chunk); :func:`gap_steps` counts the gaps of a log's time
+  column and refuses one longer than :data:`MAX_GAP` intervals.
 
 Messages are short predicates ("must be positive", "missing key", "cannot be
 negative"); the place is in ``where``, never repeated in the message.
@@ -44,11 +46,13 @@ __all__ = [
     "MAX_SPEED",
     "MIN_MAGNITUDE",
     "REQUIRED",
+    "SAMPLE_INTERVAL_SPAN",
     "SPEED",
     "TOO_LARGE",
     "TOO_SMALL",
     "beyond",
     "boolean",
+    "gap_steps",
     "get",
     "header_place",
     "is_parquet",
@@ -57,7 +61,7 @@ __all__ = [
     "number_or_pair",
     "numbers",
     "row_place",
-    "sample_gaps",
+    "sample_interval",
     "sensor_ids",
     "string",
     "table",
@@ -267,18 +271,19 @@ def header_place(source: str | os.PathLike) -> str:
     return "columns" if is_parquet(source) else "line 1"
 
 
-def unit_quaternion_rows(q: np.ndarray, source: str, tol: float | None = 1e-3) -> np.ndarray:
-    """Quaternion rows (T, 4) of a table file normalised; errors name the row (:func:`row_place`)."""
+def unit_quaternion_rows(q: np.ndarray, source: str, tol: float | None = 1e-3, first_row: int = 0) -> np.ndarray:
+    """Quaternion rows (T, 4) of a table file normalised, ``q[0]`` its data row ``first_row``; errors name the row
+    (:func:`row_place`)."""
     norms = np.linalg.norm(q, axis=1)
     bad = norms < _ZERO_NORM
     if bad.any():
-        raise InputError("zero quaternion", source=source, where=row_place(source, int(np.argmax(bad))))
+        raise InputError("zero quaternion", source=source, where=row_place(source, first_row + int(np.argmax(bad))))
     if tol is not None:
         bad = np.abs(norms - 1.0) > tol
         if bad.any():
             row = int(np.argmax(bad))
             raise InputError(f"quaternion is not unit length (norm {norms[row]:.6g})", source=source,
-                             where=row_place(source, row))
+                             where=row_place(source, first_row + row))
     return q / norms[:, None]
 
 
@@ -305,27 +310,41 @@ def numbers(text: str, where: str, source: str | None = None, *, size: int | Non
     return values
 
 
-#: Log gaps (:func:`sample_gaps`), in median sample intervals: a step longer than ``GAP`` is a gap (one or more
+#: Log gaps (:func:`gap_steps`), in median sample intervals: a step longer than ``GAP`` is a gap (one or more
 #: samples lost: a step of 2 or more; clock jitter stays below), one longer than ``MAX_GAP`` (9 or more samples
 #: lost) is refused — the motion in it is unknown and the integration across it would be a guess.
 GAP = 1.5
 MAX_GAP = 10.0
 
 
-def sample_gaps(t: np.ndarray, source: str) -> tuple[int, float, float]:
-    """The gaps of increasing sample times ``t`` (T,) in s: their count, the longest step and the median step (s).
+#: How many of a log's first sample intervals :func:`sample_interval` takes the median of.
+SAMPLE_INTERVAL_SPAN = 65536
 
-    A step longer than :data:`MAX_GAP` median steps is an InputError naming the row after it (:func:`row_place`)
-    and what to do (split the log there).
+
+def sample_interval(t: np.ndarray) -> float:
+    """THE sample interval h (s) of a log with sample times ``t`` (T,), s: the median of its first
+    :data:`SAMPLE_INTERVAL_SPAN` intervals (1.0 for fewer than 2 samples).  One definition for the whole-log and the
+    chunked paths: a chunk of at least ``SAMPLE_INTERVAL_SPAN + 1`` samples, or the whole log, gives it."""
+    if len(t) < 2:
+        return 1.0
+    return float(np.median(np.diff(t[:SAMPLE_INTERVAL_SPAN + 1])))
+
+
+def gap_steps(t: np.ndarray, h: float, source: str, first_row: int = 0) -> tuple[int, float]:
+    """The gaps of increasing sample times ``t`` (T,) in s, against the sample interval ``h`` (s): their count (steps
+    longer than :data:`GAP` h) and the longest step (0 for fewer than 2 samples).  ``t[0]`` is data row ``first_row``
+    of ``source`` (a chunk of a log: prepend the previous chunk's last time to check the join).
+
+    A step longer than :data:`MAX_GAP` h is an InputError naming the row after it (:func:`row_place`) and what to do
+    (split the log there).
     """
     if len(t) < 2:
-        return 0, 0.0, 0.0
+        return 0, 0.0
     steps = np.diff(t)
-    median = float(np.median(steps))
     longest = int(np.argmax(steps))
-    if steps[longest] > MAX_GAP * median:
+    if steps[longest] > MAX_GAP * h:
         raise InputError(f"a gap of {steps[longest]:.6g} s after t = {t[longest]:.6g} s, more than {MAX_GAP:g} times "
-                         f"the median sample interval {median:.6g} s: the motion in it is unknown (split the log at "
+                         f"the median sample interval {h:.6g} s: the motion in it is unknown (split the log at "
                          f"this {'row' if is_parquet(source) else 'line'} into logs without such gaps)", source=source,
-                         where=row_place(source, longest + 1))
-    return int(np.count_nonzero(steps > GAP * median)), float(steps[longest]), median
+                         where=row_place(source, first_row + longest + 1))
+    return int(np.count_nonzero(steps > GAP * h)), float(steps[longest])
