@@ -900,11 +900,7 @@ def open_trajectory(path: str | os.PathLike) -> TrajectoryLog:
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     """Read a trajectory table (extra columns after the standard ones are ignored): the concatenation of
     :meth:`TrajectoryLog.chunks`."""
-    parts = list(open_trajectory(path).chunks())
-    if len(parts) == 1:
-        return parts[0]
-    return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
-                        for name in ("t", "position", "velocity", "attitude", "angular_rate")))
+    return Trajectory.concatenate(list(open_trajectory(path).chunks()))
 
 
 def read_aiding_csv(path: str | os.PathLike, kind: str, default_sigma: float) -> AidingSeries:

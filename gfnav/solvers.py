@@ -46,8 +46,8 @@ from gfnav.geometry import (
 )
 from gfnav.rotation import CHUNK
 
-__all__ = ["ArraySolver", "GeometryReport", "KinematicSolution", "geometry_report", "integrate_trapezoid",
-           "paper10_terms", "restricted_unmixing", "select_solver"]
+__all__ = ["ArraySolver", "GeometryReport", "KinematicSolution", "RateTrack", "SolverStream", "geometry_report",
+           "integrate_trapezoid", "paper10_terms", "rate_derivative", "restricted_unmixing", "select_solver"]
 
 #: Output noise σ (m/s² per sample) assumed when none is given.
 DEFAULT_NOISE_STD = 1e-3
@@ -161,12 +161,14 @@ def geometry_report(array: SensorArray) -> GeometryReport:
                           tuple(t for t, ok in zip(KINEMATIC_TERMS, mask) if ok), solver, reason)
 
 
-def integrate_trapezoid(t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Cumulative trapezoid integral of ``values`` (T, ...) over times t, starting at 0."""
+def integrate_trapezoid(t: np.ndarray, values: np.ndarray, initial: float | np.ndarray = 0.0) -> np.ndarray:
+    """Cumulative trapezoid integral of ``values`` (T, ...) over times t, starting at ``initial`` (the running sum
+    out[k] = out[k−1] + h_k (v_k + v_{k−1}) / 2, so a log integrated in pieces, each from the last value of the
+    previous one, gives the same numbers)."""
     values = np.asarray(values, dtype=float)
     dt = np.diff(t).reshape((-1,) + (1,) * (values.ndim - 1))
     out = np.empty_like(values)
-    out[0] = 0.0
+    out[0] = initial
     for s in range(0, len(dt), CHUNK):  # a running sum, chunk by chunk (cache-sized temporaries)
         e = min(s + CHUNK, len(dt))
         steps = out[s + 1:e + 1]
@@ -260,7 +262,10 @@ class ArraySolver:
         y = np.asarray(y, dtype=float)
         if self.method == "paper10-closed-form":
             return paper10_terms(y, self.array.scale_length)
-        x = self.unmix @ np.moveaxis(y, -1, 0).reshape(self.array.n, -1)  # component-first (12, T)
+        outputs = np.ascontiguousarray(np.moveaxis(y, -1, 0).reshape(self.array.n, -1))  # (N, T)
+        x = self.unmix[:, :1] * outputs[0]  # component-first (12, T), summed sensor by sensor: the same numbers
+        for k in range(1, self.array.n):  # for any T (a matrix product's rounding depends on the shapes)
+            x += self.unmix[:, k:k + 1] * outputs[k]
         x[~self.observable] = np.nan
         return x.T.reshape(y.shape[:-1] + (12,))
 
@@ -307,61 +312,167 @@ class ArraySolver:
 
     def rates(self, t: np.ndarray, terms: np.ndarray, initial_rate: np.ndarray) -> np.ndarray:
         """Angular rate (T, 3) from terms (T, 12), with the sign carried from ``initial_rate`` at t[0]."""
+        return self.track_rates(t, np.asarray(terms, dtype=float).T, RateTrack(initial_rate)).T
+
+    def track_rates(self, t: np.ndarray, cols: np.ndarray, track: RateTrack) -> np.ndarray:
+        """Angular rate (3, n) of the next chunk of a log: times t (n,), component-first terms ``cols`` (12, n)
+        (contiguous rows), ``track`` the state after the previous chunks (updated).
+
+        The reference for the sign is the anchor of the sample's block plus ∫ω̇ since the anchor sample; blocks
+        are ``block`` samples from the log's first one, the anchor of block k the rate recovered at its last
+        sample (block 0: the initial rate), found for every block end in the chunk at once through a transition
+        table of the 8 sign patterns.  The same numbers whatever the chunks.
+        """
         t = np.asarray(t, dtype=float)
-        cols = np.asarray(terms, dtype=float).T  # (12, T): contiguous rows for terms from ``terms``
-        n = len(t)
-        initial_rate = np.asarray(initial_rate, dtype=float)
-        integral = np.zeros((3, n))  # ∫ω̇ from t[0]
+        n, g0, b = len(t), track.index, max(1, self.block)
+        if n == 0:
+            return np.empty((3, 0))
+        integral = np.zeros((3, n))  # ∫ω̇ from the log's first sample
+        accel = self._accel(cols)
         for c in np.flatnonzero(self.observable[0:3]):
-            integral[c] = integrate_trapezoid(t, _finite(cols[c]))
-        b = max(1, self.block)
-        n_blocks = -(-n // b)
-        start = np.arange(n_blocks) * b
-        last = np.minimum(start + b, n) - 1
-        # The anchor of block k is the recovered rate at sample start[k]−1 (block 0: the initial rate
-        # at t[0]); the reference inside a block is the anchor plus ∫ω̇ since the anchor sample.
-        anchor_index = np.maximum(start - 1, 0)
-        mag_last, prod_last = self._magnitudes(cols[:, last])
-        offset = integral[:, anchor_index]
-        delta_last = integral[:, last] - offset  # (3, n_blocks)
-        # Transition table: for each block and each of the 8 sign patterns of the previous block's
-        # last sample, the pattern chosen for this block's last sample.
-        refs = _SIGNS.T[:, :, None] * mag_last[:, None, :-1] + delta_last[:, None, 1:]  # (3, 8, n_blocks−1)
-        neg = self._negative_signs(mag_last[:, None, 1:], [p if p is None else p[1:] for p in prod_last], refs)
-        table = (4 * neg[0] + 2 * neg[1] + neg[2]).T.tolist()
-        first = self._negative_signs(mag_last[:, :1], [p if p is None else p[:1] for p in prod_last],
-                                     (initial_rate + delta_last[:, 0])[:, None])
-        pattern = int(4 * first[0][0] + 2 * first[1][0] + first[2][0])
-        chosen = [pattern]
-        for row in table:
-            pattern = row[pattern]
-            chosen.append(pattern)
-        anchors = np.empty((3, n_blocks))
-        anchors[:, 0] = initial_rate
-        anchors[:, 1:] = _SIGNS[chosen[:-1]].T * mag_last[:, :-1]
-        # Per sample, in chunks of whole blocks so that the temporaries stay in the cache.
+            if g0 == 0:
+                integral[c] = integrate_trapezoid(t, accel[c])
+            else:
+                integral[c] = integrate_trapezoid(np.r_[track.t, t], np.r_[track.accel[c], accel[c]],
+                                                  track.integral[c])[1:]
+        lasts = np.arange((g0 // b + 1) * b - 1, g0 + n, b) - g0  # the block ends in the chunk (local indices)
+        anchors = np.empty((3, len(lasts) + 1))  # the anchor and its ∫ω̇ of each block the chunk reaches
+        offsets = np.empty((3, len(lasts) + 1))
+        anchors[:, 0], offsets[:, 0] = track.anchor, track.offset
+        if len(lasts):
+            mag_last, prod_last = self._magnitudes(cols[:, lasts])
+            integral_last = integral[:, lasts]
+            first = self._negative_signs(mag_last[:, :1], [p if p is None else p[:1] for p in prod_last],
+                                         (track.anchor + (integral_last[:, 0] - track.offset))[:, None])
+            pattern = int(4 * first[0][0] + 2 * first[1][0] + first[2][0])
+            chosen = [pattern]
+            # Transition table: for each further block end and each of the 8 sign patterns of the previous
+            # block's end, the pattern chosen at this one.
+            delta = integral_last[:, 1:] - integral_last[:, :-1]
+            refs = _SIGNS.T[:, :, None] * mag_last[:, None, :-1] + delta[:, None, :]  # (3, 8, ends − 1)
+            neg = self._negative_signs(mag_last[:, None, 1:], [p if p is None else p[1:] for p in prod_last], refs)
+            for row in (4 * neg[0] + 2 * neg[1] + neg[2]).T.tolist():
+                pattern = row[pattern]
+                chosen.append(pattern)
+            anchors[:, 1:] = _SIGNS[chosen].T * mag_last
+            offsets[:, 1:] = integral_last
+        block_of = (g0 + np.arange(n)) // b - g0 // b  # per sample, its column of anchors and offsets
         out = np.empty((3, n))
-        step = max(1, CHUNK // b) * b
-        for s in range(0, n, step):
-            e = min(s + step, n)
-            k = slice(s // b, -(-e // b))
-            ref = np.repeat(anchors[:, k], b, axis=1)[:, : e - s] + integral[:, s:e]
-            ref -= np.repeat(offset[:, k], b, axis=1)[:, : e - s]
+        for s in range(0, n, CHUNK):  # cache-sized pieces
+            e = min(s + CHUNK, n)
+            k = block_of[s:e]
+            ref = anchors[:, k] + integral[:, s:e]
+            ref -= offsets[:, k]
             mag, prod = self._magnitudes(cols[:, s:e])
             for c, negative in enumerate(self._negative_signs(mag, prod, ref)):
                 np.copysign(mag[c], 0.5 - negative, out=out[c, s:e])
-        return out.T
+        track.index, track.t, track.accel, track.integral = g0 + n, float(t[-1]), accel[:, -1], integral[:, -1]
+        track.anchor, track.offset = anchors[:, -1], offsets[:, -1]
+        return out
 
     def solve(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
-        """f, ω̇ and ω for outputs y (T, N) at times t (T,)."""
-        solution = self._solve_once(t, y, initial_rate)
-        for _ in range(self.leak_passes):
-            w = solution.angular_rate
-            x = kinematic_vector(solution.specific_force, np.gradient(w, t, axis=0), w)
-            solution = self._solve_once(t, y - x[:, ~self.observable] @ self.leak.T, initial_rate)
-        return solution
+        """f, ω̇ and ω for outputs y (T, N) at times t (T,): :class:`SolverStream` over the whole log."""
+        return self.stream(initial_rate).solve(t, y, final=True)[1]
 
-    def _solve_once(self, t: np.ndarray, y: np.ndarray, initial_rate: np.ndarray) -> KinematicSolution:
+    def stream(self, initial_rate: np.ndarray) -> SolverStream:
+        """:meth:`solve` over a log given in chunks (:class:`SolverStream`), the rate's sign from ``initial_rate``."""
+        return SolverStream(self, initial_rate)
+
+    def solve_chunk(self, t: np.ndarray, y: np.ndarray, track: RateTrack) -> KinematicSolution:
+        """One solve without the leak passes: terms, then the rate of the next chunk (``track`` updated)."""
         x = self.terms(y)
-        w = self.rates(t, x, initial_rate)
-        return KinematicSolution(x[:, 3:6], self._accel(x.T).T, self.observable[0:3].copy(), w)
+        cols = np.ascontiguousarray(x.T)
+        w = self.track_rates(t, cols, track)
+        return KinematicSolution(x[:, 3:6], self._accel(cols).T, self.observable[0:3].copy(), w.T)
+
+    def leak_outputs(self, solution: KinematicSolution, angular_accel: np.ndarray) -> np.ndarray:
+        """The outputs (n, N) the unobservable terms of the nominal layout put in: from ``solution``'s f and ω and
+        the ω̇ ``angular_accel`` (n, 3) (its rate differentiated), summed term by term (the same numbers for any n)."""
+        x = kinematic_vector(solution.specific_force, angular_accel, solution.angular_rate)[:, ~self.observable]
+        out = x[:, :1] * self.leak[:, 0]
+        for j in range(1, x.shape[1]):
+            out += x[:, j:j + 1] * self.leak[:, j]
+        return out
+
+
+@dataclass
+class RateTrack:
+    """The rate recovery's state between chunks of a log (:meth:`ArraySolver.track_rates`): the index of the next
+    sample, the last sample's time (s), observed ω̇ (3,) and ∫ω̇ (3,), and the anchor (rad/s) and its ∫ω̇ of the
+    block the next sample belongs to."""
+
+    index: int
+    t: float
+    accel: np.ndarray
+    integral: np.ndarray
+    anchor: np.ndarray
+    offset: np.ndarray
+
+    def __init__(self, initial_rate: np.ndarray):
+        self.index, self.t = 0, 0.0
+        self.accel, self.integral, self.offset = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.anchor = np.asarray(initial_rate, dtype=float).reshape(3)
+
+
+def rate_derivative(t: np.ndarray, w: np.ndarray, first: bool, last: bool) -> np.ndarray:
+    """dω/dt at the samples of ``t`` (n,) that have neighbours, from rates ``w`` (n, 3): the three-point derivative
+    on unequal steps at samples 1..n−2, with ``first`` also sample 0 (the log's first: forward difference), with
+    ``last`` also sample n−1 (the log's last: backward difference); one formula whatever the steps, so a log in
+    chunks gives the same numbers."""
+    dt = np.diff(t)[:, None]
+    h1, h2 = dt[:-1], dt[1:]
+    inner = (-h2 / (h1 * (h1 + h2)) * w[:-2] + (h2 - h1) / (h1 * h2) * w[1:-1]
+             + h1 / (h2 * (h1 + h2)) * w[2:])
+    if len(t) < 2:  # a log of one sample: no change seen
+        return np.zeros((len(t) if first and last else 0, 3))
+    parts = [(w[1:2] - w[:1]) / dt[:1]] if first else []
+    parts.append(inner)
+    if last:
+        parts.append((w[-1:] - w[-2:-1]) / dt[-1:])
+    return np.concatenate(parts)
+
+
+class SolverStream:
+    """:meth:`ArraySolver.solve` over a log given in chunks, bit for bit the same whatever the chunks.
+
+    Each leak pass (:class:`ArraySolver`, ``nominal``) differentiates the previous pass's rate, which needs the next
+    sample: :meth:`solve` completes all the samples given so far but the last ``lag`` (= leak passes), held until
+    the next chunk or the call with ``final``.
+    """
+
+    def __init__(self, solver: ArraySolver, initial_rate: np.ndarray):
+        self.solver = solver
+        self.lag = solver.leak_passes
+        self.tracks = [RateTrack(initial_rate) for _ in range(1 + self.lag)]
+        # Per leak pass: its input not yet solved (the last sample) and the one before it, and whether the next
+        # sample it solves is the log's first.
+        self.tails: list[tuple | None] = [None] * self.lag
+
+    def solve(self, t: np.ndarray, y: np.ndarray, final: bool = False) -> tuple[np.ndarray, KinematicSolution]:
+        """Times (m,) and the solution of the samples completed by the next chunk: times t (n,), outputs y (n, N);
+        ``final`` for the log's last chunk (then every sample given is completed)."""
+        t = np.asarray(t, dtype=float)
+        y = np.asarray(y, dtype=float).reshape(len(t), self.solver.array.n)
+        solution = self.solver.solve_chunk(t, y, self.tracks[0])
+        for p in range(self.lag):
+            t, y, solution = self._leak_pass(p, t, y, solution, final)
+        return t, solution
+
+    def _leak_pass(self, p: int, t: np.ndarray, y: np.ndarray, solution: KinematicSolution, final: bool):
+        """Leak pass ``p`` on the next samples of the previous pass: (t, y, solution) of the samples it completes
+        (a sample is completed once the next one is there for its ω̇, or with ``final``)."""
+        fields = (t, y, solution.specific_force, solution.angular_rate)
+        tail = self.tails[p]
+        if tail is not None:
+            fields = tuple(np.concatenate([a, b]) for a, b in zip(tail, fields))
+        t_all, y_all, f_all, w_all = fields
+        if len(t_all):
+            self.tails[p] = tuple(a[-2:] for a in fields)
+        first = tail is None or len(tail[0]) == 1  # the window starts at the log's first sample, not yet solved
+        done = slice(0 if first else 1, len(t_all) if final else len(t_all) - 1)
+        if done.stop <= done.start:
+            return t_all[:0], y_all[:0], self.solver.solve_chunk(t_all[:0], y_all[:0], self.tracks[p + 1])
+        dw = rate_derivative(t_all, w_all, first, final)
+        previous = KinematicSolution(f_all[done], dw, self.solver.observable[0:3], w_all[done])
+        y_clean = y_all[done] - self.solver.leak_outputs(previous, dw)
+        return t_all[done], y_all[done], self.solver.solve_chunk(t_all[done], y_clean, self.tracks[p + 1])

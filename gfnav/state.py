@@ -46,6 +46,14 @@ class Trajectory:
         return InitialState(self.position[index], self.velocity[index], self.attitude[index],
                             self.angular_rate[index], np.asarray(gravity, dtype=float), float(self.t[index]))
 
+    @staticmethod
+    def concatenate(parts: list[Trajectory]) -> Trajectory:
+        """The trajectories ``parts`` (at least one) one after the other (the first one itself when alone)."""
+        if len(parts) == 1:
+            return parts[0]
+        return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
+                            for name in ("t", "position", "velocity", "attitude", "angular_rate")))
+
     def slice(self, start: int, stop: int | None = None) -> Trajectory:
         """Samples start..stop (Python slice semantics)."""
         s = slice(start, stop)

@@ -20,7 +20,8 @@ import numpy as np
 from gfnav.compile_cache import announce_compile
 from gfnav.state import InitialState, Trajectory
 
-__all__ = ["hamilton", "mechanize", "mechanize_step", "navigate_open_loop", "rotate", "rotation_increments"]
+__all__ = ["Mechanization", "OpenLoop", "hamilton", "mechanize", "mechanize_step",
+           "navigate_open_loop", "rotate", "rotation_increments"]
 
 _jit = numba.njit(cache=True, nogil=True)
 #: Time numba takes to compile the mechanization :func:`_mechanize` (s; measured on the 2-core machine, issue 13).
@@ -84,14 +85,22 @@ def mechanize_step(h: float, w0: np.ndarray, w1: np.ndarray, f1: np.ndarray, gra
 
 
 @_jit
-def _mechanize(t, f, w, gravity, q, v, p, out_q, out_v, out_p) -> None:
-    acc = np.empty(3)
-    rotate(q, f[0], acc)
-    acc += gravity
-    out_q[0], out_v[0], out_p[0] = q, v, p
-    for k in range(1, len(t)):
-        mechanize_step(t[k] - t[k - 1], w[k - 1], w[k], f[k], gravity, q, v, p, acc)
-        out_q[k], out_v[k], out_p[k] = q, v, p
+def _mechanize(t, f, w, gravity, q, v, p, acc, t_prev, w_prev, started, out_q, out_v, out_p) -> None:
+    """Samples t (n,) with forces f and rates w (n, 3) from the state q, v, p, acc (in place) after the sample at
+    ``t_prev`` with rate ``w_prev`` (``started``), else from the state at t[0]; the states into out_* (n, ...)."""
+    if started:
+        mechanize_step(t[0] - t_prev, w_prev, w[0], f[0], gravity, q, v, p, acc)
+    else:
+        rotate(q, f[0], acc)
+        acc += gravity
+    for k in range(len(t)):
+        if k > 0:
+            mechanize_step(t[k] - t[k - 1], w[k - 1], w[k], f[k], gravity, q, v, p, acc)
+        for i in range(4):
+            out_q[k, i] = q[i]
+        for i in range(3):
+            out_v[k, i] = v[i]
+            out_p[k, i] = p[i]
 
 
 def rotation_increments(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -101,20 +110,67 @@ def rotation_increments(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
     return h / 2 * (rate[:-1] + rate[1:]) + h**2 / 12 * np.cross(rate[:-1], rate[1:])
 
 
+class Mechanization:
+    """The strapdown integration of a log given in chunks: :meth:`advance` integrates the next samples from the
+    state after the previous ones (attitude, velocity, position, the navigation-frame acceleration and the last
+    sample's time and rate), bit for bit the same whatever the chunks."""
+
+    def __init__(self, init: InitialState):
+        self.gravity = np.asarray(init.gravity, dtype=float)
+        self.q, self.v = np.array(init.attitude, dtype=float), np.array(init.velocity, dtype=float)
+        self.p, self.acc = np.array(init.position, dtype=float), np.zeros(3)
+        self.t_prev, self.w_prev, self.started = 0.0, np.zeros(3), False
+
+    def advance(self, t: np.ndarray, specific_force: np.ndarray, rate: np.ndarray) -> Trajectory:
+        """The trajectory at the next samples t (n,) from body specific force (n, 3) and body rate (n, 3)."""
+        t = np.ascontiguousarray(t, dtype=float)
+        rate = np.ascontiguousarray(rate, dtype=float)
+        n = len(t)
+        out_q, out_v, out_p = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+        if n:
+            with announce_compile(_mechanize, "the mechanization", COMPILE_SECONDS):
+                _mechanize(t, np.ascontiguousarray(specific_force, dtype=float), rate, self.gravity, self.q, self.v,
+                           self.p, self.acc, self.t_prev, self.w_prev, self.started, out_q, out_v, out_p)
+            self.t_prev, self.w_prev, self.started = float(t[-1]), rate[-1].copy(), True
+        return Trajectory(t, out_p, out_v, out_q, rate)
+
+
 def mechanize(t: np.ndarray, specific_force: np.ndarray, rate: np.ndarray, init: InitialState) -> Trajectory:
     """Integrate body specific force (T, 3) and body rate (T, 3) from ``init`` at t[0]."""
-    t = np.ascontiguousarray(t, dtype=float)
-    rate = np.ascontiguousarray(rate, dtype=float)
-    n = len(t)
-    out_q, out_v, out_p = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
-    with announce_compile(_mechanize, "the mechanization", COMPILE_SECONDS):
-        _mechanize(t, np.ascontiguousarray(specific_force, dtype=float), rate,
-                   np.asarray(init.gravity, dtype=float), np.array(init.attitude, dtype=float),
-                   np.array(init.velocity, dtype=float), np.array(init.position, dtype=float), out_q, out_v, out_p)
-    return Trajectory(t, out_p, out_v, out_q, rate)
+    return Mechanization(init).advance(t, specific_force, rate)
+
+
+class OpenLoop:
+    """The open-loop gyro-free navigator over a log given in chunks: solve the array outputs
+    (:meth:`gfnav.solvers.ArraySolver.stream`) and mechanize (:class:`Mechanization`), the state carried from
+    chunk to chunk; bit for bit the trajectory of :func:`navigate_open_loop` whatever the chunks.
+
+    :meth:`advance` returns the samples it completes: all of the chunk, but with a calibrated solver's leak passes
+    the last ``lag`` samples of the log so far wait for the next chunk (their ω̇ needs it) or :meth:`finish`.
+    """
+
+    def __init__(self, solver, init: InitialState):
+        self.solver = solver.stream(init.angular_rate)
+        self.lag = self.solver.lag
+        self.mechanization = Mechanization(init)
+
+    def advance(self, t: np.ndarray, outputs: np.ndarray) -> Trajectory:
+        """The trajectory of the samples completed by the next chunk: times t (n,), s, outputs (n, N), m/s²."""
+        return self._step(t, outputs, final=False)
+
+    def finish(self) -> Trajectory:
+        """The trajectory of the samples still held (none without leak passes), at the end of the log."""
+        return self._step(np.empty(0), np.empty((0, self.solver.solver.array.n)), final=True)
+
+    def _step(self, t: np.ndarray, outputs: np.ndarray, final: bool) -> Trajectory:
+        t_done, solution = self.solver.solve(t, outputs, final)
+        return self.mechanization.advance(t_done, solution.specific_force, solution.angular_rate)
 
 
 def navigate_open_loop(solver, t: np.ndarray, outputs: np.ndarray, init: InitialState) -> Trajectory:
-    """Solve the array outputs (T, N) and mechanize: the open-loop gyro-free navigator."""
-    solution = solver.solve(t, outputs, init.angular_rate)
-    return mechanize(t, solution.specific_force, solution.angular_rate, init)
+    """Solve the array outputs (T, N) and mechanize: the open-loop gyro-free navigator (:class:`OpenLoop` over the
+    whole log)."""
+    navigator = OpenLoop(solver, init)
+    if navigator.lag == 0:
+        return navigator.advance(t, outputs)
+    return Trajectory.concatenate([navigator.advance(t, outputs), navigator.finish()])
