@@ -10,9 +10,11 @@ a temporary directory; then, each repeat, side by side:
 * **reference**: the simple reference in a new process — the accel CSV read with
   Python's csv module, the per-sample loop below, the trajectory written with
   Python's csv module (``repr``: exact, like gfnav's);
-* **read + compute + write**, CSV and Parquet, in this process:
-  :func:`gfnav.io.read_accel_csv`, ``navigate_open_loop``,
-  :func:`gfnav.io.write_trajectory_csv` (no screening);
+* **read + compute + write**, CSV and Parquet, in this process, through the chunked
+  blocks the streaming pipeline uses: :func:`gfnav.io.open_accel` chunks →
+  :class:`gfnav.strapdown.OpenLoop` (the solve without fault screening, then the
+  mechanization) → :class:`gfnav.io.TableWriter`; each phase's share of the time
+  (read: parsing and the checks; solve; mechanize; write) is printed;
 * **compute**: ``ArraySolver.solve`` + ``mechanize`` on the arrays in memory;
 * **writing** the (T, 14) trajectory table: ``numpy.savetxt`` with ``%.15g`` (the
   writer before issue 13, not exact) against :func:`gfnav.io.write_csv` (pyarrow's
@@ -59,7 +61,7 @@ from gfnav.sensor_model import SensorErrors  # noqa: E402
 from gfnav.simulation import simulate  # noqa: E402
 from gfnav.solvers import ArraySolver  # noqa: E402
 from gfnav.state import InitialState, Trajectory  # noqa: E402
-from gfnav.strapdown import navigate_open_loop  # noqa: E402
+from gfnav.strapdown import OpenLoop, mechanize, navigate_open_loop  # noqa: E402
 
 SAMPLE_RATE = 1000.0
 NOISE_DENSITY = 1e-4
@@ -197,25 +199,56 @@ def main(argv: list[str] | None = None) -> dict:
     reference = [sys.executable, "-m", "gfnav.experiments.bench_openloop", "--reference", str(inputs[".csv"]),
                  str(init_path), str(tmp / "reference.csv")]
 
-    def pipeline(suffix: str) -> Trajectory:
-        t, y = io.read_accel_csv(inputs[suffix], array)
-        traj = navigate_open_loop(ArraySolver(array), t, y, io.read_init_toml(init_path))
-        io.write_trajectory_csv(tmp / f"openloop{suffix}", traj)
-        return traj
+    phases = ("read", "solve", "mechanize", "write")
+
+    def pipeline(suffix: str) -> dict[str, float]:
+        """Read + compute + write through the chunked blocks; the seconds of each phase."""
+        spent = dict.fromkeys(phases, 0.0)
+        clock = time.perf_counter()
+
+        def lap(phase: str) -> None:
+            nonlocal clock
+            now = time.perf_counter()
+            spent[phase] += now - clock
+            clock = now
+
+        log = io.open_accel(inputs[suffix], array)
+        navigator = OpenLoop(ArraySolver(array), io.read_init_toml(init_path))
+        lap("read")
+        with io.TableWriter(tmp / f"openloop{suffix}", io.TRAJECTORY_COLUMNS) as writer:
+            for start, t_chunk, y_chunk in log.chunks():
+                lap("read")
+                t_done, solution = navigator.solver.solve(t_chunk, y_chunk)
+                lap("solve")
+                traj = navigator.mechanization.advance(t_done, solution.specific_force, solution.angular_rate)
+                lap("mechanize")
+                writer.write(start, io.trajectory_table(traj))
+                lap("write")
+            lap("read")
+        lap("write")
+        return spent
 
     solver = ArraySolver(array)
     t, y = io.read_accel_csv(inputs[".csv"], array)
     init = io.read_init_toml(init_path)
-    names = ("navigate", "reference", "csv", "parquet", "compute", "savetxt", "write csv", "write parquet", "loop")
+    names = ("navigate", "reference", "csv", "parquet", "compute", "solve", "mechanize", "savetxt", "write csv",
+             "write parquet", "loop")
     table = io.trajectory_table(sim.truth)
     times: dict[str, list[float]] = {name: [] for name in names}
+    shares: dict[str, list[dict[str, float]]] = {"csv": [], "parquet": []}
     for _ in range(args.repeats):
         times["navigate"].append(timed(lambda: subprocess.run(command, check=True, capture_output=True))[0])
         times["reference"].append(timed(lambda: subprocess.run(reference, check=True, capture_output=True))[0])
-        times["csv"].append(timed(lambda: pipeline(".csv"))[0])
-        times["parquet"].append(timed(lambda: pipeline(".parquet"))[0])
+        for suffix in (".csv", ".parquet"):
+            spent = pipeline(suffix)
+            times[suffix[1:]].append(sum(spent.values()))
+            shares[suffix[1:]].append(spent)
         elapsed, vectorised = timed(lambda: navigate_open_loop(solver, t, y, init))
         times["compute"].append(elapsed)
+        elapsed, solution = timed(lambda: solver.solve(t, y, init.angular_rate))
+        times["solve"].append(elapsed)
+        times["mechanize"].append(timed(functools.partial(mechanize, t, solution.specific_force,
+                                                          solution.angular_rate, init))[0])
         times["savetxt"].append(timed(lambda: np.savetxt(tmp / "savetxt.csv", table, fmt="%.15g", delimiter=","))[0])
         for suffix in (".csv", ".parquet"):
             write = functools.partial(io.write_csv, tmp / f"written{suffix}", io.TRAJECTORY_COLUMNS, table)
@@ -236,7 +269,8 @@ def main(argv: list[str] | None = None) -> dict:
     labels = {"navigate": "gfnav navigate, CSV in/out (new process)",
               "reference": "simple reference, CSV in/out (new process)",
               "csv": "read + compute + write, CSV", "parquet": "read + compute + write, Parquet",
-              "compute": "compute (solve + mechanize)", "savetxt": "write (T, 14): numpy.savetxt %.15g (inexact)",
+              "compute": "compute (solve + mechanize)", "solve": "  solve (ArraySolver.solve)",
+              "mechanize": "  mechanize", "savetxt": "write (T, 14): numpy.savetxt %.15g (inexact)",
               "write csv": "write (T, 14): gfnav CSV (pyarrow, exact)", "write parquet": "write (T, 14): Parquet",
               "loop": f"per-sample Python loop ({n_loop} samples)"}
     for name, label in labels.items():
@@ -245,6 +279,10 @@ def main(argv: list[str] | None = None) -> dict:
                ("read + compute + write, CSV", rates["csv"], 4e5, "samples/s"),
                ("read + compute + write, Parquet", rates["parquet"], 1e6, "samples/s"),
                ("compute", rates["compute"], 1e6, "samples/s"))
+    for kind, spent in shares.items():
+        total = sum(float(np.median([run[phase] for run in spent])) for phase in phases)
+        print(f"  read + compute + write, {kind}, share of the time: " + ", ".join(
+            f"{phase} {float(np.median([run[phase] for run in spent])) / total:.0%}" for phase in phases))
     for label, value, target, unit in targets:
         print(f"  {label:46s} {value:12.4g} {unit:9s} target >= {target:g}: {'met' if value >= target else 'MISSED'}")
     print(f"  compute vs the loop: {ratios['compute_vs_loop']:.1f} x; savetxt vs the CSV writer: "
@@ -254,12 +292,15 @@ def main(argv: list[str] | None = None) -> dict:
              for name in ("position", "velocity", "attitude", "angular_rate")}
     print("  loop vs vectorised on the slice, max |difference|: "
           + ", ".join(f"{name} {value:.2e}" for name, value in diffs.items()))
-    full = pipeline(".csv")
+    pipeline(".csv")
+    full = io.read_trajectory_csv(tmp / "openloop.csv")
     print("  the same trajectory in every output, max |difference| to read + compute + write: "
           + ", ".join(f"{name} {float(np.abs(trajectory.position - full.position).max()):.1e} m"
                       for name, trajectory in same.items()))
     shutil.rmtree(tmp)
-    return {"seconds": median, "rates": rates, "ratios": ratios}
+    return {"seconds": median, "rates": rates, "ratios": ratios,
+            "shares": {kind: {phase: float(np.median([run[phase] for run in spent])) for phase in phases}
+                       for kind, spent in shares.items()}}
 
 
 if __name__ == "__main__":
