@@ -47,8 +47,10 @@ class Trajectory:
                             self.angular_rate[index], np.asarray(gravity, dtype=float), float(self.t[index]))
 
     @staticmethod
-    def joined(parts: list[Trajectory]) -> Trajectory:
-        """The trajectories ``parts`` (consecutive pieces of one) as one."""
+    def concatenate(parts: list[Trajectory]) -> Trajectory:
+        """The trajectories ``parts`` (at least one) one after the other (the first one itself when alone)."""
+        if len(parts) == 1:
+            return parts[0]
         return Trajectory(*(np.concatenate([getattr(p, name) for p in parts])
                             for name in ("t", "position", "velocity", "attitude", "angular_rate")))
 

@@ -47,7 +47,7 @@ class Thinned:
 
     @property
     def trajectory(self) -> Trajectory:
-        return Trajectory.joined(self.parts)
+        return Trajectory.concatenate(self.parts)
 
     @property
     def sigma(self) -> np.ndarray | None:
@@ -74,7 +74,7 @@ class AlignedTruth:
             except StopIteration:
                 raise InputError("truth times must equal the accel times (same samples): the truth has fewer "
                                  "samples", source=self.source) from None
-            self.buffer = part if self.buffer is None else Trajectory.joined([self.buffer, part])
+            self.buffer = part if self.buffer is None else Trajectory.concatenate([self.buffer, part])
         rows = self.buffer.slice(start - self.first, need - self.first)
         if len(t) and np.max(np.abs(rows.t - t)) > 1e-6:
             raise InputError("truth times must equal the accel times (same samples)", source=self.source)

@@ -66,7 +66,7 @@ def test_smoother_in_batches_equals_the_whole_run(aided_run, sizes, tmp_path):
     starts = [p[0] for p in parts]
     assert starts[0] == 0 and len(parts) == len(forward)
     assert all(a[0] + len(a[1].t) == b[0] for a, b in zip(parts, parts[1:]))
-    smoothed = Trajectory.joined([p[1] for p in parts])
+    smoothed = Trajectory.concatenate([p[1] for p in parts])
     sigma = np.concatenate([p[2] for p in parts])
     for name in ("t", "position", "velocity", "attitude", "angular_rate"):
         np.testing.assert_array_equal(getattr(smoothed, name), getattr(expected, name))

@@ -613,7 +613,7 @@ class FilterRun:
     def result(self, chunks: list[FilterChunk]) -> FilterResult:
         """The run as one :class:`FilterResult`, from all its chunks."""
         step, join = self.step, np.concatenate
-        return FilterResult(Trajectory.joined([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
+        return FilterResult(Trajectory.concatenate([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
                             step.state, np.array(step.reset_t), np.array(step.sens_hist), np.array(step.sens_sig),
                             step.innovations, join([c.centripetal_nis for c in chunks]), len(step.obs),
                             step.gate.counts, step.prior_sensor, step.p, join([c.epoch_index for c in chunks]),

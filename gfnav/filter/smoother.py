@@ -125,7 +125,7 @@ def _smooth_span(store: dict, a: list, epochs: np.ndarray, trajectory: Trajector
         x_pred, p_pred = [*x_pred[len(x_pred) - len(a):], following.x_pred], [*p_pred[len(p_pred) - len(a):],
                                                                                following.p_pred]
         a = [*a, following.a]
-        trajectory = Trajectory.joined([trajectory, following.trajectory])
+        trajectory = Trajectory.concatenate([trajectory, following.trajectory])
     else:
         x_pred, p_pred = x_pred[len(x_pred) - len(a):], p_pred[len(p_pred) - len(a):]
     xs, ps = rts_smooth(store["x_post"], store["p_post"], x_pred, p_pred, a, progress,
