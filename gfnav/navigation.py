@@ -16,6 +16,7 @@ k = round(sample rate / HZ).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import sys
 import time
@@ -226,9 +227,7 @@ class _Navigation:
         self.screening, self.schedule, self.priors, self.n = screening, schedule, priors, n
         self.stage, self.suffix, self.every = stage, suffix, every
         self.aided = schedule is not None
-        self.writers = {"openloop": io.TableWriter(stage / f"openloop{suffix}", TRAJECTORY_COLUMNS, every)}
-        if self.aided:
-            self.writers["ekf"] = io.TableWriter(stage / f"ekf{suffix}", (*TRAJECTORY_COLUMNS, *SIGMA_COLUMNS), every)
+        self.writers: dict = {}  # the per-sample tables being written (opened by run)
         self.truth = {}
         if args.truth and self.aided:
             for name in ("openloop", "ekf", "smoother"):
@@ -240,12 +239,22 @@ class _Navigation:
         self.phases: dict[str, float] = {}  # seconds per phase (run.json → phases_s)
 
     def close(self) -> None:
-        for writer in self.writers.values():
-            writer.close()
         for scratch in self.scratch:
             scratch.cleanup()
 
     def run(self, chunks) -> int:
+        """Navigate the log's chunks (start, t, y calibrated); the exit code."""
+        from gfnav import io
+
+        with contextlib.ExitStack() as tables:
+            self.writers["openloop"] = tables.enter_context(io.TableWriter(
+                self.stage / f"openloop{self.suffix}", TRAJECTORY_COLUMNS, self.every))
+            if self.aided:
+                self.writers["ekf"] = tables.enter_context(io.TableWriter(
+                    self.stage / f"ekf{self.suffix}", (*TRAJECTORY_COLUMNS, *SIGMA_COLUMNS), self.every))
+            return self._run(chunks)
+
+    def _run(self, chunks) -> int:
         from gfnav.filter.initial_rate import with_initial_rate
         from gfnav.progress import step
 
@@ -257,7 +266,7 @@ class _Navigation:
                                                              m_s, source=self.args.init)
         del t_head, y_head
         step(f"open-loop navigation over {self.n} samples ({self.solver.method})")
-        open_loop = OpenLoop(self.solver, self.init, self.log.h)
+        open_loop = OpenLoop(self.solver, self.init)
         stream = self._open_loop(itertools.chain(head, chunks), open_loop)
         if not self.aided:
             for _ in stream:
@@ -273,14 +282,20 @@ class _Navigation:
 
     def _open_loop(self, chunks, open_loop):
         """The open loop over each chunk (rows written, reductions added); the chunks passed on for the filter."""
+        done = 0  # samples of the open loop written (it may hold the last few back: OpenLoop.lag)
         for start, t, y, y_open in chunks:
-            traj = open_loop.advance(t, y_open)
-            self.writers["openloop"].write(start, trajectory_table(traj))
-            if self.aided:
-                self._reduce("openloop", start, traj)
-                if self.truth:
-                    self.thinned["truth"].add(start, self.truth["openloop"].taken)
+            done = self._open_loop_rows(done, open_loop.advance(t, y_open))
             yield start, t, y
+        self._open_loop_rows(done, open_loop.finish())
+
+    def _open_loop_rows(self, start: int, traj) -> int:
+        """Write and reduce the open loop's samples from ``start``; the samples written after them."""
+        self.writers["openloop"].write(start, trajectory_table(traj))
+        if self.aided:
+            self._reduce("openloop", start, traj)
+            if self.truth:
+                self.thinned["truth"].add(start, self.truth["openloop"].taken)
+        return start + len(traj.t)
 
     def _filter(self, chunks, rate_cov, found_rate) -> int:
         """The filter over the chunks (and the smoother), the tables, summary, verdict and figures; the exit code."""
@@ -305,7 +320,6 @@ class _Navigation:
             self._reduce("ekf", chunk.start, chunk.trajectory, chunk.sigma)
         for _ in chunks:  # after a divergence the open loop goes on to the end of the log
             pass
-        self.writers["ekf"].close()
         self.phases["filter"] = run.seconds
         result = run.result([])
         health = assess(result, lim, centripetal, attitude)
