@@ -193,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         init, rate_cov, found_rate = with_initial_rate(solver, t, y, init, cfg, bias_sigma, mis_sigma, source=args.init)
         step(f"open-loop navigation over {len(t)} samples ({solver.method})")
         with waiting(f"open-loop navigation over {len(t)} samples"):
-            openloop = navigate_open_loop(solver, t, screening.without_jumps(), init)
+            openloop = navigate_open_loop(solver, t, screening.without_jumps(0, y), init)
         if not aided:
             io.write_trajectory_csv(stage / f"openloop{suffix}", openloop, every=every)
             step(f"writing {out / f'openloop{suffix}'}")

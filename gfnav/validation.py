@@ -20,7 +20,8 @@ API:
 * :func:`unit_quaternion_rows` checks the quaternion rows (T, 4) of a table file (CSV or Parquet);
 * :func:`row_place` and :func:`header_place` name a table file's row (``line 7`` in a CSV, ``row 6`` in a
   Parquet file) and its column names (``line 1``, ``columns``);
-* :func:`sample_gaps` counts the gaps of a log's time column and refuses one longer than :data:`MAX_GAP` intervals.
+* :func:`sample_gaps` counts the gaps of a log's time column and refuses one longer than :data:`MAX_GAP` intervals;
+  :func:`sample_interval` is a log's sample interval, from its first chunk.
 
 Messages are short predicates ("must be positive", "missing key", "cannot be
 negative"); the place is in ``where``, never repeated in the message.
@@ -38,6 +39,7 @@ from gfnav.exceptions import InputError
 
 __all__ = [
     "ACCELERATION",
+    "INTERVAL_SAMPLES",
     "MAX_ACCELERATION",
     "MAX_GAP",
     "MAX_MAGNITUDE",
@@ -58,6 +60,7 @@ __all__ = [
     "numbers",
     "row_place",
     "sample_gaps",
+    "sample_interval",
     "sensor_ids",
     "string",
     "table",
@@ -329,3 +332,14 @@ def sample_gaps(t: np.ndarray, source: str) -> tuple[int, float, float]:
                          f"this {'row' if is_parquet(source) else 'line'} into logs without such gaps)", source=source,
                          where=row_place(source, longest + 1))
     return int(np.count_nonzero(steps > GAP * median)), float(steps[longest]), median
+
+
+#: The intervals :func:`sample_interval` takes: those of a log's first chunk, so that a reader in chunks knows it.
+INTERVAL_SAMPLES = 65536
+
+
+def sample_interval(t: np.ndarray) -> float:
+    """The sample interval (s) of a log with sample times ``t`` (T,) s: the median of its first
+    :data:`INTERVAL_SAMPLES` intervals (1.0 with fewer than two samples)."""
+    first = np.asarray(t[:INTERVAL_SAMPLES + 1], dtype=float)
+    return float(np.median(np.diff(first))) if len(first) > 1 else 1.0

@@ -140,9 +140,9 @@ def test_a_step_reestimates_the_bias(manoeuvre):
     assert rms_norm(err[after, :3]) < 1.1 * rms_norm(twin[after, :3])
     assert assess(res, cfg.health_limits()).status == "warning"
     # the open loop navigates with the jump taken out: as the clean log's within 5 % of that one's error
-    open_loop = navigate_open_loop(ArraySolver(arr), sim.truth.t, sc.without_jumps(), sim.init)
+    open_loop = navigate_open_loop(ArraySolver(arr), sim.truth.t, sc.without_jumps(0, sc.outputs), sim.init)
     clean = navigate_open_loop(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init)
-    assert np.max(np.abs(sc.without_jumps()[:, 2] - sim.outputs[:, 2])) < 5 * 0.0158 * math.sqrt(2)
+    assert np.max(np.abs(sc.without_jumps(0, sc.outputs)[:, 2] - sim.outputs[:, 2])) < 5 * 0.0158 * math.sqrt(2)
     clean_error = np.abs(clean.position[-1] - sim.truth.position[-1]).max()
     assert np.abs(open_loop.position[-1] - clean.position[-1]).max() < 0.05 * clean_error
 

@@ -51,6 +51,7 @@ from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
 from gfnav.sensor_model import tangent_basis
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState, Trajectory
+from gfnav.validation import sample_interval
 
 __all__ = ["RECOVERY_BLOCK", "SMOOTHER_MEMORY_LIMIT", "FilterLog", "FilterResult", "run_filter", "screen"]
 
@@ -438,8 +439,8 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
     and ``[faults]`` settings (:func:`gfnav.faults.screen_outputs`, given the design columns of the terms the solver
     solves for); nothing found when ``faults.screen`` is false."""
     if not cfg.faults_screen or len(t) < 2:
-        return Screening(np.asarray(y, dtype=float))
-    sigma = cfg.noise_density(solver.array.ids) / math.sqrt(float(np.median(np.diff(t))))
+        return Screening(outputs=np.asarray(y, dtype=float))
+    sigma = cfg.noise_density(solver.array.ids) / math.sqrt(sample_interval(t))
     arr = solver.array
     return screen_outputs(t, y, sigma, arr.ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
                           design_matrix(arr.positions, arr.axes)[:, solver.observable])
