@@ -394,7 +394,7 @@ class _Screener:
         n = len(ids)
         self.h, self.sigma, self.ids, self.n, self.range = h, sigma, ids, n, output_range
         self.spare = design.shape[0] - int(np.linalg.matrix_rank(design)) if design is not None else 0
-        self.before = int(5.0 / h)  # samples before an exclusion that give its PSD
+        self.before = int(round(5.0 / h))  # samples before an exclusion that give its PSD
         self.gap = max(1, int(round(stuck_window / h)))  # samples: the longest gap inside a saturation span
         block = max(VALIDITY_SAMPLES, int(round(VALIDITY_BLOCK / h)))
         self.spike_limit = -ndtri(0.5 * per_test_probability(rate, n / h))
