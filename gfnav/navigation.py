@@ -97,7 +97,7 @@ def output_step(h: float, n: int, output_rate: float | None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run ``gfnav navigate`` (see module doc); the exit code: 0, or 3 when the filter failed its health checks."""
     from gfnav import io
-    from gfnav.faults import screen_chunks
+    from gfnav.faults import Screening, screen_chunks
     from gfnav.filter.config import load_filter_config
     from gfnav.progress import step, waiting
     from gfnav.solvers import DEFAULT_NOISE_STD, ArraySolver
@@ -145,10 +145,15 @@ def run(args: argparse.Namespace) -> int:
             yield start, t, y
 
     began = time.perf_counter()
-    with waiting(f"reading {args.accel} and screening its outputs"):
-        screening = screen_chunks(timed(), log.h, cfg.noise_density(array.ids) / np.sqrt(log.h), array.ids,
-                                  cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
-                                  _solved_design(solver), enabled=cfg.faults_screen)
+    with waiting(f"reading {args.accel}" + (" and screening its outputs" if cfg.faults_screen else "")):
+        if cfg.faults_screen:
+            screening = screen_chunks(timed(), log.h, cfg.noise_density(array.ids) / np.sqrt(log.h), array.ids,
+                                      cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
+                                      _solved_design(solver))
+        else:
+            screening = Screening()
+            for _ in timed():
+                pass
     t_all = np.concatenate(times)
     times.clear()
     step(f"read {len(t_all)} samples from {args.accel}")
@@ -326,7 +331,7 @@ class _Navigation:
         smoothed = args.smooth and run.diverged is None
         if smoothed:
             self._smooth(run, keep)
-        summary = filter_summary(result, self.solver.nominal.ids, centripetal)
+        summary = filter_summary(result, self.solver.array.ids, centripetal)
         summary["calibration"] = args.calibration
         screening = self.screening
         summary["fault_screening"] = {"spike_and_step_tests_not_made": screening.untested,
@@ -343,7 +348,7 @@ class _Navigation:
                                 if name != "smoother" or smoothed}
 
         # ---- write
-        ids = self.solver.nominal.ids
+        ids = self.solver.array.ids
         io.write_csv(stage / f"sensor_errors{self.suffix}", sensor_error_columns(result.state, ids),
                      _sensor_error_table(result))
         rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
@@ -411,7 +416,7 @@ class _Navigation:
         plot_tracks(stage / "openloop_vs_ekf.png", thin["openloop"].trajectory, ekf, truth, smooth)
         drawn(1, figures)
         plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                           result.state, self.solver.nominal.ids, faults=self.screening.faults)
+                           result.state, self.solver.array.ids, faults=self.screening.faults)
         drawn(2, figures)
         if truth is not None:
             plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(ekf.t)), ekf, thin["ekf"].sigma, smooth,

@@ -612,8 +612,14 @@ class FilterRun:
             self.diverged, self.stretches_done, self.smoother_store, self.seconds = counters
 
     def result(self, chunks: list[FilterChunk]) -> FilterResult:
-        """The run as one :class:`FilterResult`, from all its chunks."""
+        """The run as one :class:`FilterResult`, from all its chunks (none: a result without the per-sample and
+        per-interval outputs, for a run whose chunks were written and reduced as they came)."""
         step, join = self.step, np.concatenate
+        if not chunks:
+            m, none = len(step.obs), np.zeros((0, 3))
+            chunks = [FilterChunk(0, Trajectory(np.zeros(0), none, none, np.zeros((0, 4)), none), np.zeros((0, 9)),
+                                  np.zeros(0, dtype=np.int64), np.zeros((0, NAV_DIM, NAV_DIM)), np.zeros(0),
+                                  np.zeros(0), np.zeros(0, dtype=bool), *(np.zeros((0, m)) for _ in range(3)))]
         return FilterResult(Trajectory.concatenate([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
                             step.state, np.array(step.reset_t), np.array(step.sens_hist), np.array(step.sens_sig),
                             step.innovations, join([c.centripetal_nis for c in chunks]), len(step.obs),
