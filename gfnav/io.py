@@ -202,8 +202,9 @@ def _staged(out: Path, hidden: str, manifest: str, source: str, writer: str, pre
             raise InputError(f"another gfnav run is writing this {'file' if hidden != '.gfnav' else 'directory'}; "
                              "wait for it or choose another --out", source=source, where="--out") from None
         try:
+            record = _run_record(writer, inputs, command_line)  # reads the inputs: may fail before a stage exists
             stage = Path(tempfile.mkdtemp(prefix=f"{hidden}-stage-", dir=out))
-            run = StagedRun(stage, _run_record(writer, inputs, command_line))
+            run = StagedRun(stage, record)
             try:
                 yield run
                 run.record["end"] = _now()

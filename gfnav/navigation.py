@@ -132,6 +132,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         solver = ArraySolver(array, **weighting)
 
+    if args.truth:  # opened (its columns checked) now; its times are checked against the log's as it is read
+        io.open_trajectory(args.truth)
+
     def outputs():  # the log's chunks, calibrated
         for start, t, y in log.chunks(CHUNK_SAMPLES):
             yield start, t, (correct(y) if correct is not None else y)
@@ -234,7 +237,7 @@ class _Navigation:
         self.aided = schedule is not None
         self.writers: dict = {}  # the per-sample tables being written (opened by run)
         self.truth = {}
-        if args.truth and self.aided:
+        if args.truth:
             for name in ("openloop", "ekf", "smoother"):
                 self.truth[name] = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES), args.truth)
         self.errors = {name: TruthErrors() for name in self.truth}
@@ -276,6 +279,8 @@ class _Navigation:
         if not self.aided:
             for _ in stream:
                 pass
+            if self.truth:
+                self.truth["openloop"].finish(self.n)
             step(f"writing {Path(self.args.out) / f'openloop{self.suffix}'}")
             return 0
         return self._filter(stream, rate_cov, found_rate)
@@ -296,10 +301,9 @@ class _Navigation:
     def _open_loop_rows(self, start: int, traj) -> int:
         """Write and reduce the open loop's samples from ``start``; the samples written after them."""
         self.writers["openloop"].write(start, trajectory_table(traj))
-        if self.aided:
-            self._reduce("openloop", start, traj)
-            if self.truth:
-                self.thinned["truth"].add(start, self.truth["openloop"].taken)
+        self._reduce("openloop", start, traj)
+        if self.truth:
+            self.thinned["truth"].add(start, self.truth["openloop"].taken)
         return start + len(traj.t)
 
     def _filter(self, chunks, rate_cov, found_rate) -> int:
