@@ -14,7 +14,6 @@ one_thread_by_default()
 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
-import os  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -82,62 +81,85 @@ def add_format_argument(p: argparse.ArgumentParser, tables: str) -> None:
                    help=f"file format of {tables} in --out (default csv; parquet: columnar, smaller, faster)")
 
 
-#: Peak memory of ``gfnav simulate`` per sample (bytes; measured: 9.5 GB for the 3.6·10⁶ samples of an hour of
-#: paper10 at 1 kHz, issue 13); a scenario that would need more than the machine's memory is refused.
-SIMULATION_BYTES_PER_SAMPLE = 2700
 #: Every file ``simulate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
 SIMULATE_TABLES = ("accel", "truth", "table", "position", "velocity", "attitude")
 SIMULATE_FILES = (*table_files(SIMULATE_TABLES), "init.toml", "sensor_errors.toml")
+#: The columns of ``table.csv``, the rotation table's truth: time, attitude, rate and angular acceleration.
+TABLE_COLUMNS = ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz")
+#: The least a value takes in ``simulate``'s files (bytes: float64 in Parquet; CSV text takes about twice that): a
+#: scenario whose samples would not fit in the space free for ``--out`` is refused.
+SIMULATED_VALUE_BYTES = 8
 
 
 def _cmd_simulate(args: argparse.Namespace) -> None:
+    import contextlib
+    import shutil
+
     import numpy as np
 
     from gfnav import io
-    from gfnav.faults import inject_fault
+    from gfnav._appender import TableWriter
+    from gfnav.faults import FaultInjection
     from gfnav.motion import TableSchedule
-    from gfnav.progress import step
+    from gfnav.progress import Progress, step
     from gfnav.sensor_model import errors_to_dict
-    from gfnav.simulation import AIDING_KINDS, read_scenario, simulate, simulated_fixes
+    from gfnav.simulation import AIDING_KINDS, FixSampler, SampleTimes, read_scenario, simulate_pieces
 
     io.check_output(args.out, files=(*SIMULATE_FILES, io.RUN_MANIFEST))
     if args.seed is not None and args.seed < 0:
         raise InputError("must be a non-negative integer", where="--seed")
     scenario = read_scenario(args.scenario)
-    samples = scenario.duration * scenario.sample_rate
-    need, have = samples * SIMULATION_BYTES_PER_SAMPLE, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    if need > have:
-        raise InputError(f"{scenario.duration:g} s at {scenario.sample_rate:g} Hz is {samples:.3g} samples: the "
-                         f"simulation would need about {need / 2**30:.3g} GiB of memory, more than this machine's "
-                         f"{have / 2**30:.3g} GiB (shorten the scenario or lower sample_rate)", source=args.scenario,
+    times, array = SampleTimes.of(scenario.init, scenario.duration, scenario.sample_rate), scenario.array
+    tables = {"accel": ("t", *array.ids), "truth": io.TRAJECTORY_COLUMNS}
+    if isinstance(scenario.motion, TableSchedule):
+        tables["table"] = TABLE_COLUMNS
+    disk = next(folder for folder in Path(args.out).absolute().parents if folder.exists())
+    need = len(times) * sum(map(len, tables.values())) * SIMULATED_VALUE_BYTES
+    if need > (free := shutil.disk_usage(disk).free):
+        raise InputError(f"{scenario.duration:g} s at {scenario.sample_rate:g} Hz is {len(times):.3g} samples: the "
+                         f"files would take at least {need / 2**30:.3g} GiB, more than the {free / 2**30:.3g} GiB "
+                         f"free in {disk} (shorten the scenario or lower sample_rate)", source=args.scenario,
                          where="duration")
     seed = args.seed if args.seed is not None else scenario.seed
-    step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {scenario.array.name}")
-    sim = simulate(scenario.array, scenario.errors, scenario.motion, scenario.init, scenario.duration,
-                   scenario.sample_rate, np.random.default_rng(seed))
-    if sim.saturated.any():
-        step(f"warning: {int(sim.saturated.sum())} outputs saturated")
-    outputs = sim.outputs
-    for fault in scenario.faults:
-        outputs = inject_fault(sim.truth.t, outputs, fault, sim.array.ids)
-        step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
+    step(f"simulating {scenario.duration:g} s at {scenario.sample_rate:g} Hz, array {array.name}")
+    faults = [FaultInjection(fault, array.ids) for fault in scenario.faults]
+    fixes = {kind: FixSampler(times[0], times[-1], rate) for kind, (rate, _) in scenario.aiding.items()}
     out, suffix = Path(args.out), io.TABLE_FORMATS[args.table_format]
+    report, saturated = Progress("simulating samples"), 0
     with io.run_outputs(out, "simulate", SIMULATE_FILES, [args.scenario], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
-        io.write_accel_csv(stage / f"accel{suffix}", sim.array, sim.truth.t, outputs)
-        io.write_trajectory_csv(stage / f"truth{suffix}", sim.truth)
-        io.write_init_toml(stage / "init.toml", sim.init)
-        if isinstance(scenario.motion, TableSchedule):
-            io.write_csv(stage / f"table{suffix}", ("t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "dwx", "dwy", "dwz"),
-                         np.column_stack([sim.truth.t, sim.truth.attitude, sim.truth.angular_rate,
-                                          sim.truth.angular_accel]))
+        with contextlib.ExitStack() as files:
+            writers = {name: files.enter_context(TableWriter(stage / f"{name}{suffix}", columns))
+                       for name, columns in tables.items()}
+            first = 0
+            for piece in simulate_pieces(array, scenario.errors, scenario.motion, scenario.init, scenario.duration,
+                                         scenario.sample_rate, np.random.default_rng(seed)):
+                truth, outputs = piece.truth, piece.outputs
+                if first == 0:
+                    io.write_init_toml(stage / "init.toml", piece.init)
+                saturated += int(piece.saturated.sum())
+                for fault in faults:
+                    outputs = fault(truth.t, outputs)
+                writers["accel"].write(first, np.column_stack([truth.t, outputs]))
+                writers["truth"].write(first, io.trajectory_table(truth))
+                if "table" in writers:
+                    writers["table"].write(first, np.column_stack([truth.t, truth.attitude, truth.angular_rate,
+                                                                   truth.angular_accel]))
+                for sampler in fixes.values():
+                    sampler.add(truth)
+                first += len(truth.t)
+                report(first, len(times))
+        if saturated:
+            step(f"warning: {saturated} outputs saturated")
+        for fault in scenario.faults:
+            step(f"injected a {fault.kind} fault into {fault.sensor} at t = {fault.t_onset:g} s")
         rng = np.random.default_rng(None if seed is None else seed + 1)
-        for kind, (rate, sigma) in scenario.aiding.items():
+        for kind, (_, sigma) in scenario.aiding.items():
             io.write_csv(stage / f"{kind}{suffix}", ("t", *AIDING_KINDS[kind], "sigma"),
-                         simulated_fixes(sim.truth, kind, rate, sigma, rng))
-        io.write_toml(stage / "sensor_errors.toml", errors_to_dict(sim.errors, sim.array),
+                         fixes[kind].fixes(kind, sigma, rng))
+        io.write_toml(stage / "sensor_errors.toml", errors_to_dict(scenario.errors, array),
                       "true sensor errors of this simulation (see README: sensor error model)")
-        step(f"wrote {len(sim.truth.t)} samples to {out}")
+        step(f"wrote {len(times)} samples to {out}")
 
 
 def _cmd_experiment(args: argparse.Namespace) -> None:

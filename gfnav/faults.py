@@ -107,6 +107,7 @@ __all__ = [
     "BiasJump",
     "Exclusion",
     "Fault",
+    "FaultInjection",
     "Screening",
     "exclusion_psd",
     "inject_fault",
@@ -198,24 +199,48 @@ class Screening:
 
 
 def inject_fault(t: np.ndarray, y: np.ndarray, fault: Fault, ids: tuple[str, ...]) -> np.ndarray:
-    """A copy of outputs y (T, N) with ``fault`` in sensor ``fault.sensor`` from ``fault.t_onset`` (s).
+    """A copy of outputs y (T, N) with ``fault`` in sensor ``fault.sensor`` from ``fault.t_onset`` (s): the one-piece
+    case of :class:`FaultInjection`.
 
     step: + ``size`` (m/s²) from the onset; stuck: the last value before the onset held; spike: + ``size`` at
     the sample nearest the onset; saturation: clipped to ± ``size`` (the range, m/s²) from the onset.
     """
-    out = np.array(y, dtype=float)
-    k, i0 = ids.index(fault.sensor), int(np.searchsorted(t, fault.t_onset))
-    if fault.kind == "step":
-        out[i0:, k] += fault.size
-    elif fault.kind == "stuck":
-        out[i0:, k] = out[max(i0 - 1, 0), k]
-    elif fault.kind == "spike":
-        out[i0, k] += fault.size
-    elif fault.kind == "saturation":
-        out[i0:, k] = np.clip(out[i0:, k], -fault.size, fault.size)
-    else:
-        raise ValueError(f"unknown fault kind {fault.kind!r}; known: {FAULT_KINDS}")
-    return out
+    return FaultInjection(fault, ids)(t, y)
+
+
+class FaultInjection:
+    """:func:`inject_fault` into outputs that come piece by piece (consecutive samples of one log, in order): the
+    onset is the first sample at or after ``fault.t_onset`` over all pieces, and a stuck output holds the value
+    before it, also when that was in an earlier piece."""
+
+    def __init__(self, fault: Fault, ids: tuple[str, ...]):
+        if fault.kind not in FAULT_KINDS:
+            raise ValueError(f"unknown fault kind {fault.kind!r}; known: {FAULT_KINDS}")
+        self.fault, self.column = fault, ids.index(fault.sensor)
+        self.started = False  # the onset is in an earlier piece
+        self.before: float | None = None  # the sensor's last output so far before the onset
+        self.held: float | None = None  # stuck: the output held from the onset
+
+    def __call__(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """A copy of the next outputs y (T, N) at times t (T,) s with the fault."""
+        out, k, fault = np.array(y, dtype=float), self.column, self.fault
+        i0 = 0 if self.started else int(np.searchsorted(t, fault.t_onset))
+        if i0 == len(out):  # not yet
+            self.before = out[-1, k] if len(out) else self.before
+            return out
+        if fault.kind == "step":
+            out[i0:, k] += fault.size
+        elif fault.kind == "stuck":
+            if self.held is None:
+                self.held = out[i0 - 1, k] if i0 > 0 else out[0, k] if self.before is None else self.before
+            out[i0:, k] = self.held
+        elif fault.kind == "spike":
+            if not self.started:
+                out[i0, k] += fault.size
+        else:  # saturation
+            out[i0:, k] = np.clip(out[i0:, k], -fault.size, fault.size)
+        self.started = True
+        return out
 
 
 def per_test_probability(false_alarm_rate: float, tests_per_second: float) -> float:

@@ -15,21 +15,28 @@ rate, angular acceleration and specific force at the body reference point.
 * :class:`TableSchedule`: a rotation-table schedule of static poses, smooth
   moves and constant-rate spins about body axes; piecewise exact, with the
   array origin on the table axes.
+
+Each also gives its kinematics in consecutive pieces (``kinematics_pieces``), the same numbers to the last bit
+in memory bounded by the piece size; ``kinematics`` is the one-piece case.  The times are any sequence that
+slices into arrays (a numpy array, or :class:`gfnav.simulation.SampleTimes`, which never holds them all).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from gfnav.rotation import cumulative_quat_product, quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix
+from gfnav.rotation import QuaternionChain, chain_block, quat_from_rotvec, quat_multiply, quat_rotate, quat_to_matrix
 from gfnav.state import Kinematics
 
 __all__ = [
     "ConstantMotion",
     "Harmonic",
     "HarmonicMotion",
+    "Motion",
     "Segment",
     "TableSchedule",
     "magnus4_increments",
@@ -98,16 +105,34 @@ def rotation_integrals(rate: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.
     return rot, first, second
 
 
+class Motion:
+    """A truth motion: :meth:`kinematics_pieces`, and :meth:`kinematics` its one-piece case."""
+
+    def kinematics(self, t: Sequence[float], position0, velocity0, attitude0, gravity) -> Kinematics:
+        """The motion from the state (position, velocity, attitude) at t[0], sampled at the times t (T,) s."""
+        return next(self.kinematics_pieces(t, position0, velocity0, attitude0, gravity, max(1, len(t))))
+
+    def kinematics_pieces(self, t: Sequence[float], position0, velocity0, attitude0, gravity,
+                          size: int) -> Iterator[Kinematics]:
+        """:meth:`kinematics` at consecutive pieces of about ``size`` of the times t (of exactly ``size`` here)."""
+        for start in range(0, len(t), size):
+            yield self._piece(np.asarray(t[start:start + size], dtype=float), float(t[0]), position0, velocity0,
+                              attitude0, gravity)
+
+    def _piece(self, t: np.ndarray, t_start: float, position0, velocity0, attitude0, gravity) -> Kinematics:
+        """The kinematics at times t (T,) s of the motion that starts from the given state at ``t_start``."""
+        raise NotImplementedError
+
+
 @dataclass(frozen=True)
-class ConstantMotion:
+class ConstantMotion(Motion):
     """Constant body specific force f (m/s²) and body rate ω (rad/s): the paper's section 6 case."""
 
     specific_force: np.ndarray
     angular_rate: np.ndarray
 
-    def kinematics(self, t: np.ndarray, position0, velocity0, attitude0, gravity) -> Kinematics:
-        t = np.asarray(t, dtype=float)
-        tau = t - t[0]
+    def _piece(self, t: np.ndarray, t_start: float, position0, velocity0, attitude0, gravity) -> Kinematics:
+        tau = t - t_start
         _rot, first, second = rotation_integrals(self.angular_rate, tau)
         c0 = quat_to_matrix(attitude0)
         f = np.asarray(self.specific_force, dtype=float)
@@ -136,7 +161,7 @@ def magnus4_increments(rate, t0: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class HarmonicMotion:
+class HarmonicMotion(Motion):
     """Harmonic body rate with a harmonic translation in the body or the navigation frame.
 
     Exactly one of ``specific_force`` (body frame, m/s²) and ``nav_acceleration``
@@ -154,36 +179,64 @@ class HarmonicMotion:
         if (self.specific_force is None) == (self.nav_acceleration is None):
             raise ValueError("give exactly one of specific_force and nav_acceleration")
 
-    def kinematics(self, t: np.ndarray, position0, velocity0, attitude0, gravity) -> Kinematics:
-        t = np.asarray(t, dtype=float)
-        k = int(self.substeps)
-        fine = np.concatenate([np.linspace(a, b, k, endpoint=False) for a, b in zip(t[:-1], t[1:])]
-                              + [t[-1:]]) if len(t) > 1 else t.copy()
-        attitude = cumulative_quat_product(attitude0, magnus4_increments(self.rate.value, fine[:-1], np.diff(fine)))
-        rate = self.rate.value(fine)
+    def kinematics_pieces(self, t: Sequence[float], position0, velocity0, attitude0, gravity,
+                          size: int) -> Iterator[Kinematics]:
+        """:meth:`kinematics` in pieces of at least ``size`` samples: each piece but the last ends where the
+        attitude chain of the whole grid ends a block, and the integration goes on from the previous piece's last
+        sample, so the numbers are those of one piece."""
+        n, k = len(t), int(self.substeps)
+        block = chain_block((n - 1) * k)
+        whole = block // math.gcd(block, k)  # samples whose sub-steps fill whole blocks
+        step = -(-size // whole) * whole
+        chain = QuaternionChain(attitude0, block)
         g = np.asarray(gravity, dtype=float)
-        if self.nav_acceleration is not None:
-            # ∫ from the first sample time t0 (not from 0) of the absolute-time acceleration a(t)
-            tau = (fine - fine[0])[:, None]
-            first, second = self.nav_acceleration.integrals(fine)
-            first0, second0 = self.nav_acceleration.integrals(fine[:1])
-            velocity = velocity0 + first - first0
-            position = position0 + (np.asarray(velocity0) - first0) * tau + second - second0
-            nav_acc = self.nav_acceleration.value(fine)
-            f_body = _conj_rotate(attitude, nav_acc - g)
-        else:
-            f_body = self.specific_force.value(fine)
-            nav_acc = quat_rotate(attitude, f_body) + g
-            nav_jerk = quat_rotate(attitude, np.cross(rate, f_body) + self.specific_force.derivative(fine))
-            h = np.diff(fine)[:, None]
-            a0, a1, j0, j1 = nav_acc[:-1], nav_acc[1:], nav_jerk[:-1], nav_jerk[1:]
-            dv = h * (a0 + a1) / 2 + h**2 * (j0 - j1) / 12
-            velocity = np.vstack([velocity0, velocity0 + np.cumsum(dv, axis=0)])
-            dp = h * velocity[:-1] + h**2 * (7 * a0 + 3 * a1) / 20 + h**3 * (j0 / 20 - j1 / 30)
-            position = np.vstack([position0, position0 + np.cumsum(dp, axis=0)])
-        pick = slice(None, None, k)
-        return Kinematics(t, position[pick], velocity[pick], attitude[pick], rate[pick],
-                          angular_accel=self.rate.derivative(t), specific_force=f_body[pick])
+        t_start = float(t[0])
+        # At the previous piece's last sample: attitude, velocity, position, and the running sums of the velocity
+        # and position increments (a body-frame translation is integrated).
+        q_last, v_last, p_last = (np.asarray(x, dtype=float) for x in (attitude0, velocity0, position0))
+        dv_sum = dp_sum = None
+        for a in (0, *range(step + 1, n, step)):  # piece [a, b): the first has one sample more, the start
+            b = min(n, max(a, 1) + step)
+            times = np.asarray(t[max(a - 1, 0):b], dtype=float)  # from the previous piece's last sample
+            fine = np.append((times[:-1, None] + np.arange(k) * (np.diff(times) / k)[:, None]).ravel(), times[-1])
+            attitude = np.vstack([q_last, chain.extend(magnus4_increments(self.rate.value, fine[:-1],
+                                                                          np.diff(fine)).T).T])
+            rate = self.rate.value(fine)
+            if self.nav_acceleration is not None:
+                # ∫ from the first sample time t0 (not from 0) of the absolute-time acceleration a(t)
+                tau = (fine - t_start)[:, None]
+                first, second = self.nav_acceleration.integrals(fine)
+                first0, second0 = self.nav_acceleration.integrals(np.array([t_start]))
+                velocity = velocity0 + first - first0
+                position = position0 + (np.asarray(velocity0) - first0) * tau + second - second0
+                nav_acc = self.nav_acceleration.value(fine)
+                f_body = _conj_rotate(attitude, nav_acc - g)
+            else:
+                f_body = self.specific_force.value(fine)
+                nav_acc = quat_rotate(attitude, f_body) + g
+                nav_jerk = quat_rotate(attitude, np.cross(rate, f_body) + self.specific_force.derivative(fine))
+                h = np.diff(fine)[:, None]
+                a0, a1, j0, j1 = nav_acc[:-1], nav_acc[1:], nav_jerk[:-1], nav_jerk[1:]
+                dv = _running_sum(h * (a0 + a1) / 2 + h**2 * (j0 - j1) / 12, dv_sum)
+                velocity = np.vstack([v_last, velocity0 + dv])
+                dp = _running_sum(h * velocity[:-1] + h**2 * (7 * a0 + 3 * a1) / 20 + h**3 * (j0 / 20 - j1 / 30),
+                                  dp_sum)
+                position = np.vstack([p_last, position0 + dp])
+                v_last, p_last = velocity[-1], position[-1]
+                dv_sum, dp_sum = (dv[-1], dp[-1]) if len(dv) else (None, None)
+            q_last = attitude[-1]
+            later = int(a > 0)  # a later piece's first fine point is the previous piece's last sample
+            pick = slice(later * k, None, k)
+            yield Kinematics(times[later:], position[pick], velocity[pick], attitude[pick], rate[pick],
+                             angular_accel=self.rate.derivative(times[later:]), specific_force=f_body[pick])
+
+
+def _running_sum(steps: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+    """The cumulative sums (along axis 0) of ``steps`` after the sum ``before`` of the earlier steps: the sums of
+    one np.cumsum over all steps, bit for bit (it adds one step at a time)."""
+    if before is not None and len(steps):
+        steps[0] += before
+    return np.cumsum(steps, axis=0)
 
 
 # --------------------------------------------------------------------------- rotation table
@@ -239,7 +292,7 @@ class Segment:
 
 
 @dataclass(frozen=True)
-class TableSchedule:
+class TableSchedule(Motion):
     """Consecutive table segments; the array origin lies on the table axes (no translation)."""
 
     segments: tuple[Segment, ...]
@@ -257,9 +310,8 @@ class TableSchedule:
         edges = self.boundaries()
         return np.clip(np.searchsorted(edges, tau, side="right") - 1, 0, len(self.segments) - 1)
 
-    def kinematics(self, t: np.ndarray, position0, velocity0, attitude0, gravity) -> Kinematics:
-        t = np.asarray(t, dtype=float)
-        tau = t - t[0]
+    def _piece(self, t: np.ndarray, t_start: float, position0, velocity0, attitude0, gravity) -> Kinematics:
+        tau = t - t_start
         edges = self.boundaries()
         idx = self.segment_index(tau)
         n = len(t)

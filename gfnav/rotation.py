@@ -31,6 +31,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "QuaternionChain",
+    "chain_block",
     "cumulative_quat_product",
     "cumulative_quat_product_components",
     "quat_conjugate",
@@ -194,7 +196,7 @@ def cumulative_quat_product(q0: np.ndarray, increments: np.ndarray, block: int |
     """Attitudes ``q_k = q0 ⊗ Δq_1 ⊗ … ⊗ Δq_k`` for k = 0..n (n = len(increments)).
 
     The chain is sequential, but quaternion products are associative: the
-    increments are cut into blocks (default size about √(n/8)), each block is
+    increments are cut into blocks (default size about √(n/8), :func:`chain_block`), each block is
     scanned in ``block`` vectorised steps across all blocks at once, then the
     block totals are chained and applied.  Cost: about ``block + n/block``
     small vectorised operations instead of n Python-level steps.  Round-off is
@@ -206,43 +208,72 @@ def cumulative_quat_product(q0: np.ndarray, increments: np.ndarray, block: int |
 
 def cumulative_quat_product_components(q0: np.ndarray, increments: np.ndarray,
                                        block: int | None = None) -> np.ndarray:
-    """:func:`cumulative_quat_product` on component-first arrays: Δq (4, n) → q (4, n+1)."""
+    """:func:`cumulative_quat_product` on component-first arrays: Δq (4, n) → q (4, n+1); the one-piece case of
+    :class:`QuaternionChain`."""
     n = increments.shape[1]
-    block = max(1, min(block or int(np.sqrt(n / 8)), n)) if n else 1
-    n_blocks = -(-n // block)
-    # The output is written in place, padded to whole blocks, and returned as a view of n + 1 samples.
-    padded = np.empty((4, 1 + n_blocks * block))
-    out = padded[:, : n + 1]
+    out = np.empty((4, n + 1))
     out[:, 0] = q0
-    if n == 0:
-        return out
-    # grid[c, j, b] = component c of increment j of block b (identity padding at the end).
-    grid = np.empty((4, block, n_blocks))
-    whole = n // block
-    grid[:, :, :whole] = increments[:, : whole * block].reshape(4, whole, block).transpose(0, 2, 1)
-    if whole < n_blocks:
-        rest = n - whole * block
-        grid[:, :rest, whole] = increments[:, whole * block:]
-        grid[:, rest:, whole] = np.array([[1.0], [0.0], [0.0], [0.0]])
-    # Prefix products inside each block, all blocks at once (each step on contiguous rows).
-    for j in range(1, block):
-        grid[:, j] = _hamilton(grid[:, j - 1], grid[:, j])
-    # Chain the block totals (a short sequential loop over blocks, on Python floats).
-    starts = np.empty((4, 1, n_blocks))
-    acc = tuple(float(v) for v in np.asarray(q0, dtype=float))
-    for b, total in enumerate(grid[:, -1].T.tolist()):
-        starts[:, 0, b] = acc
-        acc = _hamilton(acc, total)
-    # Apply each block's start to its prefix products, renormalise and write back in sample
-    # order, a few blocks at a time so that the temporaries stay in the cache.
-    dest = padded[:, 1:].reshape(4, n_blocks, block)
-    step = max(1, CHUNK // block)
-    for b in range(0, n_blocks, step):
-        cols = slice(b, b + step)
-        q = np.array(_hamilton(starts[:, :, cols], grid[:, :, cols]))
-        q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        dest[:, cols] = q.transpose(0, 2, 1)
+    out[:, 1:] = QuaternionChain(q0, chain_block(n, block)).extend(increments)
     return out
+
+
+def chain_block(n: int, block: int | None = None) -> int:
+    """The block size of a chain of ``n`` increments: ``block`` if given (at most n), else about √(n/8)."""
+    return max(1, min(block or int(np.sqrt(n / 8)), n)) if n else 1
+
+
+class QuaternionChain:
+    """The attitudes of :func:`cumulative_quat_product` with the increments given piece by piece.
+
+    The blocks are those of the whole chain (``block``, :func:`chain_block` of its length) and the block totals
+    are chained on, so the attitudes are the same to the last bit however the increments are cut, provided every
+    piece but the last holds whole blocks (a piece after one that ended inside a block is refused).
+    """
+
+    def __init__(self, q0: np.ndarray, block: int):
+        self.block = block
+        self.acc = tuple(float(v) for v in np.asarray(q0, dtype=float))  # q0 ⊗ every block so far (not renormalised)
+        self.open = True  # no piece has ended inside a block yet
+
+    def extend(self, increments: np.ndarray) -> np.ndarray:
+        """The attitudes after each of the next increments Δq (4, n): q (4, n), renormalised."""
+        n, block = increments.shape[1], self.block
+        if n == 0:
+            return np.empty((4, 0))
+        if not self.open:
+            raise ValueError("a piece of a quaternion chain after one that ended inside a block")
+        self.open = n % block == 0
+        n_blocks = -(-n // block)
+        # The output is written in place, padded to whole blocks, and returned as a view of n samples.
+        padded = np.empty((4, n_blocks * block))
+        # grid[c, j, b] = component c of increment j of block b (identity padding at the end).
+        grid = np.empty((4, block, n_blocks))
+        whole = n // block
+        grid[:, :, :whole] = increments[:, : whole * block].reshape(4, whole, block).transpose(0, 2, 1)
+        if whole < n_blocks:
+            rest = n - whole * block
+            grid[:, :rest, whole] = increments[:, whole * block:]
+            grid[:, rest:, whole] = np.array([[1.0], [0.0], [0.0], [0.0]])
+        # Prefix products inside each block, all blocks at once (each step on contiguous rows).
+        for j in range(1, block):
+            grid[:, j] = _hamilton(grid[:, j - 1], grid[:, j])
+        # Chain the block totals (a short sequential loop over blocks, on Python floats).
+        starts = np.empty((4, 1, n_blocks))
+        acc = self.acc
+        for b, total in enumerate(grid[:, -1].T.tolist()):
+            starts[:, 0, b] = acc
+            acc = _hamilton(acc, total)
+        self.acc = acc
+        # Apply each block's start to its prefix products, renormalise and write back in sample
+        # order, a few blocks at a time so that the temporaries stay in the cache.
+        dest = padded.reshape(4, n_blocks, block)
+        step = max(1, CHUNK // block)
+        for b in range(0, n_blocks, step):
+            cols = slice(b, b + step)
+            q = np.array(_hamilton(starts[:, :, cols], grid[:, :, cols]))
+            q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+            dest[:, cols] = q.transpose(0, 2, 1)
+        return padded[:, :n]
 
 
 def _hamilton(p, q) -> tuple:

@@ -26,6 +26,7 @@ density (m/s²)/√Hz (discrete σ = density·√(sample rate)); bias random wal
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -36,6 +37,7 @@ from gfnav.geometry import SensorArray, cross, design_matrix
 
 __all__ = [
     "SensorErrors",
+    "SensorOutputs",
     "errors_from_dict",
     "errors_to_dict",
     "ideal_outputs",
@@ -113,31 +115,65 @@ def sensor_outputs(
     dt: float,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Outputs (T, N) of a real array and the saturation mask (T, N).
+    """Outputs (T, N) of a real array and the saturation mask (T, N): the one-piece case of :class:`SensorOutputs`.
 
     ``kinematics`` (T, 12) on a uniform grid of step ``dt`` seconds.  Noise and
     the bias random walk need ``rng`` when their densities are non-zero.
     """
     kinematics = np.atleast_2d(kinematics)
-    axes = misaligned_axes(array.axes, errors.misalignment)
-    y = ideal_outputs(array, kinematics, axes) * (1.0 + errors.scale) + errors.bias
-    stochastic = np.any(errors.noise_density > 0) or np.any(errors.bias_random_walk > 0)
-    if stochastic:
-        if rng is None:
+    return SensorOutputs(array, errors, dt, rng, len(kinematics))(kinematics)
+
+
+class SensorOutputs:
+    """The outputs of a real array along ``total`` samples whose kinematics come piece by piece (in sample order).
+
+    The same numbers to the last bit however the samples are cut: the bias random walk goes on from the previous
+    piece, and the random draws are those of one piece, all the walk's steps (T, N) and then all the white noise
+    (T, N) from ``rng``.  With both and several pieces, the walk draws from a copy of ``rng`` while ``rng`` itself
+    first skips the walk's draws (drawn again, ``total`` · N normals, in bounded memory); ``rng`` then ends where one
+    piece leaves it.
+    """
+
+    def __init__(self, array: SensorArray, errors: SensorErrors, dt: float, rng: np.random.Generator | None,
+                 total: int):
+        self.array, self.errors, self.dt, self.total = array, errors, dt, total
+        self.axes = misaligned_axes(array.axes, errors.misalignment)
+        self.walk, self.white = np.any(errors.bias_random_walk > 0), np.any(errors.noise_density > 0)
+        if (self.walk or self.white) and rng is None:
             raise ValueError("sensor noise or bias random walk needs a random generator")
-        shape = y.shape
-        if np.any(errors.bias_random_walk > 0):
-            steps = rng.standard_normal(shape) * (errors.bias_random_walk * np.sqrt(dt))
-            y += np.cumsum(steps, axis=0)
-        if np.any(errors.noise_density > 0):
-            y += rng.standard_normal(shape) * errors.noise_std(1.0 / dt)
-    q = errors.quantization
-    if np.any(q > 0):
-        step = np.where(q > 0, q, 1.0)
-        y = np.where(q > 0, np.round(y / step) * step, y)
-    saturated = np.abs(y) > errors.saturation
-    y = np.clip(y, -errors.saturation, errors.saturation)
-    return y, saturated
+        self.rng = self.walk_rng = rng
+        self.walked = None  # the bias random walk at the last sample so far (N,)
+        self.done = 0  # samples so far
+
+    def __call__(self, kinematics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs (T, N) m/s² and saturation mask (T, N) at the next T samples' kinematic vectors (T, 12)."""
+        errors = self.errors
+        y = ideal_outputs(self.array, kinematics, self.axes) * (1.0 + errors.scale) + errors.bias
+        if self.done == 0 and self.walk and self.white and len(y) < self.total:
+            self.walk_rng = copy.deepcopy(self.rng)
+            for start in range(0, self.total, SKIP_ROWS):
+                self.rng.standard_normal((min(SKIP_ROWS, self.total - start), errors.n))
+        self.done += len(y)
+        if self.walk:
+            steps = self.walk_rng.standard_normal(y.shape) * (errors.bias_random_walk * np.sqrt(self.dt))
+            if self.walked is not None and len(steps):
+                steps[0] += self.walked  # one np.cumsum over all samples adds one step at a time
+            walk = np.cumsum(steps, axis=0)
+            self.walked = walk[-1] if len(walk) else self.walked
+            y += walk
+        if self.white:
+            y += self.rng.standard_normal(y.shape) * errors.noise_std(1.0 / self.dt)
+        q = errors.quantization
+        if np.any(q > 0):
+            step = np.where(q > 0, q, 1.0)
+            y = np.where(q > 0, np.round(y / step) * step, y)
+        saturated = np.abs(y) > errors.saturation
+        y = np.clip(y, -errors.saturation, errors.saturation)
+        return y, saturated
+
+
+#: Rows of normals drawn at a time when :class:`SensorOutputs` skips the walk's draws.
+SKIP_ROWS = 65536
 
 
 # --------------------------------------------------------------------------- TOML form

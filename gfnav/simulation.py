@@ -4,7 +4,9 @@ Two steps, both public: :func:`simulate_truth` (motion + initial state →
 :class:`gfnav.state.Kinematics` on a uniform grid) and :func:`simulate_outputs`
 (truth + array + errors → outputs and saturation flags); :func:`simulate` runs
 both.  A Monte Carlo draws new errors for one truth by calling the second step
-alone.
+alone.  :func:`simulate_pieces` gives the same numbers, bit for bit, in consecutive
+pieces of samples (``gfnav simulate`` of an hour in bounded memory); :func:`simulate`
+is its one-piece case, and :class:`FixSampler` gathers the aiding fixes from the pieces.
 
 A *scenario* (TOML, see README) names the array, the sensor errors, the motion,
 the initial state, the gravity vector, the duration and the sample rate.
@@ -13,6 +15,7 @@ the initial state, the gravity vector, the duration and the sample rate.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,12 +27,31 @@ from gfnav.geometry import SensorArray, kinematic_vector
 from gfnav.io import load_array, read_toml
 from gfnav.motion import ConstantMotion, Harmonic, HarmonicMotion, Segment, TableSchedule
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_normalize
-from gfnav.sensor_model import SensorErrors, errors_from_dict, sensor_outputs
-from gfnav.state import InitialState, Kinematics
+from gfnav.sensor_model import SensorErrors, SensorOutputs, errors_from_dict
+from gfnav.state import InitialState, Kinematics, Trajectory
 
-__all__ = ["AIDING_KINDS", "Scenario", "Simulation", "fault_from_dict", "motion_from_dict", "read_scenario",
-           "scenario_from_dict", "segment_from_dict", "simulate", "simulate_outputs", "simulate_truth",
-           "simulated_fixes"]
+__all__ = [
+    "AIDING_KINDS",
+    "PIECE_SAMPLES",
+    "FixSampler",
+    "SampleTimes",
+    "Scenario",
+    "Simulation",
+    "fault_from_dict",
+    "motion_from_dict",
+    "read_scenario",
+    "scenario_from_dict",
+    "segment_from_dict",
+    "simulate",
+    "simulate_outputs",
+    "simulate_pieces",
+    "simulate_truth",
+    "simulated_fixes",
+]
+
+#: Samples per piece of :func:`simulate_pieces` by default (a harmonic motion rounds it up to whole blocks of its
+#: attitude chain): about 0.3 GB of temporaries for the harmonic motion's 8 sub-steps.
+PIECE_SAMPLES = 131072
 
 
 @dataclass(frozen=True)
@@ -59,10 +81,31 @@ class Scenario:
     faults: tuple[Fault, ...] = ()  # injected into the outputs (gfnav.faults.inject_fault)
 
 
+@dataclass(frozen=True)
+class SampleTimes:
+    """The sample times t0 + k/rate (s), k = 0..n−1, as a sequence that makes only the slices asked for."""
+
+    t0: float
+    rate: float
+    n: int
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, index: int | slice) -> float | np.ndarray:
+        if isinstance(index, slice):
+            return self.t0 + np.arange(*index.indices(self.n)) / self.rate
+        return self.t0 + range(self.n)[index] / self.rate
+
+    @classmethod
+    def of(cls, init: InitialState, duration: float, sample_rate: float) -> SampleTimes:
+        """The grid of a simulation: from ``init.t0``, k = 0..round(duration·sample_rate)."""
+        return cls(float(init.t0), float(sample_rate), int(round(duration * sample_rate)) + 1)
+
+
 def simulate_truth(motion, init: InitialState, duration: float, sample_rate: float) -> Kinematics:
     """The motion from ``init`` sampled on t0 + k/sample_rate (s), k = 0..round(duration·sample_rate)."""
-    n = int(round(duration * sample_rate)) + 1
-    t = init.t0 + np.arange(n) / sample_rate
+    t = SampleTimes.of(init, duration, sample_rate)[:]
     return motion.kinematics(t, init.position, init.velocity, init.attitude, init.gravity)
 
 
@@ -72,16 +115,35 @@ def simulate_outputs(array: SensorArray, errors: SensorErrors, truth: Kinematics
 
     ``truth`` is sampled uniformly at ``sample_rate`` Hz; noise and bias random walk need ``rng``.
     """
-    x = kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
-    return sensor_outputs(array, errors, x, 1.0 / sample_rate, rng)
+    return SensorOutputs(array, errors, 1.0 / sample_rate, rng, len(truth.t))(_kinematic_vectors(truth))
+
+
+def _kinematic_vectors(truth: Kinematics) -> np.ndarray:
+    return kinematic_vector(truth.specific_force, truth.angular_accel, truth.angular_rate)
 
 
 def simulate(array: SensorArray, errors: SensorErrors, motion, init: InitialState, duration: float,
              sample_rate: float, rng: np.random.Generator | None = None) -> Simulation:
-    """Both steps: the truth (:func:`simulate_truth`) and the outputs along it (:func:`simulate_outputs`)."""
-    truth = simulate_truth(motion, init, duration, sample_rate)
-    outputs, saturated = simulate_outputs(array, errors, truth, sample_rate, rng)
-    return Simulation(array, errors, truth, outputs, saturated, truth.initial_state(init.gravity))
+    """Both steps: the truth (:func:`simulate_truth`) and the outputs along it (:func:`simulate_outputs`); the
+    one-piece case of :func:`simulate_pieces`."""
+    size = len(SampleTimes.of(init, duration, sample_rate))
+    return next(simulate_pieces(array, errors, motion, init, duration, sample_rate, rng, size))
+
+
+def simulate_pieces(array: SensorArray, errors: SensorErrors, motion, init: InitialState, duration: float,
+                    sample_rate: float, rng: np.random.Generator | None = None,
+                    size: int | None = None) -> Iterator[Simulation]:
+    """:func:`simulate` in consecutive pieces of about ``size`` samples (default :data:`PIECE_SAMPLES`), each a
+    :class:`Simulation` of its samples (``init``: the whole run's initial state): the numbers and the random draws
+    of one piece, bit for bit."""
+    times = SampleTimes.of(init, duration, sample_rate)
+    outputs = SensorOutputs(array, errors, 1.0 / sample_rate, rng, len(times))
+    start = None
+    for truth in motion.kinematics_pieces(times, init.position, init.velocity, init.attitude, init.gravity,
+                                          size or PIECE_SAMPLES):
+        start = start or truth.initial_state(init.gravity)
+        y, saturated = outputs(_kinematic_vectors(truth))
+        yield Simulation(array, errors, truth, y, saturated, start)
 
 
 # --------------------------------------------------------------------------- scenario files
@@ -218,21 +280,60 @@ AIDING_KINDS = {"position": ("px", "py", "pz"), "velocity": ("vx", "vy", "vz"), 
 
 def simulated_fixes(truth: Kinematics, kind: str, rate: float, sigma: float,
                     rng: np.random.Generator) -> np.ndarray:
-    """Noisy fixes (rows ``t, values..., sigma``) of the truth every 1/rate s, on the nearest samples.
+    """Noisy fixes (rows ``t, values..., sigma``) of the truth every 1/rate s, on the nearest samples: the one-piece
+    case of :class:`FixSampler`.
 
     Position (m) and velocity (m/s) get white noise σ per axis; attitude is
     perturbed by a navigation-frame rotation vector with σ rad per axis.
     """
-    times = np.arange(truth.t[0] + 1.0 / rate, truth.t[-1] + 1e-12, 1.0 / rate)
-    idx = np.unique(np.clip(np.searchsorted(truth.t, times), 0, len(truth.t) - 1))
-    noise = rng.standard_normal((len(idx), 3)) * sigma
-    if kind == "position":
-        values = truth.position[idx] + noise
-    elif kind == "velocity":
-        values = truth.velocity[idx] + noise
-    else:
-        values = quat_normalize(quat_multiply(quat_from_rotvec(noise), truth.attitude[idx]))
-    return np.column_stack([truth.t[idx], values, np.full(len(idx), sigma)])
+    sampler = FixSampler(truth.t[0], truth.t[-1], rate)
+    sampler.add(truth)
+    return sampler.fixes(kind, sigma, rng)
+
+
+_TRAJECTORY_FIELDS = ("t", "position", "velocity", "attitude", "angular_rate")
+
+
+class FixSampler:
+    """The truth at the samples of fixes every 1/rate s after ``t_first`` up to ``t_last`` (s), gathered from
+    consecutive pieces of a trajectory: each fix on the first sample at or after its time (the last sample for a
+    time past it), one fix a sample."""
+
+    def __init__(self, t_first: float, t_last: float, rate: float):
+        self.times = np.arange(t_first + 1.0 / rate, t_last + 1e-12, 1.0 / rate)
+        self.placed = 0  # fix times placed on a sample so far
+        self.rows: list[Trajectory] = []  # the truth at those samples, piece by piece
+        self.last: Trajectory | None = None  # the last sample so far
+
+    def add(self, truth: Trajectory) -> None:
+        """Take the fixes of the next piece of the trajectory (after the samples of every earlier piece)."""
+        if not len(truth.t):
+            return
+        end = int(np.searchsorted(self.times, truth.t[-1], side="right"))
+        idx = np.unique(np.searchsorted(truth.t, self.times[self.placed:end]))
+        self.rows.append(Trajectory(*(np.asarray(getattr(truth, name))[idx] for name in _TRAJECTORY_FIELDS)))
+        self.placed, self.last = end, truth.slice(len(truth.t) - 1)
+
+    def truth(self) -> Trajectory:
+        """The truth at the fix samples (F rows)."""
+        rows = list(self.rows)
+        past_the_end = self.placed < len(self.times) and self.last is not None
+        if past_the_end and not any(len(r.t) and r.t[-1] == self.last.t[0] for r in rows[-1:]):
+            rows.append(self.last)  # the fix times past the last sample, on it (once)
+        return Trajectory(*(np.concatenate([getattr(r, name) for r in rows]) for name in _TRAJECTORY_FIELDS))
+
+    def fixes(self, kind: str, sigma: float, rng: np.random.Generator) -> np.ndarray:
+        """Rows ``t, values..., sigma`` of noisy fixes of ``kind`` (:data:`AIDING_KINDS`) with σ (m, m/s or rad per
+        axis), the noise drawn from ``rng``."""
+        truth = self.truth()
+        noise = rng.standard_normal((len(truth.t), 3)) * sigma
+        if kind == "position":
+            values = truth.position + noise
+        elif kind == "velocity":
+            values = truth.velocity + noise
+        else:
+            values = quat_normalize(quat_multiply(quat_from_rotvec(noise), truth.attitude))
+        return np.column_stack([truth.t, values, np.full(len(truth.t), sigma)])
 
 
 def read_scenario(path: str) -> Scenario:
