@@ -201,17 +201,19 @@ class HarmonicMotion(Motion):
             fine = np.append((times[:-1, None] + np.arange(k) * (np.diff(times) / k)[:, None]).ravel(), times[-1])
             attitude = np.vstack([q_last, chain.extend(magnus4_increments(self.rate.value, fine[:-1],
                                                                           np.diff(fine)).T).T])
-            rate = self.rate.value(fine)
-            if self.nav_acceleration is not None:
+            later = int(a > 0)  # a later piece's first fine point is the previous piece's last sample
+            pick, samples = slice(later * k, None, k), times[later:]
+            if self.nav_acceleration is not None:  # analytic: only at the samples
                 # ∫ from the first sample time t0 (not from 0) of the absolute-time acceleration a(t)
-                tau = (fine - t_start)[:, None]
-                first, second = self.nav_acceleration.integrals(fine)
+                tau = (samples - t_start)[:, None]
+                first, second = self.nav_acceleration.integrals(samples)
                 first0, second0 = self.nav_acceleration.integrals(np.array([t_start]))
                 velocity = velocity0 + first - first0
                 position = position0 + (np.asarray(velocity0) - first0) * tau + second - second0
-                nav_acc = self.nav_acceleration.value(fine)
-                f_body = _conj_rotate(attitude, nav_acc - g)
+                f_body = _conj_rotate(attitude[pick], self.nav_acceleration.value(samples) - g)
+                rate = self.rate.value(samples)
             else:
+                rate = self.rate.value(fine)
                 f_body = self.specific_force.value(fine)
                 nav_acc = quat_rotate(attitude, f_body) + g
                 nav_jerk = quat_rotate(attitude, np.cross(rate, f_body) + self.specific_force.derivative(fine))
@@ -224,11 +226,10 @@ class HarmonicMotion(Motion):
                 position = np.vstack([p_last, position0 + dp])
                 v_last, p_last = velocity[-1], position[-1]
                 dv_sum, dp_sum = (dv[-1], dp[-1]) if len(dv) else (None, None)
+                velocity, position, f_body, rate = velocity[pick], position[pick], f_body[pick], rate[pick]
             q_last = attitude[-1]
-            later = int(a > 0)  # a later piece's first fine point is the previous piece's last sample
-            pick = slice(later * k, None, k)
-            yield Kinematics(times[later:], position[pick], velocity[pick], attitude[pick], rate[pick],
-                             angular_accel=self.rate.derivative(times[later:]), specific_force=f_body[pick])
+            yield Kinematics(samples, position, velocity, attitude[pick], rate,
+                             angular_accel=self.rate.derivative(samples), specific_force=f_body)
 
 
 def _running_sum(steps: np.ndarray, before: np.ndarray | None) -> np.ndarray:

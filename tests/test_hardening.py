@@ -335,11 +335,13 @@ def test_numba_cache_falls_back_when_the_package_is_read_only(tmp_path, monkeypa
     assert compile_cache.ensure_cache_dir(read_only) is None and os.environ["NUMBA_CACHE_DIR"] == "/mine"
 
 
-def test_a_simulation_larger_than_the_memory_is_refused(capsys, tmp_path):
+def test_a_simulation_larger_than_the_disk_is_refused(capsys, tmp_path):
+    """10⁹ s at the scenario's 500 Hz: tens of values a sample of at least 8 bytes each, more than any disk."""
     path = tmp_path / "scenario.toml"
     path.write_text(SCENARIO.replace("duration = 0.2", "duration = 1e9"))
     line = refused(capsys, "simulate", str(path), "--out", str(tmp_path / "sim"))
-    assert line.startswith(f"gfnav: error: {path}: duration: 1e+09 s at ") and "GiB of memory, more than" in line
+    assert line.startswith(f"gfnav: error: {path}: duration: 1e+09 s at ") and "GiB, more than the" in line
+    assert f"GiB free in {tmp_path} (shorten" in line
     assert not (tmp_path / "sim").exists()
 
 
