@@ -163,11 +163,21 @@ def _figures(out_dir: Path, truth, series: dict) -> None:
                                                    "first order (linear error propagation)": {"ls": ":"}})
 
 
+#: The table's columns: each three numbers (x, y, z, m) of a case's entry, and the paper's entry in that column.
+TABLE_COLUMNS = (("analytical", "analytical"), ("numerical", "simulated"), ("first_order", None))
+
+
 def _print_table(results: dict) -> None:
-    print(f"{'case':<15} {'analytical x, y, z (m)':>32} {'numerical x, y, z (m)':>32} {'first order':>30}")
-    for name, case in results["cases"].items():
-        row = [" ".join(f"{v:9.3f}" for v in case[k]) for k in ("analytical", "numerical", "first_order")]
-        print(f"{name:<15} {row[0]:>32} {row[1]:>32} {row[2]:>30}")
-    paper = results["paper"]
-    print(f"{'paper':<15} {' '.join(f'{v:9.3f}' for v in paper['analytical']):>32} "
-          f"{' '.join(f'{v:9.3f}' for v in paper['simulated']):>32}")
+    """The position errors after 10 s: a row a case and the paper's, three cells of three numbers (x, y, z, m);
+    where the paper gives no number (first order) its cell holds dashes."""
+    print(f"{'case':<15}" + "".join(f" {title + ' x, y, z (m)':>29}" for title in ("analytical", "numerical",
+                                                                                   "first order")))
+    rows = {name: [case[key] for key, _ in TABLE_COLUMNS] for name, case in results["cases"].items()}
+    rows["paper"] = [results["paper"][key] if key else None for _, key in TABLE_COLUMNS]
+    for name, cells in rows.items():
+        print(f"{name:<15}" + "".join(" " + _cell(cell) for cell in cells))
+
+
+def _cell(values: list[float] | None) -> str:
+    """Three numbers of the table, 29 characters; dashes for none."""
+    return " ".join(f"{v:9.3f}" for v in values) if values is not None else " ".join([f"{'—':>9}"] * 3)

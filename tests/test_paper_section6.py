@@ -45,3 +45,19 @@ def test_equal_bias_case_is_the_rotated_double_integral_of_the_bias(results):
     np.testing.assert_allclose(numerical, second[0] @ np.ones(3), rtol=1e-5)
     # The same figure derived independently in paper-notes.md §8: b·(20.7, 44.3, 63.6) m.
     np.testing.assert_allclose(numerical, [20.7, 44.3, 63.6], atol=0.05)
+
+
+def test_the_printed_table_has_nine_number_cells_a_row_with_the_papers_where_it_gives_them(results, capsys):
+    """The paper gives analytical and simulated (Fig. 14) errors, no first-order ones: dashes stand there."""
+    _, data = results
+    capsys.readouterr()
+    paper_section6._print_table(data)
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == ["case", *data["cases"], "paper"]
+    rows = {line.split()[0]: line.split()[1:] for line in lines[1:]}
+    assert all(len(cells) == 9 for cells in rows.values())
+    assert rows["paper"] == ["-0.450", "-2.040", "-2.980", "-0.500", "-2.000", "-3.000", "—", "—", "—"]
+    combined = data["cases"]["combined"]
+    assert rows["combined"] == [f"{v:.3f}" for k in ("analytical", "numerical", "first_order") for v in combined[k]]
+    widths = {len(line) for line in lines}
+    assert len(widths) == 1  # every cell under its heading: the rows as wide as the heading line
