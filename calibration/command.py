@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> None:
     from gfnav import io
     from gfnav.calibration.calfile import write_calibration
     from gfnav.calibration.report import plot_report, schedule_summary, text_report, to_calibration
-    from gfnav.calibration.schedule import align_logs, read_table_csv, segment_log
+    from gfnav.calibration.schedule import align_logs, read_table_csv, segment_log, segments_found
     from gfnav.calibration.solver import calibrate, model_inputs, parse_estimate
     from gfnav.progress import step
 
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> None:
         kin = model_inputs(table, gravity)
         segment, labels = segment_log(table, kin[:, 0:3])
         step(f"calibrating {', '.join(estimate)} of {array.n} sensors from the {len(table.t)} common samples "
-             f"(accel log {n_accel}, table log {n_table}; {len(labels)} segments)")
+             f"(accel log {n_accel}, table log {n_table}; {segments_found(labels)})")
         result = calibrate(array, kin, y, estimate, explicit, segment, labels, budget)
         cal, poses = to_calibration(result, schedule_summary(table.t, table.angular_rate, result)), ""
     inputs = [path for path in (args.accel, args.table) if path]

@@ -283,6 +283,14 @@ def segment_kinematics(w: np.ndarray, dw: np.ndarray, specific_force: np.ndarray
     return index, labels
 
 
+def segments_found(labels: list[str]) -> str:
+    """What :func:`segment_log` found, in words: its stretches by kind.  A schedule's spin is three stretches
+    (its ramps are transitions) and a move one, so there are more stretches than the schedule has segments."""
+    kinds = [label.split(": ", 1)[1].split()[0] for label in labels]
+    return (f"{len(labels)} stretches of the table log: {kinds.count('static')} static, {kinds.count('spin')} "
+            f"steady spins, {kinds.count('transition')} transitions (moves, spin ramps)")
+
+
 # --------------------------------------------------------------------------- command line
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -55,6 +55,19 @@ def test_calibrate_end_to_end(logs, capsys):
     assert len(cal["residuals"]["per_segment"]) == cal["schedule"]["segments"]
 
 
+def test_calibrate_counts_the_stretches_of_the_table_log_by_kind(logs, capsys):
+    """The schedule's 23 segments (6 static, 12 spins, 5 moves) are 35 stretches of the log: every static pose and
+    every spin's steady part, and one transition (moves, spin ramps) between each two of them, since the schedule
+    starts and ends at rest."""
+    kinds = [segment.kind for segment in short_schedule().segments]
+    static, spins = kinds.count("static"), kinds.count("spin")
+    assert (len(kinds), static, spins, kinds[0], kinds[-1]) == (23, 6, 12, "static", "static")
+    assert _calibrate(logs, out="cal_count.json") == 0
+    line = next(line for line in capsys.readouterr().err.splitlines() if "calibrating" in line)
+    assert line.endswith(f"; {2 * (static + spins) - 1} stretches of the table log: {static} static, {spins} steady "
+                         f"spins, {static + spins - 1} transitions (moves, spin ramps))")
+
+
 def test_calibrate_positions(logs):
     assert _calibrate(logs, "--estimate", "bias,scale,axis,position", out="cal_pos.json") == 0
     cal = json.loads((logs / "cal_pos.json").read_text())
