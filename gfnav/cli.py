@@ -50,8 +50,36 @@ CAMPAIGN_WORK_DIR = ".gfnav-runs"
 
 
 class _Parser(argparse.ArgumentParser):
+    """The parser of ``gfnav`` and of each command: an unknown option is reported as such by the command it was
+    given to, before any missing required argument (argparse checks those first)."""
+
+    unknown: tuple[str, ...] = ()  # the options of the arguments being parsed that this parser does not know
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = sys.argv[1:] if args is None else list(args)
+        self.unknown = self._unknown_options(args)
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+    def _unknown_options(self, args: list[str]) -> tuple[str, ...]:
+        """The arguments before ``--`` that look like options (not negative numbers) and that no option of this
+        parser's starts with (argparse takes unambiguous abbreviations)."""
+        unknown = []
+        for arg in args:
+            if arg == "--":
+                break
+            name = arg.split("=", 1)[0]
+            if (arg.startswith("-") and arg != "-" and not self._negative_number_matcher.match(arg)
+                    and not any(option.startswith(name) for option in self._option_string_actions)):
+                unknown.append(arg)
+        return tuple(unknown)
+
     def error(self, message: str) -> None:
         """A usage error: the one line ``gfnav: error: COMMAND: message (see gfnav COMMAND --help)``, exit 2."""
+        if self.unknown and message.startswith("the following arguments are required"):
+            message = f"unrecognized arguments: {' '.join(self.unknown)}"
         command = self.prog.removeprefix("gfnav").strip()
         print(f"gfnav: error: {command + ': ' if command else ''}{message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(2)

@@ -139,7 +139,16 @@ def case(id: str, argv: tuple[str, ...], match: str, code: int = 2, files: dict 
 # ---- 1. usage
 case("usage/no-command", (), r"the following arguments are required: COMMAND")
 case("usage/unknown-command", ("fly",), r"invalid choice: 'fly'")
-case("usage/unknown-option", (*nav(), "--fast"), r"^unrecognized arguments: --fast \(see gfnav --help\)$")
+case("usage/unknown-option", (*nav(), "--fast"),
+     r"^navigate: unrecognized arguments: --fast \(see gfnav navigate --help\)$")
+case("usage/unknown-option-before-the-required", ("navigate", "--bogus"),
+     r"^navigate: unrecognized arguments: --bogus \(see gfnav navigate --help\)$")
+case("usage/unknown-option-with-value", ("simulate", "--bogus=3", "--seed", "-3"),
+     r"^simulate: unrecognized arguments: --bogus=3 \(see gfnav simulate --help\)$")
+case("usage/abbreviated-option-is-known", ("navigate", "--arr", "paper10"), r"required: --accel, --init, --out")
+case("usage/unknown-option-without-command", ("--bogus",), r"^unrecognized arguments: --bogus \(see gfnav --help\)$")
+case("usage/extra-positional", ("geometry", "paper10", "extra"),
+     r"^geometry: unrecognized arguments: extra \(see gfnav geometry --help\)$")
 case("usage/navigate-no-accel", ("navigate", "--array", "paper10", "--init", "x", "--out", "{t}/o"),
      r"navigate: the following arguments are required: --accel")
 case("usage/navigate-no-out", ("navigate", "--array", "paper10", "--accel", "x", "--init", "x"),
