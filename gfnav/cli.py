@@ -49,6 +49,18 @@ SIZED_CAMPAIGNS = tuple(name for name in CAMPAIGNS if name != "paper-section6")
 CAMPAIGN_WORK_DIR = ".gfnav-runs"
 
 
+#: The exit codes, in the help texts: of every command, of a command that runs a filter (navigate), and of
+#: ``experiment``, whose runs' filters report their health in results.json instead.
+EXIT_CODES = ("Exit codes: 0 done (also with warnings), 2 bad input (one line on standard error, nothing written), "
+              "3 navigate's filter failed its health checks, 130 interrupted, 143 terminated.")
+FILTER_EXIT_CODES = ("Exit codes: 0 done (also with warnings), 2 bad input (one line on standard error, nothing "
+                     "written), 3 the filter failed its health checks (the outputs are written; summary.json → "
+                     "health says which check failed and why).")
+EXPERIMENT_EXIT_CODES = ("Exit codes: 0 done, 2 bad input (one line on standard error, nothing written). The filters "
+                         "an experiment runs record their health in results.json; a failed one does not change the "
+                         "exit code (no experiment exits with 3).")
+
+
 class _Parser(argparse.ArgumentParser):
     """The parser of ``gfnav`` and of each command: an unknown option is reported as such by the command it was
     given to, before any missing required argument (argparse checks those first)."""
@@ -239,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also used to document the CLI)."""
     parser = _Parser(prog="gfnav", description="Gyro-free inertial navigation with accelerometer arrays.",
                      epilog=f"Progress with rate and ETA shows on a terminal; {ENVIRONMENT}=1 shows it also in "
-                            f"logs and pipes, {ENVIRONMENT}=0 never.")
+                            f"logs and pipes, {ENVIRONMENT}=0 never. {EXIT_CODES}")
     parser.add_argument("--version", action="version", version=f"gfnav {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
@@ -256,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("navigate", help="navigate from logged array outputs",
                        description="Solve logged accelerometer-array outputs for f and ω and integrate "
                                    "attitude, velocity and position: DIR/openloop.csv (open loop), and with "
-                                   "aiding the error-state EKF outputs.")
+                                   "aiding the error-state EKF outputs.", epilog=FILTER_EXIT_CODES)
     add_array_arguments(p)
     navigation.add_arguments(p)
     add_format_argument(p, "openloop, ekf, smoothed, sensor_errors and innovations")
@@ -303,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("experiment", help="run a named experiment",
                        description="Run a named experiment; results.json and figures go to --out. Experiments: "
-                                   + "; ".join(f"{name}: {what}" for name, (_, what) in EXPERIMENTS.items()) + ".")
+                                   + "; ".join(f"{name}: {what}" for name, (_, what) in EXPERIMENTS.items()) + ".",
+                       epilog=EXPERIMENT_EXIT_CODES)
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="experiment name")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--fast", action="store_true", help="a small, quick variant")

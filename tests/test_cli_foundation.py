@@ -50,6 +50,17 @@ def test_help_on_every_command(capsys, command):
     assert out.startswith("usage: gfnav")
 
 
+@pytest.mark.parametrize(("command", "codes"), [("navigate", ("0 done", "2 bad input", "3 the filter failed its "
+                                                                 "health checks")),
+                                               ("experiment", ("0 done", "2 bad input", "no experiment exits with 3")),
+                                               (None, ("0 done", "2 bad input", "3 navigate's filter failed",
+                                                       "130 interrupted", "143 terminated"))])
+def test_help_states_the_exit_codes(capsys, command, codes):
+    code, out, _ = run_cli(capsys, *([command] if command else []), "--help")
+    text = " ".join(out.split())  # argparse wraps the epilog
+    assert code == 0 and "Exit codes: " in text and all(c in text for c in codes), text
+
+
 def test_help_exits_zero_as_a_process():
     done = subprocess.run([sys.executable, "-m", "gfnav.cli", "navigate", "--help"], capture_output=True, text=True)
     assert done.returncode == 0 and "--accel" in done.stdout
