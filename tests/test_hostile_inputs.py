@@ -411,7 +411,7 @@ for id, old, new, pattern in [
     ("duration-negative", "duration = 0.2", "duration = -1.0", r"duration: "),
     ("duration-nan", "duration = 0.2", "duration = nan", r"duration: "),
     ("duration-big-integer", "duration = 0.2", f"duration = {BIG}", r"duration: must be at most 1e\+100"),
-    ("duration-memory", "duration = 0.2", "duration = 1e9", r"duration: 1e\+09 s at 500 Hz .* GiB of memory"),
+    ("duration-disk", "duration = 0.2", "duration = 1e9", r"duration: 1e\+09 s at 500 Hz .* GiB free in "),
     ("duration-string", "duration = 0.2", 'duration = "0.2"', r"duration: "),
     ("rate-zero", "sample_rate = 500.0", "sample_rate = 0.0", r"sample_rate: "),
     ("rate-inf", "sample_rate = 500.0", "sample_rate = inf", r"sample_rate: "),
