@@ -138,7 +138,6 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from gfnav import io
-    from gfnav.io import TableWriter
     from gfnav.faults import FaultInjection
     from gfnav.motion import TableSchedule
     from gfnav.progress import Progress, step
@@ -169,7 +168,7 @@ def _cmd_simulate(args: argparse.Namespace) -> None:
     with io.run_outputs(out, "simulate", SIMULATE_FILES, [args.scenario], args.command_line) as staged:
         stage, staged.record["exit_status"] = staged.dir, 0
         with contextlib.ExitStack() as files:
-            writers = {name: files.enter_context(TableWriter(stage / f"{name}{suffix}", columns))
+            writers = {name: files.enter_context(io.TableWriter(stage / f"{name}{suffix}", columns))
                        for name, columns in tables.items()}
             first = 0
             for piece in simulate_pieces(array, scenario.errors, scenario.motion, scenario.init, scenario.duration,

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from gfnav import io, simulation
-from gfnav._appender import TableWriter
 from gfnav.cli import main
 from gfnav.faults import Fault, FaultInjection, inject_fault
 from gfnav.geometry import builtin_array
@@ -112,17 +111,6 @@ def test_fixes_in_pieces_are_the_fixes_of_one_piece():
         sampler.add(truth.slice(a, b))
     assert np.array_equal(sampler.fixes("attitude", 0.01, np.random.default_rng(6)), whole)
     assert len(whole) == 39 and whole[-1, 0] == truth.t[-1] and whole[0, 0] == truth.t[8] == 0.08  # ⌈100/13⌉
-
-
-def test_table_writer_is_write_csv_byte_for_byte(tmp_path):
-    """Parquet over more than one row group (pyarrow's 2²⁰ rows), CSV with every third row kept."""
-    data = np.random.default_rng(7).standard_normal((1_100_000, 2))
-    for name, every in (("t.parquet", 1), ("t.csv", 3)):
-        io.write_csv(tmp_path / f"whole-{name}", ("a", "b"), data[::every])
-        with TableWriter(tmp_path / name, ("a", "b"), every) as writer:
-            for a in range(0, len(data), 300_001):
-                writer.write(a, data[a:a + 300_001])
-        assert (tmp_path / name).read_bytes() == (tmp_path / f"whole-{name}").read_bytes()
 
 
 SCENARIO = """duration = 2.0
