@@ -91,6 +91,9 @@ def _peak_mib() -> float:
 
 def child(mode: str, minutes: float, chunk: int) -> dict:
     """One run in this process: the screening's wall time (generation excluded), peak RSS and what it found."""
+    import scipy.ndimage
+    import scipy.special  # noqa: F401  (what the screening imports when it starts)
+
     import_mib, generating = _peak_mib(), [0.0]
 
     def timed_chunks():
