@@ -351,22 +351,3 @@ def test_two_stuck_sensors_of_a_square_array_fail_loudly(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3
     assert err.count("NOT HANDLED") == 2 and "gfnav: warning: faults (failed): 2 of 2 sensor faults not handled" in err
-
-
-def test_the_parity_test_takes_only_what_one_sensor_explains():
-    """The MIMU4444 layout at rest (24 sensors for 12 terms): a 3-sample jolt in every sensor that the rigid-body
-    model does not fit (IMUs sampled at slightly different times in a knock) is no step; a 0.1 m/s² step of one
-    sensor, too small for one sample (6σ/√2), is found and named."""
-    from gfnav.geometry import design_matrix
-    from gfnav.importers.boards import BOARDS
-
-    array = BOARDS["mimu4444-corners"].array()
-    rng = np.random.default_rng(8)
-    t = np.arange(30000) * H
-    y = rng.normal(0, SIGMA, (len(t), array.n))
-    y[10000:10003] += rng.normal(0, 10 * SIGMA, array.n)
-    y[20000:, 6] += 0.1
-    found = screen_outputs(t, y, np.full(array.n, SIGMA), array.ids, 0.1,
-                           design=design_matrix(array.positions, array.axes))
-    assert [(f.sensor, f.kind) for f in found.faults] == [(array.ids[6], "step")]
-    assert found.faults[0].t_onset == pytest.approx(20.0, abs=PARITY_WINDOW)

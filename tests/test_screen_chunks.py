@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gfnav.faults import Fault, inject_fault, screen_chunks, screen_outputs
+from gfnav.faults import PARITY_WINDOW, Fault, inject_fault, screen_chunks, screen_outputs
 from gfnav.geometry import design_matrix
 from gfnav.importers.boards import BOARDS
 from gfnav.validation import sample_interval
@@ -103,9 +103,11 @@ def test_single_samples_are_chunks_too():
     assert {f.kind for f in whole.faults} >= {"spike", "step", "stuck"}
 
 
-def test_parity_steps_and_jolts_of_a_redundant_array_in_chunks():
-    """The MIMU4444 layout (24 sensors for 12 terms) at rest: a 0.1 m/s² step found only in the parity space and a
-    3-sample jolt it refuses; the same in chunks of 7, random ones and boundaries at the step and the jolt."""
+def test_the_parity_test_takes_only_what_one_sensor_explains_in_any_chunks():
+    """The MIMU4444 layout at rest (24 sensors for 12 terms): a 3-sample jolt in every sensor that the rigid-body
+    model does not fit (IMUs sampled at slightly different times in a knock) is no step; a 0.1 m/s² step of one
+    sensor, too small for one sample (6σ/√2), is found and named.  The same in chunks of 7, random ones and
+    boundaries at the step and the jolt."""
     array = BOARDS["mimu4444-corners"].array()
     rng = np.random.default_rng(8)
     t = np.arange(6000) * H
@@ -116,6 +118,7 @@ def test_parity_steps_and_jolts_of_a_redundant_array_in_chunks():
                     design=design_matrix(array.positions, array.axes))
     whole = _assert_chunked_is_whole(t, y, [7], **settings)
     assert [(f.sensor, f.kind) for f in whole.faults] == [(array.ids[6], "step")]
+    assert whole.faults[0].t_onset == pytest.approx(4.0, abs=PARITY_WINDOW)
     for sizes in (_random_sizes(rng, len(t)), _cut_at(len(t), [2000, 2003, 4000, 4000 - 25, 4000 + 25])):
         _assert_chunked_is_whole(t, y, sizes, **settings)
 
@@ -201,6 +204,24 @@ def test_a_stuck_output_whose_run_began_long_before_it_is_tested():
     assert len(whole.replacements) == len(glitches)
     for sizes in ([7], _random_sizes(rng, len(t)), _cut_at(len(t), [1000, 8000])):
         _assert_chunked_is_whole(t, y, sizes, **settings)
+
+
+@pytest.mark.parametrize("n_s", [1, 2, 3, 21, 22, 101, 250])
+def test_logs_shorter_than_the_tests_in_single_samples(n_s):
+    """Logs around the tests' own lengths (a spike needs 3 samples, a step 22, the parity test 2W + 1 = 101, a
+    stuck window 200), with a spike at the middle sample, in chunks of one sample and of 7."""
+    array = BOARDS["mimu4444-corners"].array()
+    t = np.arange(n_s) * H
+    y = np.random.default_rng(n_s).normal(0, SIGMA, (n_s, array.n))
+    y[n_s // 2, 5] += 40 * SIGMA
+    settings = dict(sigma=np.full(array.n, SIGMA), ids=array.ids, false_alarm_rate=0.1, output_range=1.0,
+                    design=design_matrix(array.positions, array.axes))
+    whole = _assert_chunked_is_whole(t, y, [1], **settings)
+    _assert_chunked_is_whole(t, y, [7], **settings)
+    if n_s < 22:  # no step test; the spike test's one short block holds the spike: not made (or too short)
+        assert whole.faults == [] and len(whole.untested) == (array.n if n_s >= 3 else 0)
+    if n_s >= 101:
+        assert [(f.kind, f.sensor) for f in whole.faults] == [("spike", array.ids[5])]
 
 
 def test_chunks_must_come_in_order():
