@@ -41,7 +41,7 @@ def _measured(argv: list[str]) -> tuple[float, float]:
 
 def run_one(minutes: float, fmt: str, work: Path) -> dict:
     """Simulate and navigate ``minutes`` of the scenario in ``work``; the measured figures."""
-    gfnav = [sys.executable, "-m", "gfnav"]
+    gfnav = [str(Path(sys.executable).with_name("gfnav"))]  # the installed command
     scenario = work / "scenario.toml"
     text = SCENARIO.read_text().replace("duration = 60.0", f"duration = {60.0 * minutes}")
     scenario.write_text(text)
