@@ -746,7 +746,7 @@ def _parquet_blocks(path: str, rows: int) -> Iterator[np.ndarray]:
     start = 0
     with open_input(path, "rb") as handle:
         try:
-            for batch in pq.ParquetFile(handle).iter_batches(batch_size=rows):
+            for batch in pq.ParquetFile(handle, pre_buffer=False).iter_batches(batch_size=rows):
                 block = np.empty((batch.num_rows, batch.num_columns))
                 for k, (name, column) in enumerate(zip(batch.schema.names, batch.columns)):
                     if column.null_count:

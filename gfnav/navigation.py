@@ -28,7 +28,15 @@ from gfnav.exceptions import InputError
 from gfnav.filter.error_state import ErrorState
 from gfnav.io import TABLE_FORMATS, TRAJECTORY_COLUMNS, table_files, trajectory_table
 from gfnav.strapdown import OpenLoop
-from gfnav.streaming import CHUNK_SAMPLES, AlignedTruth, Pieces, Thinned, TruthErrors
+from gfnav.streaming import (
+    CHUNK_SAMPLES,
+    SMOOTHER_BATCH_SAMPLES,
+    AlignedTruth,
+    Pieces,
+    Thinned,
+    TruthErrors,
+    pieces_of,
+)
 from gfnav.validation import number
 
 __all__ = ["SIGMA_COLUMNS", "add_arguments", "output_step", "run", "sensor_error_columns"]
@@ -321,7 +329,8 @@ class _Navigation:
         lim = cfg.health_limits()
         centripetal, attitude = CentripetalTally(lim), AttitudeTally(lim)
         keep = Checkpoints(self._scratch("smoother")) if args.smooth else None
-        for chunk in run.chunks(chunks, Progress("EKF stretch", every=5.0), keep=keep):
+        batches = pieces_of(chunks, SMOOTHER_BATCH_SAMPLES) if args.smooth else chunks
+        for chunk in run.chunks(batches, Progress("EKF stretch", every=5.0), keep=keep):
             self.writers["ekf"].write(chunk.start, np.hstack([io.trajectory_table(chunk.trajectory), chunk.sigma]))
             centripetal.add(chunk.centripetal_t, chunk.centripetal_nis, chunk.centripetal_accepted,
                             chunk.products_measured, chunk.products_predicted, chunk.products_sigma)

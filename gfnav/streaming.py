@@ -20,10 +20,14 @@ import numpy as np
 from gfnav.exceptions import InputError
 from gfnav.state import Trajectory
 
-__all__ = ["CHUNK_SAMPLES", "PLOT_POINTS", "AlignedTruth", "Pieces", "Thinned", "TruthErrors"]
+__all__ = ["CHUNK_SAMPLES", "PLOT_POINTS", "SMOOTHER_BATCH_SAMPLES", "AlignedTruth", "Pieces", "Thinned", "TruthErrors",
+           "pieces_of"]
 
 #: Samples read, solved and filtered at a time (about 6 MB of a 10-sensor log).
 CHUNK_SAMPLES = 65536
+#: Samples per batch of the filter when it is kept for the smoother: the smoother holds three covariances per 10 ms
+#: epoch of one batch (about 22 kB each for paper10, 0.2 GB for 8192 samples at 1 kHz).
+SMOOTHER_BATCH_SAMPLES = 8192
 #: Most samples a figure draws of a per-sample series (every k-th sample of longer logs).
 PLOT_POINTS = 20000
 
@@ -137,3 +141,10 @@ class Pieces:
         for start, path in sorted(self.files):
             with np.load(path) as d:
                 yield start, Trajectory(d["t"], d["p"], d["v"], d["q"], d["w"]), d["sigma"]
+
+
+def pieces_of(chunks: Iterable[tuple], rows: int) -> Iterator[tuple]:
+    """The chunks (start, arrays of one row per sample…) cut into pieces of at most ``rows`` samples."""
+    for start, *arrays in chunks:
+        for a in range(0, len(arrays[0]), rows):
+            yield (start + a, *(x[a:a + rows] for x in arrays))
