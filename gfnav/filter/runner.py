@@ -27,6 +27,7 @@ import contextlib
 import copy
 import math
 import os
+import pickle
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -519,27 +520,29 @@ class FilterChunk:
 
 class Checkpoints:
     """A filter run's batches kept for the smoother (:meth:`FilterRun.chunks` with ``keep``): the filter's state
-    before each batch in memory, the batch's samples in ``directory`` (one ``.npz`` file per batch, so memory does
-    not grow with the log)."""
+    before each batch and the batch's samples, in ``directory`` (a ``.npz`` and a pickle file per batch, so memory
+    does not grow with the log)."""
 
     def __init__(self, directory: str | os.PathLike):
         self.directory = Path(directory)
-        self.batches: list[tuple[int, int, dict, Path]] = []
+        self.batches: list[tuple[int, int, Path]] = []
 
     def __len__(self) -> int:
         return len(self.batches)
 
     def add(self, done: int, b_new: int, snapshot: dict, t: np.ndarray, y: np.ndarray) -> None:
         """Keep the batch after sample ``done`` to ``b_new``: the state before it and its samples t (S,), y (S, N)."""
-        path = self.directory / f"batch{len(self.batches):06d}.npz"
-        np.savez(path, t=t, y=y)
-        self.batches.append((done, b_new, snapshot, path))
+        path = self.directory / f"batch{len(self.batches):06d}"
+        np.savez(path.with_suffix(".npz"), t=t, y=y)
+        path.with_suffix(".pickle").write_bytes(pickle.dumps(snapshot, protocol=pickle.HIGHEST_PROTOCOL))
+        self.batches.append((done, b_new, path))
 
     def rerun(self, run: FilterRun):
         """Each batch, last first, run again by ``run`` (:meth:`FilterRun.rerun`): (chunk, smoother quantities)."""
-        for done, b_new, snapshot, path in reversed(self.batches):
-            with np.load(path) as data:
+        for done, b_new, path in reversed(self.batches):
+            with np.load(path.with_suffix(".npz")) as data:
                 t, y = data["t"], data["y"]
+            snapshot = pickle.loads(path.with_suffix(".pickle").read_bytes())  # written by this run just before
             yield run.rerun(done, b_new, snapshot, t, y)
 
 
