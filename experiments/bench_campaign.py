@@ -2,8 +2,12 @@
 
 Runs ``gfnav experiment ekf-vs-openloop --fast --runs N`` (default 16) as a fresh process with ``--workers 1`` and
 with ``--workers W`` (default 2), alternately, ``R`` times each (default 3), each into its own temporary ``--out``;
-prints each wall time (process start included), the medians, their ratio, the 1-minute load average before each
-run, and whether every results.json is the same as the first one (``run_time_s`` aside).
+prints each wall time (process start included) with the 1-minute load average before it, then side by side the
+medians of each phase (the campaign's account in ``run.json``, :meth:`gfnav.experiments.campaign.Campaign.record`:
+seconds of each phase in the gfnav process, the rest being process start, imports and exit), the CPU seconds of all
+the processes, the runs' own compute time and the bytes each run returns; the speed-up; the speed-up Amdahl's law
+allows ``W`` free cores given what the ``--workers 1`` run spent outside the runs; and whether every results.json is
+the same as the first one (``run_time_s`` aside).
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -25,12 +30,24 @@ def _results(out: Path) -> dict:
     return results
 
 
-def _run(runs: int, workers: int, out: Path) -> float:
-    """Wall time (s) of one campaign run as a fresh process."""
-    start = time.perf_counter()
+def _cpu_of_children() -> float:
+    """User + system CPU seconds of the finished child processes (and theirs) of this process."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(runs: int, workers: int, out: Path) -> dict[str, float]:
+    """One campaign as a fresh process: its phases (s) as rows of the table, the wall and CPU time included."""
+    start, cpu = time.perf_counter(), _cpu_of_children()
     subprocess.run([sys.executable, "-m", "gfnav.cli", "experiment", "ekf-vs-openloop", "--fast", "--runs", str(runs),
                     "--workers", str(workers), "--out", str(out)], check=True, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _cpu_of_children() - cpu
+    record = json.loads((out / "run.json").read_text())["campaign"]
+    compute = record["run_compute_s"]
+    return {"process start, imports and exit": wall - record["elapsed_s"], **record["phases_s"],
+            "wall (process start included)": wall, "CPU of all processes": cpu,
+            "runs' compute, sum over the runs": compute["sum"], "runs' compute, median per run": compute["median"],
+            "MB returned per run": record["kept_result_bytes"] / record["runs_computed"] / 1e6}
 
 
 def main() -> None:
@@ -39,21 +56,32 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    times: dict[int, list[float]] = {1: [], args.workers: []}
+    rows: dict[int, list[dict[str, float]]] = {1: [], args.workers: []}
     reference, same = None, True
     with tempfile.TemporaryDirectory() as tmp:
         for repeat in range(args.repeats):
-            for workers in times:
+            for workers in rows:
                 load = os.getloadavg()[0]
                 out = Path(tmp) / f"w{workers}-{repeat}"
-                times[workers].append(_run(args.runs, workers, out))
+                rows[workers].append(_run(args.runs, workers, out))
                 results = _results(out)
                 reference = results if reference is None else reference
                 same = same and results == reference
-                print(f"--workers {workers}: {times[workers][-1]:.1f} s (load before {load:.2f})", flush=True)
-    one, many = (statistics.median(times[w]) for w in times)
-    print(f"ekf-vs-openloop --fast --runs {args.runs}: median --workers 1 {one:.1f} s, --workers {args.workers} "
+                print(f"--workers {workers}: {rows[workers][-1]['wall (process start included)']:.1f} s "
+                      f"(load before {load:.2f})", flush=True)
+    medians = {w: {name: statistics.median(r.get(name, 0.0) for r in rs) for name in dict.fromkeys(
+        name for r in rs for name in r)} for w, rs in rows.items()}
+    names = list(dict.fromkeys(name for m in medians.values() for name in m))
+    print(f"\nmedians of {args.repeats} (s unless stated)" + "".join(f"{f'--workers {w}':>14}" for w in medians))
+    for name in names:
+        print(f"{name:44}" + "".join(f"{m[name]:14.2f}" if name in m else f"{'-':>14}" for m in medians.values()))
+    one, many = (m["wall (process start included)"] for m in medians.values())
+    serial = one - medians[1]["runs' compute, sum over the runs"]
+    bound = one / (serial + (one - serial) / args.workers)
+    print(f"\nekf-vs-openloop --fast --runs {args.runs}: median --workers 1 {one:.1f} s, --workers {args.workers} "
           f"{many:.1f} s, speed-up {one / many:.2f}x on {os.cpu_count()} cores; results.json identical: {same}")
+    print(f"outside the runs (serial with --workers 1): {serial:.1f} s of {one:.1f} s ({100 * serial / one:.0f} %): "
+          f"Amdahl's bound on {args.workers} free cores {bound:.2f}x")
 
 
 if __name__ == "__main__":

@@ -8,15 +8,23 @@ workers, the order in which runs end, nor the campaign's size.  The runs' result
 
 ``workers = 1`` runs the tasks in this process without Dask; more start a ``dask.distributed.LocalCluster`` of that
 many single-threaded worker processes for the whole campaign; ``scheduler`` (an address such as
-``tcp://host:8786``) uses an existing cluster, whose workers must have gfnav installed.  With a ``work_dir`` each
+``tcp://host:8786``) uses an existing cluster, whose workers must have gfnav installed.  :meth:`Campaign.submit`
+runs one more task (a figure) ahead of the runs not yet started.  With a ``work_dir`` each
 result is written, as it completes, to ``work_dir/<group>/<k>.pkl`` (pickle, written under a temporary name and
 renamed); a run whose file exists is read back instead of run again.
+
+A campaign times its phases in the gfnav process (:attr:`Campaign.seconds`: waiting for the cluster, submitting,
+waiting for the runs, receiving and keeping their results, the experiment's own phases named with
+:meth:`Campaign.timed`, shutting the cluster down) and the runs' own compute time wherever they ran;
+:meth:`Campaign.record` is that account (the command line puts it in ``run.json``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
+import time
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future
 from pathlib import Path
@@ -61,6 +69,30 @@ class Campaign:
         self._client: Any = None
         self._cluster: Any = None
         self._starting: Future | None = None  # the background start of the cluster (see __enter__)
+        self._clock = _PhaseClock()
+        self._compute: list[float] = []  # each run's own compute time (s), where it ran
+        self._kept_bytes = 0
+        self._opened = time.perf_counter()
+
+    @property
+    def seconds(self) -> dict[str, float]:
+        """Wall seconds of each phase in the gfnav process, each phase without the phases timed inside it."""
+        return self._clock.seconds
+
+    def timed(self, phase: str) -> contextlib.AbstractContextManager[None]:
+        """Count the wall time of the ``with`` block as ``phase`` (e.g. an experiment's figures)."""
+        return self._clock(phase)
+
+    def record(self) -> dict:
+        """The account of the campaign so far: where its runs ran, how many ran here and their compute time (sum and
+        median, s), the bytes of the results kept, the wall seconds of each phase in the gfnav process, and the
+        time since the campaign was opened."""
+        return {"workers": self.workers if self.scheduler is None else None, "scheduler": self.scheduler,
+                "runs_computed": len(self._compute), "run_compute_s": {
+                    "sum": float(np.sum(self._compute)),
+                    "median": float(np.median(self._compute)) if self._compute else None},
+                "kept_result_bytes": self._kept_bytes, "phases_s": dict(self.seconds),
+                "elapsed_s": time.perf_counter() - self._opened}
 
     def size(self, default: int) -> int:
         """The number of runs: ``runs`` if given, else the experiment's ``default``."""
@@ -69,6 +101,7 @@ class Campaign:
     def __enter__(self) -> Campaign:
         """Start the cluster (if the campaign uses one) in the background: it comes up while the experiment
         prepares its runs."""
+        self._opened = time.perf_counter()
         if self.scheduler is not None or self.workers > 1:
             from concurrent.futures import ThreadPoolExecutor
 
@@ -82,14 +115,17 @@ class Campaign:
 
     def close(self) -> None:
         """Shut down the client and the cluster this campaign started (if any)."""
-        if self._starting is not None:
-            self._starting.exception()  # wait for it: a cluster still starting would be left running
-            self._starting = None
-        if self._client is not None:
-            self._client.close()
-        if self._cluster is not None:
-            self._cluster.close()
-        self._client = self._cluster = None
+        if self._client is None and self._starting is None:
+            return
+        with self.timed("cluster shutdown"):
+            if self._starting is not None:
+                self._starting.exception()  # wait for it: a cluster still starting would be left running
+                self._starting = None
+            if self._client is not None:
+                self._client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+            self._client = self._cluster = None
 
     def map(self, task: Callable[[Any, int], T], context: Any, runs: int, group: str, label: str) -> list[T]:
         """``[task(context, k) for k in range(runs)]``, each call a task; results kept in ``work_dir/group``.
@@ -112,16 +148,27 @@ class Campaign:
                 name, kept = label if len(contexts) == 1 else f"{label} {group}", len(done[group])
                 report = Progress(f"{name} ({kept} kept from an interrupted campaign)" if kept else name)
                 while len(done[group]) < runs:
-                    finished, k, result = next(completed)
+                    with self.timed("waiting for the runs"):
+                        finished, k, result = next(completed)
                     done[finished][k] = result
                     if self.work_dir is not None:
-                        _write_atomically(self.work_dir / finished / f"{k:04d}.pkl",
-                                          pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
+                        with self.timed("keeping the results (pickle, write)"):
+                            data = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
+                            _write_atomically(self.work_dir / finished / f"{k:04d}.pkl", data)
+                        self._kept_bytes += len(data)
                     if finished == group:
                         report(len(done[group]), runs)
                 yield group, [done[group][k] for k in range(runs)]
         finally:
             completed.close()
+
+    def submit(self, task: Callable[..., T], *args: Any) -> Callable[[], T]:
+        """``task(*args)`` as one task that goes before the runs not yet started (e.g. a figure, drawn while the
+        runs go on); returns the function that waits for its result.  In this process: ``task`` runs now."""
+        if self.scheduler is None and self.workers == 1:
+            result = task(*args)
+            return lambda: result
+        return self._connect().submit(task, *args, pure=False, priority=1).result
 
     def _kept(self, group: str, runs: int) -> dict[int, Any]:
         """The results of ``group`` kept in the working folder (which it creates), by run index."""
@@ -141,23 +188,34 @@ class Campaign:
         if self.scheduler is None and self.workers == 1:
             for group, ks in indices.items():
                 for k in ks:
-                    yield group, k, task(contexts[group], k)
+                    with self.timed("running the runs here"):
+                        timed_result = _timed_call(task, contexts[group], k)
+                    yield group, k, self._computed(*timed_result)
             return
         from distributed import as_completed
 
-        client = self._connect()
+        with self.timed("waiting for the cluster"):
+            client = self._connect()
         futures = {}
-        for group, ks in indices.items():
-            if ks:
-                shared = client.scatter(contexts[group], broadcast=True, hash=False)
-                # Higher priority first: the runs in submission order (Dask's own order favours none).
-                futures |= {client.submit(task, shared, k, pure=False, priority=-len(futures) - i): (group, k)
-                            for i, k in enumerate(ks)}
+        with self.timed("submitting the runs"):
+            for group, ks in indices.items():
+                if ks:
+                    shared = client.scatter(contexts[group], broadcast=True, hash=False)
+                    # Higher priority first: the runs in submission order (Dask's own order favours none).
+                    futures |= {client.submit(_timed_call, task, shared, k, pure=False,
+                                              priority=-len(futures) - i): (group, k) for i, k in enumerate(ks)}
         try:
             for future in as_completed(futures):
-                yield *futures[future], future.result()
+                with self.timed("receiving the results"):
+                    timed_result = future.result()
+                yield *futures[future], self._computed(*timed_result)
         finally:
             client.cancel(list(futures))
+
+    def _computed(self, seconds: float, result: T) -> T:
+        """``result``, its run's compute time ``seconds`` counted."""
+        self._compute.append(seconds)
+        return result
 
     def _connect(self):
         """The Dask client (started by :meth:`__enter__`, or now)."""
@@ -167,6 +225,13 @@ class Campaign:
 
     def _start(self):
         """Connect to ``scheduler``, else start a LocalCluster of ``workers`` single-threaded processes."""
+        start = time.perf_counter()
+        try:
+            return self._start_now()
+        finally:  # on its own thread: not nested in the phases of the gfnav process's thread
+            self._clock.add("cluster start (in the background)", time.perf_counter() - start)
+
+    def _start_now(self):
         import logging
 
         from distributed import Client, LocalCluster
@@ -188,6 +253,38 @@ class Campaign:
                                              scheduler_kwargs=NO_FIXED_PORT)
             self._client = Client(self._cluster)
         return self._client
+
+
+def _timed_call(task: Callable[[Any, int], T], context: Any, k: int) -> tuple[float, T]:
+    """``(seconds, task(context, k))``: a run and its compute time (s) where it runs (a Dask task)."""
+    start = time.perf_counter()
+    result = task(context, k)
+    return time.perf_counter() - start, result
+
+
+class _PhaseClock:
+    """Wall seconds by phase (:attr:`seconds`); a phase timed inside another is not counted in the outer one."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._inner: list[float] = []  # per open phase, the seconds of the phases timed inside it
+
+    def add(self, phase: str, seconds: float) -> None:
+        """Count ``seconds`` as ``phase``."""
+        self.seconds[phase] = self.seconds.get(phase, 0.0) + seconds
+
+    @contextlib.contextmanager
+    def __call__(self, phase: str) -> Iterator[None]:
+        """Count the wall time of the ``with`` block, less that of the phases timed inside it, as ``phase``."""
+        start = time.perf_counter()
+        self._inner.append(0.0)
+        try:
+            yield
+        finally:
+            elapsed, inner = time.perf_counter() - start, self._inner.pop()
+            self.add(phase, elapsed - inner)
+            if self._inner:
+                self._inner[-1] += elapsed
 
 
 def _write_atomically(path: Path, data: bytes) -> None:

@@ -22,6 +22,10 @@ estimation error against the filter's σ; the release ratio.  Figures
 ``rmse_d<d>.png``, ``anees_d<d>.png``, ``release_d<d>.png``.  ``fast``: 6 runs
 of 30 s, release at 20 s.  Run k draws its errors, noise and fixes from ``run_rng(SEED, k)``
 (:mod:`gfnav.experiments.campaign`).
+
+A run returns what the summary needs at every sample (:func:`squared_errors`: 5 numbers per sample and estimator
+instead of 9 errors, and no σ), per-run values, and the series the figures plot at 100 Hz (FIGURE_STEP); an
+array's figures are drawn as the campaign's tasks while the next array's runs go on.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
 from gfnav.filter.smoother import smooth_result
 from gfnav.geometry import SensorArray, builtin_array
-from gfnav.io import write_json
+from gfnav.io import atomic_write, write_json
 from gfnav.progress import step
 from gfnav.sensor_model import SensorErrors
 from gfnav.simulation import simulate_outputs, simulate_truth
@@ -57,6 +61,10 @@ BIAS_SIGMA, MIS_SIGMA, NOISE_DENSITY, FIX_SIGMA = 0.03, 1.5e-3, 5e-4, 1.0
 LEVER_ARMS = (0.2, 0.1)
 #: The campaign's seed: run k draws from ``run_rng(SEED, k)``, the same draws for every lever arm.
 SEED = 20260613
+#: The figures plot every FIGURE_STEP-th sample (100 Hz); the summaries use every sample.
+FIGURE_STEP = 10
+#: The navigation error blocks of the summaries and figures (3-D norms).
+BLOCKS = ("position", "velocity", "attitude")
 
 
 @dataclass(frozen=True)
@@ -101,6 +109,8 @@ def _run_task(ctx: RunContext, k: int) -> dict:
 
 
 def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
+    """One run's result: what the summary needs at every sample (:func:`squared_errors`), per-run values, and
+    the series the figures plot at every FIGURE_STEP-th sample."""
     n = arr.n
     errs = SensorErrors.none(n).with_values(bias=rng.normal(0, BIAS_SIGMA, n),
                                             misalignment=rng.normal(0, MIS_SIGMA, (n, 2)),
@@ -111,7 +121,7 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     solver = ArraySolver(arr)
     open_loop = navigate_open_loop(solver, t, y, init)
     res = run_filter(solver, t, y, init, cfg, [fixes], smooth=True)
-    smoothed, smoothed_sigma = smooth_result(res)
+    smoothed, _ = smooth_result(res)
     keep = fixes.t <= setup.release + 1e-9
     released = run_filter(solver, t, y, init, cfg, [AidingSeries("position", fixes.t[keep], fixes.values[keep],
                                                                  fixes.sigma[keep])])
@@ -121,18 +131,31 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     err_ekf = navigation_errors(res.trajectory, truth)
     true_s = true_sensor_errors(errs, res.state)
     rel_e = navigation_errors(released.trajectory, truth)
+    release_ekf, release_open = rel_e[k50:] - rel_e[k50], navigation_errors(ol50, truth.slice(k50))
     health = assess(res, cfg.health_limits())
     return {
         "health": health.status, "health_problems": ",".join(c.name for c in health.problems()),
-        "err_open": navigation_errors(open_loop, truth), "err_ekf": err_ekf,
-        "err_smooth": navigation_errors(smoothed, truth), "sigma_ekf": res.sigma, "sigma_smooth": smoothed_sigma,
+        **squared_errors(navigation_errors(open_loop, truth), "open"), **squared_errors(err_ekf, "ekf"),
+        **squared_errors(navigation_errors(smoothed, truth), "smooth"),
+        "sigma_ekf_sq": np.stack([np.sum(res.sigma[::FIGURE_STEP, 3 * b:3 * b + 3] ** 2, axis=-1) for b in range(3)],
+                                 axis=1),
         "nees": block_nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
         "sensor_norm": (res.sensor_estimates[-1] - true_s) / res.sensor_sigma[-1],
         "sensor_err": res.sensor_estimates[-1] - true_s, "sensor_sigma": res.sensor_sigma[-1],
-        "release_ekf": rel_e[k50:] - rel_e[k50], "release_open": navigation_errors(ol50, truth.slice(k50)),
-        "release_ekf_abs": rel_e[k50:], "cnis": float(np.mean(res.centripetal_nis)),
+        "release_ekf_end": release_ekf[-1], "release_open_end": release_open[-1], "release_ekf_abs_end": rel_e[-1],
+        "release_ekf_position_sq": np.sum(release_ekf[::FIGURE_STEP, 0:3] ** 2, axis=-1),
+        "release_open_position_sq": np.sum(release_open[::FIGURE_STEP, 0:3] ** 2, axis=-1),
+        "cnis": float(np.mean(res.centripetal_nis)),
         "pos_nis": float(np.mean([i[3] for i in res.innovations if i[4]])),
     }
+
+
+def squared_errors(err: np.ndarray, name: str) -> dict[str, np.ndarray]:
+    """Of the navigation errors ``err`` (T, 9) of ``name``: the squared position errors per axis (T, 3) and the
+    squared 3-D norms of the velocity and attitude errors (T,), keyed ``<name>_<block>_sq`` — what the RMSEs over
+    every sample of every run need (m², (m/s)², rad²)."""
+    return {f"{name}_position_sq": err[:, 0:3] ** 2, f"{name}_velocity_sq": np.sum(err[:, 3:6] ** 2, axis=-1),
+            f"{name}_attitude_sq": np.sum(err[:, 6:9] ** 2, axis=-1)}
 
 
 def rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
@@ -147,7 +170,8 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
     setup = replace(setup, runs=campaign.size(setup.runs))
     start = time.monotonic()
     step(f"ekf-vs-openloop: truth for {setup.duration:g} s at {RATE:g} Hz")
-    truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
+    with campaign.timed("truth"):
+        truth = simulate_truth(MANOEUVRE, START, setup.duration, RATE)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "release_s": setup.release,
                            "array": "paper10", "lever_arms_m": list(LEVER_ARMS), "sample_rate_hz": RATE,
                            "bias_sigma": BIAS_SIGMA, "misalignment_sigma_rad": MIS_SIGMA,
@@ -156,29 +180,37 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
     out_dir = Path(out_dir)
     cfg, init = load_filter_config(), truth.initial_state(GRAVITY)
     contexts = {f"d{d:g}": RunContext(builtin_array("paper10", d), truth, init, cfg, setup) for d in LEVER_ARMS}
+    drawn = []  # (path, the function that waits for its PNG)
     for d, (group, runs) in zip(LEVER_ARMS, campaign.map_groups(_run_task, contexts, setup.runs, "Monte Carlo run")):
         step(f"ekf-vs-openloop: paper10 with d = {d:g} m, {setup.runs} runs")
-        res["lever_arms"][f"{d:g}"] = _campaign(contexts[group], runs, out_dir, f"_{group}")
+        with campaign.timed("summaries"):
+            res["lever_arms"][f"{d:g}"], figure_data = _campaign(contexts[group], runs, f"{d:g}")
+        with campaign.timed("figures"):  # drawn as tasks while the next array's runs go on
+            drawn += [(out_dir / f"{name}_{group}.png", campaign.submit(_draw, name, figure_data)) for name in FIGURES]
+    with campaign.timed("figures"):
+        for path, png in drawn:
+            with atomic_write(path, "wb") as handle:
+                handle.write(png())
     res["run_time_s"] = time.monotonic() - start
     write_json(out_dir / "results.json", res)
     step(f"ekf-vs-openloop: results.json and figures ({res['run_time_s']:.0f} s)")
     return res
 
 
-def _campaign(context: RunContext, runs: list[dict], out_dir: Path, suffix: str) -> dict:
-    """The results and figures (names ending in ``suffix``) of one array's Monte Carlo ``runs``."""
+def _campaign(context: RunContext, runs: list[dict], d: str) -> tuple[dict, FigureData]:
+    """The results of the Monte Carlo ``runs`` of the array of lever arm ``d`` (m), and what its figures plot."""
     arr, truth, cfg, setup = context.arr, context.truth, context.cfg, context.setup
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
     res: dict = {}
     rmse = {}
     for name in ("open", "ekf", "smooth"):
-        e = stack[f"err_{name}"]
-        rmse[name] = {"position_m": float(rms_norm(e[..., 0:3])),
-                      "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(e[..., 0:3] ** 2, axis=(0, 1)))],
-                      "velocity_mps": float(rms_norm(e[..., 3:6])),
-                      "attitude_rad": float(rms_norm(e[..., 6:9])),
-                      "position_at_end_m": float(rms_norm(e[:, -1, 0:3]))}
+        position_sq = stack[f"{name}_position_sq"]  # (runs, T, 3)
+        rmse[name] = {"position_m": float(np.sqrt(np.mean(np.sum(position_sq, axis=-1)))),
+                      "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(position_sq, axis=(0, 1)))],
+                      "velocity_mps": float(np.sqrt(np.mean(stack[f"{name}_velocity_sq"]))),
+                      "attitude_rad": float(np.sqrt(np.mean(stack[f"{name}_attitude_sq"]))),
+                      "position_at_end_m": float(np.sqrt(np.mean(np.sum(position_sq[:, -1], axis=-1))))}
     res["rmse"] = rmse
     res["position_rmse_ratio_open_over_ekf_at_end"] = rmse["open"]["position_at_end_m"] / rmse["ekf"][
         "position_at_end_m"]
@@ -197,15 +229,15 @@ def _campaign(context: RunContext, runs: list[dict], out_dir: Path, suffix: str)
                                    "rms_error": float(np.sqrt(np.mean(err[name] ** 2))),
                                    "mean_sigma": float(np.mean(sig[name])), "prior_sigma": cfg.sensor_sigma(name)}
                             for name in state.blocks}
-    rel_ekf = rms_norm(stack["release_ekf"][:, -1, 0:3])
-    rel_open = rms_norm(stack["release_open"][:, -1, 0:3])
+    rel_ekf = rms_norm(stack["release_ekf_end"][:, 0:3])
+    rel_open = rms_norm(stack["release_open_end"][:, 0:3])
     res["release"] = {"window_s": setup.duration - setup.release,
                       "ekf_position_error_growth_m": float(rel_ekf),
-                      "ekf_position_error_at_end_m": float(rms_norm(stack["release_ekf_abs"][:, -1, 0:3])),
+                      "ekf_position_error_at_end_m": float(rms_norm(stack["release_ekf_abs_end"][:, 0:3])),
                       "openloop_from_truth_position_error_m": float(rel_open),
                       "ratio_ekf_over_openloop": float(rel_ekf / rel_open),
-                      "ekf_attitude_error_growth_rad": float(rms_norm(stack["release_ekf"][:, -1, 6:9])),
-                      "openloop_attitude_error_rad": float(rms_norm(stack["release_open"][:, -1, 6:9]))}
+                      "ekf_attitude_error_growth_rad": float(rms_norm(stack["release_ekf_end"][:, 6:9])),
+                      "openloop_attitude_error_rad": float(rms_norm(stack["release_open_end"][:, 6:9]))}
     statuses = list(stack["health"])
     problems = [name for row in stack["health_problems"] for name in str(row).split(",") if name]
     res["health"] = {"runs": {s: statuses.count(s) for s in ("ok", "warning", "failed")},
@@ -213,7 +245,7 @@ def _campaign(context: RunContext, runs: list[dict], out_dir: Path, suffix: str)
                      "checks_not_ok": {name: problems.count(name) for name in sorted(set(problems))}}
     res["innovations"] = {"position_mean_nis": float(np.mean(stack["pos_nis"])), "position_dim": 3,
                           "centripetal_mean_nis": float(np.mean(stack["cnis"])), "centripetal_dim": 5}
-    _figures(out_dir, truth.t, stack, epoch_t[use], anees_t, band, setup, suffix)
+    figure_data = FigureData(_figure_curves(truth.t, stack), epoch_t[use], anees_t, band, m, setup.release, d)
     ekf = rmse["ekf"]
     step(f"position RMSE 3-D: open loop {rmse['open']['position_m']:.0f} m, EKF {ekf['position_m']:.2f} m "
          f"(x, y, z {', '.join(f'{v:.2f}' for v in ekf['position_per_axis_m'])}), "
@@ -224,48 +256,103 @@ def _campaign(context: RunContext, runs: list[dict], out_dir: Path, suffix: str)
     step(f"health: {res['health']['runs']['ok']} of {m} runs ok" + "".join(
         f", {name} not ok in {count}" for name, count in res["health"]["checks_not_ok"].items()))
     step(f"release test: EKF/open-loop error growth {res['release']['ratio_ekf_over_openloop']:.3f} (≤ 0.2 required)")
-    return res
+    return res, figure_data
 
 
-def _figures(out_dir: Path, t, stack, epoch_t, anees_t, band, setup: Setup, suffix: str) -> None:
-    from gfnav.plots import COLORS, UNITS, figure_legend, log_floor, new_figure, save_figure
+def _figure_curves(t: np.ndarray, stack: dict) -> dict[str, np.ndarray]:
+    """The curves of the figures at every FIGURE_STEP-th sample of the times ``t`` (T,), from the runs' results
+    ``stack`` (each key stacked over the runs): ``t``; RMS over the runs of the 3-D error of each block (position,
+    velocity, attitude) by estimator (``open``, ``ekf``, ``smooth``; (T', 3)) and of the EKF's σ (``sigma_ekf``);
+    RMS over the runs of the position error growth after the release (``release_ekf``, ``release_open``; (T'',))."""
+    every = slice(None, None, FIGURE_STEP)
+    curves = {"t": t[every], "sigma_ekf": np.sqrt(np.mean(stack["sigma_ekf_sq"], axis=0))}
+    for name in ("open", "ekf", "smooth"):
+        squared = np.stack([np.sum(stack[f"{name}_position_sq"][:, every], axis=-1),
+                            stack[f"{name}_velocity_sq"][:, every], stack[f"{name}_attitude_sq"][:, every]], axis=-1)
+        curves[name] = np.sqrt(np.mean(squared, axis=0))
+    for name in ("ekf", "open"):
+        curves[f"release_{name}"] = np.sqrt(np.mean(stack[f"release_{name}_position_sq"], axis=0))
+    return curves
 
-    what = f"{setup.runs} Monte Carlo runs, paper10 with d = {suffix.removeprefix('_d')} m"
-    blocks = ("position", "velocity", "attitude")
-    fig, axes = new_figure(1, 3, (15.0, 4.8), f"RMS navigation error over {what}")
-    for b, (ax, block) in enumerate(zip(axes[0], blocks)):
-        s, unit = slice(3 * b, 3 * b + 3), UNITS[block]
+
+@dataclass(frozen=True)
+class FigureData:
+    """What the figures of one array's campaign plot: ``curves`` (:func:`_figure_curves`), the ANEES (E, 3) at the
+    epochs ``epoch_t`` (E,) after the first second with its 95 % ``band``, the number of runs, the release time (s)
+    and the array's lever arm ``d`` (m)."""
+
+    curves: dict[str, np.ndarray]
+    epoch_t: np.ndarray
+    anees: np.ndarray
+    band: tuple[float, float]
+    runs: int
+    release: float
+    d: str
+
+    @property
+    def what(self) -> str:
+        """The campaign, in the figures' titles."""
+        return f"{self.runs} Monte Carlo runs, paper10 with d = {self.d} m"
+
+
+def _draw(name: str, data: FigureData) -> bytes:
+    """The PNG of the figure ``name`` (of FIGURES) of ``data`` (a task of the campaign)."""
+    from gfnav.plots import figure_bytes
+
+    return figure_bytes(FIGURES[name](data))
+
+
+def _rmse_figure(data: FigureData):
+    from gfnav.plots import COLORS, UNITS, figure_legend, log_floor, new_figure
+
+    t = data.curves["t"]
+    fig, axes = new_figure(1, 3, (15.0, 4.8), f"RMS navigation error over {data.what}")
+    for b, (ax, block) in enumerate(zip(axes[0], BLOCKS)):
+        unit = UNITS[block]
         for name, label in (("open", "open loop"), ("ekf", "EKF"), ("smooth", "smoother")):
-            ax.semilogy(t, unit.factor * rms_norm(stack[f"err_{name}"][..., s], axis=0), color=COLORS[label],
-                        label=f"{label} RMSE", nonpositive="mask")
-        ax.semilogy(t, unit.factor * np.sqrt(np.mean(np.sum(stack["sigma_ekf"][..., s] ** 2, axis=-1), axis=0)),
-                    color=COLORS["sigma"], ls="--", label="EKF's own σ (RMS over runs, 3-D)", nonpositive="mask")
+            ax.semilogy(t, unit.factor * data.curves[name][:, b], color=COLORS[label], label=f"{label} RMSE",
+                        nonpositive="mask")
+        ax.semilogy(t, unit.factor * data.curves["sigma_ekf"][:, b], color=COLORS["sigma"], ls="--",
+                    label="EKF's own σ (RMS over runs, 3-D)", nonpositive="mask")
         ax.set(title=f"{block} (3-D norm)", xlabel=UNITS["time"].axis(), ylabel=unit.axis(f"RMSE of {block}"))
         log_floor(ax, 6.0)
     figure_legend(fig, ncols=4)
-    save_figure(fig, out_dir / f"rmse{suffix}.png")
+    return fig
 
-    fig, axes = new_figure(1, 3, (15.0, 4.4), f"Filter consistency: ANEES over {what}", sharey=True)
-    for b, (ax, block) in enumerate(zip(axes[0], blocks)):
-        ax.axhspan(*band, color=COLORS["sensors"], alpha=0.2, lw=0,
-                   label=f"95 % band of a consistent filter (mean of {setup.runs} χ²₃ values)")
+
+def _anees_figure(data: FigureData):
+    from gfnav.plots import COLORS, UNITS, figure_legend, new_figure
+
+    fig, axes = new_figure(1, 3, (15.0, 4.4), f"Filter consistency: ANEES over {data.what}", sharey=True)
+    for b, (ax, block) in enumerate(zip(axes[0], BLOCKS)):
+        ax.axhspan(*data.band, color=COLORS["sensors"], alpha=0.2, lw=0,
+                   label=f"95 % band of a consistent filter (mean of {data.runs} χ²₃ values)")
         ax.axhline(3, color=COLORS["reference"], ls="--", lw=0.8, label="expected value 3 (3 degrees of freedom)")
-        ax.plot(epoch_t, anees_t[:, b], color=COLORS["EKF"], lw=0.7, label="EKF ANEES (mean NEES over the runs)")
+        ax.plot(data.epoch_t, data.anees[:, b], color=COLORS["EKF"], lw=0.7,
+                label="EKF ANEES (mean NEES over the runs)")
         ax.set(title=f"{block} error", xlabel=UNITS["time"].axis(), ylim=(0, None))
     axes[0, 0].set_ylabel(UNITS["ratio"].axis("ANEES"))
     figure_legend(fig, ncols=3)
-    save_figure(fig, out_dir / f"anees{suffix}.png")
+    return fig
 
-    fig, axes = new_figure(1, 1, (8.0, 5.0), f"After the fixes stop at {setup.release:g} s: position error growth "
-                           f"({what})")
+
+def _release_figure(data: FigureData):
+    from gfnav.plots import COLORS, UNITS, figure_legend, log_floor, new_figure
+
+    fig, axes = new_figure(1, 1, (8.0, 5.0), f"After the fixes stop at {data.release:g} s: position error growth "
+                           f"({data.what})")
     ax = axes[0, 0]
-    tr = t[: stack["release_open"].shape[1]]
-    ax.semilogy(tr, rms_norm(stack["release_open"][..., 0:3], axis=0), color=COLORS["open loop"],
+    tr = data.curves["t"][: len(data.curves["release_open"])]
+    ax.semilogy(tr, data.curves["release_open"], color=COLORS["open loop"],
                 label="open loop from the true state, uncorrected sensors", nonpositive="mask")
-    ax.semilogy(tr, rms_norm(stack["release_ekf"][..., 0:3], axis=0), color=COLORS["EKF"],
+    ax.semilogy(tr, data.curves["release_ekf"], color=COLORS["EKF"],
                 label="EKF without fixes (its sensor-error estimates)", nonpositive="mask")
     ax.set(title="RMS over the runs of the growth since the release", xlabel=UNITS["time"].axis("time since release"),
            ylabel=UNITS["position"].axis("position error growth"))
     log_floor(ax, 6.0)
     figure_legend(fig, ncols=2)
-    save_figure(fig, out_dir / f"release{suffix}.png")
+    return fig
+
+
+#: The figures of each array, by file name prefix (``<name>_d<d>.png``).
+FIGURES = {"rmse": _rmse_figure, "anees": _anees_figure, "release": _release_figure}

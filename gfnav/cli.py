@@ -171,6 +171,9 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
             options["campaign"] = campaign
         with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
             module.run(staged.dir, fast=args.fast, **options)
+            if args.name in CAMPAIGNS:
+                campaign.close()  # before the record, which accounts for its time
+                staged.record["campaign"] = campaign.record()
             staged.record["exit_status"] = 0
     shutil.rmtree(work_dir, ignore_errors=True)
     with contextlib.suppress(OSError):

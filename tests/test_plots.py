@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,8 +34,8 @@ def test_save_figure_is_atomic(tmp_path):
     path = tmp_path / "figure.png"
     path.write_bytes(b"previous")
 
-    def disk_full(target, **kwargs):
-        Path(target).write_bytes(b"partial")
+    def disk_full(target, **kwargs):  # fails half-way through drawing
+        target.write(b"partial")
         raise OSError("disk full")
 
     fig, axes = new_figure(title="a figure")

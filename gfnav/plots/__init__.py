@@ -1,7 +1,8 @@
 """The plotting layer: one pyplot bootstrap, one style, one units table and the atomic PNG writer.
 
 Every figure of gfnav, ``calibration`` and ``experiments`` is made with
-:func:`pyplot` (or :func:`new_figure`) and written with :func:`save_figure`;
+:func:`pyplot` (or :func:`new_figure`) and written with :func:`save_figure` (or drawn to bytes by
+:func:`figure_bytes`, e.g. in a campaign's task);
 axis labels come from :data:`UNITS`, colours of the recurring curves from
 :data:`COLORS`.  Matplotlib is imported only when a figure is made (Agg
 backend), so ``import gfnav.plots`` stays as light as ``import gfnav``.
@@ -18,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COLORS", "STYLE", "UNITS", "Quantity", "figure_legend", "log_floor", "missing_labels", "new_figure",
-           "plain_log_ticks", "pyplot", "save_figure", "side_legend"]
+__all__ = ["COLORS", "STYLE", "UNITS", "Quantity", "figure_bytes", "figure_legend", "log_floor", "missing_labels",
+           "new_figure", "plain_log_ticks", "pyplot", "save_figure", "side_legend"]
 
 #: Matplotlib settings of every figure (applied by :func:`pyplot`).
 STYLE = {
@@ -149,15 +150,27 @@ def missing_labels(fig) -> list[str]:
     return problems
 
 
-def save_figure(fig, path: str | os.PathLike) -> None:
-    """Save atomically (temporary file, then rename; nothing is left behind on failure) and close the figure."""
-    plt = pyplot()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
+def figure_bytes(fig, format: str = "png") -> bytes:
+    """The figure drawn in ``format`` (e.g. ``"png"``), then closed.
+
+    A figure with a layout engine (:func:`new_figure`'s constrained layout) is drawn once, as laid out; one without
+    is cropped to its contents (``bbox_inches="tight"``, which draws it twice)."""
+    import io
+
+    buffer = io.BytesIO()
     try:
-        fig.savefig(tmp, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
-        os.replace(tmp, path)
+        fig.savefig(buffer, bbox_inches=None if fig.get_layout_engine() is not None else "tight", format=format)
     finally:
-        tmp.unlink(missing_ok=True)
-        plt.close(fig)
+        pyplot().close(fig)
+    return buffer.getvalue()
+
+
+def save_figure(fig, path: str | os.PathLike) -> None:
+    """Draw the figure (:func:`figure_bytes`, in the format of the file's extension) and close it; write it
+    atomically (temporary file, then rename; nothing is left behind on failure)."""
+    from gfnav.io import atomic_write
+
+    path = Path(path)
+    data = figure_bytes(fig, path.suffix.lstrip(".") or "png")
+    with atomic_write(path, "wb") as handle:
+        handle.write(data)
