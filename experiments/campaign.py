@@ -14,7 +14,7 @@ result is written, as it completes, to ``work_dir/<group>/<k>.pkl`` (pickle, wri
 renamed); a run whose file exists is read back instead of run again.
 
 A campaign times its phases in the gfnav process (:attr:`Campaign.seconds`: waiting for the cluster, submitting,
-waiting for the runs, receiving and keeping their results, the experiment's own phases named with
+waiting for the runs (and their results), keeping their results, the experiment's own phases named with
 :meth:`Campaign.timed`, shutting the cluster down) and the runs' own compute time wherever they ran;
 :meth:`Campaign.record` is that account (the command line puts it in ``run.json``).
 """
@@ -204,10 +204,8 @@ class Campaign:
                     # Higher priority first: the runs in submission order (Dask's own order favours none).
                     futures |= {client.submit(_timed_call, task, shared, k, pure=False,
                                               priority=-len(futures) - i): (group, k) for i, k in enumerate(ks)}
-        try:
-            for future in as_completed(futures):
-                with self.timed("receiving the results"):
-                    timed_result = future.result()
+        try:  # each result is fetched as soon as its run ends, while this process does something else
+            for future, timed_result in as_completed(futures, with_results=True):
                 yield *futures[future], self._computed(*timed_result)
         finally:
             client.cancel(list(futures))

@@ -158,6 +158,17 @@ def squared_errors(err: np.ndarray, name: str) -> dict[str, np.ndarray]:
             f"{name}_attitude_sq": np.sum(err[:, 6:9] ** 2, axis=-1)}
 
 
+def rmse_summary(stack: dict[str, np.ndarray], name: str) -> dict:
+    """The RMSEs of ``name`` over every sample of every run, from the runs' :func:`squared_errors` stacked (runs
+    first): 3-D position (m), position per axis, velocity (m/s), attitude (rad), 3-D position at the end."""
+    position_sq = stack[f"{name}_position_sq"]  # (runs, T, 3)
+    return {"position_m": float(np.sqrt(np.mean(np.sum(position_sq, axis=-1)))),
+            "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(position_sq, axis=(0, 1)))],
+            "velocity_mps": float(np.sqrt(np.mean(stack[f"{name}_velocity_sq"]))),
+            "attitude_rad": float(np.sqrt(np.mean(stack[f"{name}_attitude_sq"]))),
+            "position_at_end_m": float(np.sqrt(np.mean(np.sum(position_sq[:, -1], axis=-1))))}
+
+
 def rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
     """√(mean of the squared 3-D norms) of e (..., 3), over all axes or ``axis``."""
     return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
@@ -203,14 +214,7 @@ def _campaign(context: RunContext, runs: list[dict], d: str) -> tuple[dict, Figu
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
     res: dict = {}
-    rmse = {}
-    for name in ("open", "ekf", "smooth"):
-        position_sq = stack[f"{name}_position_sq"]  # (runs, T, 3)
-        rmse[name] = {"position_m": float(np.sqrt(np.mean(np.sum(position_sq, axis=-1)))),
-                      "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(position_sq, axis=(0, 1)))],
-                      "velocity_mps": float(np.sqrt(np.mean(stack[f"{name}_velocity_sq"]))),
-                      "attitude_rad": float(np.sqrt(np.mean(stack[f"{name}_attitude_sq"]))),
-                      "position_at_end_m": float(np.sqrt(np.mean(np.sum(position_sq[:, -1], axis=-1))))}
+    rmse = {name: rmse_summary(stack, name) for name in ("open", "ekf", "smooth")}
     res["rmse"] = rmse
     res["position_rmse_ratio_open_over_ekf_at_end"] = rmse["open"]["position_at_end_m"] / rmse["ekf"][
         "position_at_end_m"]

@@ -25,6 +25,14 @@ def _summary(out) -> dict:
     return results
 
 
+def _account(out) -> dict:
+    """The campaign's account in run.json; its phases (but the cluster's start, on its own thread) do not overlap."""
+    account = json.loads((out / "run.json").read_text())["campaign"]
+    phases = account["phases_s"]
+    assert 0 < sum(phases.values()) - phases.get("cluster start (in the background)", 0.0) <= account["elapsed_s"]
+    return account
+
+
 def test_run_streams_are_the_seed_sequence_children():
     children = np.random.SeedSequence(7).spawn(3)
     for k, child in enumerate(children):
@@ -55,10 +63,14 @@ def test_workers_scheduler_and_resume_give_one_results_json(tmp_path, monkeypatc
     assert main([*FAST, "--workers", "2", "--out", str(tmp_path / "two")]) == 0
     reference = _summary(tmp_path / "two")
     assert not (tmp_path / "two" / CAMPAIGN_WORK_DIR).exists()
+    account = _account(tmp_path / "two")
+    assert account["workers"] == 2 and account["runs_computed"] > 0
 
     with LocalCluster(n_workers=1, processes=False, protocol="tcp", dashboard_address=None,
                       scheduler_kwargs=NO_FIXED_PORT) as cluster:
         assert main([*FAST, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "cluster")]) == 0
+        with Campaign(scheduler=cluster.scheduler_address) as campaign:
+            assert campaign.submit(pow, 3, 4)() == 81
     assert _summary(tmp_path / "cluster") == reference
 
     real_task = consistency._run_task
@@ -77,6 +89,7 @@ def test_workers_scheduler_and_resume_give_one_results_json(tmp_path, monkeypatc
     assert main([*FAST, "--workers", "1", "--out", str(out)]) == 0
     assert _summary(out) == reference
     assert not (out / CAMPAIGN_WORK_DIR).exists()
+    assert _account(out)["runs_computed"] == account["runs_computed"] - 1  # the kept run is not run again
 
 
 @pytest.mark.parametrize(("args", "message"), [

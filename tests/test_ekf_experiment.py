@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, run
+from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, rmse_summary, run, squared_errors
 from gfnav.filter.kalman import nis_band
 
 
@@ -29,3 +29,19 @@ def test_fast_variant(tmp_path):
             assert 0.5 < res["sensor_errors"][kind]["rms_error_over_sigma"] < 1.6, (d, kind)
     small, large = (results["lever_arms"][f"{d:g}"]["rmse"]["ekf"]["attitude_rad"] for d in (0.1, 0.2))
     assert np.isfinite(small) and large < small  # a larger array senses ω better
+
+
+def test_rmse_from_the_squared_errors_is_bit_equal_to_that_of_the_errors(rng):
+    """A run returns its squared errors only (5 numbers per sample instead of 9): the RMSEs computed from them are
+    the very numbers the reduction of the full errors (runs, samples, 9) gives, the published one before."""
+    errors = rng.normal(size=(5, 3001, 9)) * np.repeat([10.0, 0.1, 1e-3], 3)
+    runs = [squared_errors(e, "ekf") for e in errors]
+    summary = rmse_summary({key: np.stack([r[key] for r in runs]) for key in runs[0]}, "ekf")
+
+    def rms(e, axis=None):  # the reduction of the errors, as written before
+        return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
+
+    assert summary == {"position_m": float(rms(errors[..., 0:3])),
+                       "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(errors[..., 0:3] ** 2, axis=(0, 1)))],
+                       "velocity_mps": float(rms(errors[..., 3:6])), "attitude_rad": float(rms(errors[..., 6:9])),
+                       "position_at_end_m": float(rms(errors[:, -1, 0:3]))}
