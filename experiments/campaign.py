@@ -241,11 +241,18 @@ class Campaign:
                 raise InputError(f"cannot reach the Dask scheduler: {exc}", source=self.scheduler,
                                  where="--scheduler") from None
         else:
+            import multiprocessing
+
             import dask
 
             # The workers' statistical profiler samples every thread's stack each 10 ms: measured, it slowed the
-            # runs by a third on the 2-core machine.
-            with dask.config.set({"distributed.worker.profile.enabled": False}):
+            # runs by a third on the 2-core machine.  Worker processes forked from a fork server (where the system
+            # has one) start and stop faster than fresh interpreters ("spawn", Dask's default): measured on the
+            # 2-core machine, a 2-worker cluster started in 1.8 s instead of 2.5 s and shut down in 0.06 s
+            # instead of 0.9 s.
+            method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  "distributed.worker.multiprocessing-method": method}):
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                              silence_logs=logging.ERROR, dashboard_address=None,
                                              scheduler_kwargs=NO_FIXED_PORT)
