@@ -4,10 +4,11 @@ Runs ``gfnav experiment ekf-vs-openloop --fast --runs N`` (default 16) as a fres
 with ``--workers W`` (default 2), alternately, ``R`` times each (default 3), each into its own temporary ``--out``;
 prints each wall time (process start included) with the 1-minute load average before it, then side by side the
 medians of each phase (the campaign's account in ``run.json``, :meth:`gfnav.experiments.campaign.Campaign.record`:
-seconds of each phase in the gfnav process, the rest being process start, imports and exit), the CPU seconds of all
-the processes, the runs' own compute time and the bytes each run returns; the speed-up; the speed-up Amdahl's law
-allows ``W`` free cores given what the ``--workers 1`` run spent outside the runs; and whether every results.json is
-the same as the first one (``run_time_s`` aside).
+seconds of each phase in the gfnav process, the rest being process start, imports and exit), the CPU seconds of the
+gfnav process, the runs' own compute time (wall and CPU: a wall time above the CPU time is time the run waited for a
+core) and the bytes each run returns; the speed-up; the speed-up Amdahl's law allows ``W`` free cores given what the
+``--workers 1`` run spent outside the runs and the figures (tasks on the workers when ``W`` > 1); and whether every
+results.json is the same as the first one (``run_time_s`` aside).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -30,23 +30,18 @@ def _results(out: Path) -> dict:
     return results
 
 
-def _cpu_of_children() -> float:
-    """User + system CPU seconds of the finished child processes (and theirs) of this process."""
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
-
-
 def _run(runs: int, workers: int, out: Path) -> dict[str, float]:
     """One campaign as a fresh process: its phases (s) as rows of the table, the wall and CPU time included."""
-    start, cpu = time.perf_counter(), _cpu_of_children()
+    start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gfnav.cli", "experiment", "ekf-vs-openloop", "--fast", "--runs", str(runs),
                     "--workers", str(workers), "--out", str(out)], check=True, stderr=subprocess.DEVNULL)
-    wall, cpu = time.perf_counter() - start, _cpu_of_children() - cpu
+    wall = time.perf_counter() - start
     record = json.loads((out / "run.json").read_text())["campaign"]
     compute = record["run_compute_s"]
     return {"process start, imports and exit": wall - record["elapsed_s"], **record["phases_s"],
-            "wall (process start included)": wall, "CPU of all processes": cpu,
+            "wall (process start included)": wall, "CPU of the gfnav process": record["process_cpu_s"],
             "runs' compute, sum over the runs": compute["sum"], "runs' compute, median per run": compute["median"],
+            "runs' CPU, sum over the runs": compute["cpu_sum"],
             "MB returned per run": record["kept_result_bytes"] / record["runs_computed"] / 1e6}
 
 
@@ -76,12 +71,13 @@ def main() -> None:
     for name in names:
         print(f"{name:44}" + "".join(f"{m[name]:14.2f}" if name in m else f"{'-':>14}" for m in medians.values()))
     one, many = (m["wall (process start included)"] for m in medians.values())
-    serial = one - medians[1]["runs' compute, sum over the runs"]
-    bound = one / (serial + (one - serial) / args.workers)
+    parallel = medians[1]["runs' compute, sum over the runs"] + medians[1]["figures"]  # tasks with W workers
+    serial = one - parallel
+    bound = one / (serial + parallel / args.workers)
     print(f"\nekf-vs-openloop --fast --runs {args.runs}: median --workers 1 {one:.1f} s, --workers {args.workers} "
           f"{many:.1f} s, speed-up {one / many:.2f}x on {os.cpu_count()} cores; results.json identical: {same}")
-    print(f"outside the runs (serial with --workers 1): {serial:.1f} s of {one:.1f} s ({100 * serial / one:.0f} %): "
-          f"Amdahl's bound on {args.workers} free cores {bound:.2f}x")
+    print(f"serial (--workers 1 outside the runs and figures, which are tasks): {serial:.1f} s of {one:.1f} s "
+          f"({100 * serial / one:.0f} %): Amdahl's bound on {args.workers} free cores {bound:.2f}x")
 
 
 if __name__ == "__main__":

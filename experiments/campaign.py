@@ -70,7 +70,7 @@ class Campaign:
         self._cluster: Any = None
         self._starting: Future | None = None  # the background start of the cluster (see __enter__)
         self._clock = _PhaseClock()
-        self._compute: list[float] = []  # each run's own compute time (s), where it ran
+        self._compute: list[tuple[float, float]] = []  # each run's own (wall, CPU) seconds, where it ran
         self._kept_bytes = 0
         self._opened = time.perf_counter()
 
@@ -84,15 +84,16 @@ class Campaign:
         return self._clock(phase)
 
     def record(self) -> dict:
-        """The account of the campaign so far: where its runs ran, how many ran here and their compute time (sum and
-        median, s), the bytes of the results kept, the wall seconds of each phase in the gfnav process, and the
-        time since the campaign was opened."""
+        """The account of the campaign so far: where its runs ran, how many ran here, their compute time where
+        they ran (wall: sum and median; CPU: sum; s), the bytes of the results kept, the wall seconds of each phase
+        in the gfnav process, the time since the campaign was opened and the CPU time of the gfnav process."""
+        wall, cpu = np.reshape(self._compute, (-1, 2)).T
         return {"workers": self.workers if self.scheduler is None else None, "scheduler": self.scheduler,
                 "runs_computed": len(self._compute), "run_compute_s": {
-                    "sum": float(np.sum(self._compute)),
-                    "median": float(np.median(self._compute)) if self._compute else None},
+                    "sum": float(np.sum(wall)), "median": float(np.median(wall)) if self._compute else None,
+                    "cpu_sum": float(np.sum(cpu))},
                 "kept_result_bytes": self._kept_bytes, "phases_s": dict(self.seconds),
-                "elapsed_s": time.perf_counter() - self._opened}
+                "elapsed_s": time.perf_counter() - self._opened, "process_cpu_s": time.process_time()}
 
     def size(self, default: int) -> int:
         """The number of runs: ``runs`` if given, else the experiment's ``default``."""
@@ -210,9 +211,9 @@ class Campaign:
         finally:
             client.cancel(list(futures))
 
-    def _computed(self, seconds: float, result: T) -> T:
-        """``result``, its run's compute time ``seconds`` counted."""
-        self._compute.append(seconds)
+    def _computed(self, wall: float, cpu: float, result: T) -> T:
+        """``result``, its run's compute time (``wall`` and ``cpu`` seconds) counted."""
+        self._compute.append((wall, cpu))
         return result
 
     def _connect(self):
@@ -260,11 +261,12 @@ class Campaign:
         return self._client
 
 
-def _timed_call(task: Callable[[Any, int], T], context: Any, k: int) -> tuple[float, T]:
-    """``(seconds, task(context, k))``: a run and its compute time (s) where it runs (a Dask task)."""
-    start = time.perf_counter()
+def _timed_call(task: Callable[[Any, int], T], context: Any, k: int) -> tuple[float, float, T]:
+    """``(wall, cpu, task(context, k))``: a run and its compute time (wall and CPU seconds of its thread) where it
+    runs (a Dask task)."""
+    start, cpu = time.perf_counter(), time.thread_time()
     result = task(context, k)
-    return time.perf_counter() - start, result
+    return time.perf_counter() - start, time.thread_time() - cpu, result
 
 
 class _PhaseClock:

@@ -163,10 +163,12 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     if args.workers is not None and args.scheduler is not None:
         raise InputError("the runs go to the --scheduler's workers: give --workers or --scheduler, not both",
                          where="--workers")
-    module = importlib.import_module(EXPERIMENTS[args.name][0])
     options: dict = {} if args.data is None else {"data": Path(args.data)}
     work_dir = Path(args.out) / CAMPAIGN_WORK_DIR / f"{args.name}{'-fast' if args.fast else ''}"
-    with Campaign(args.runs, args.workers or all_cores(), args.scheduler, work_dir) as campaign:
+    # A cluster (for a campaign only) starts in the background while the experiment is imported.
+    workers = (args.workers or all_cores()) if args.name in CAMPAIGNS else 1
+    with Campaign(args.runs, workers, args.scheduler, work_dir) as campaign:
+        module = importlib.import_module(EXPERIMENTS[args.name][0])
         if args.name in CAMPAIGNS:
             options["campaign"] = campaign
         with io.run_outputs(args.out, f"experiment {args.name}", command_line=args.command_line) as staged:
