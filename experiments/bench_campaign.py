@@ -42,6 +42,8 @@ def _run(runs: int, workers: int, out: Path) -> dict[str, float]:
             "wall (process start included)": wall, "CPU of the gfnav process": record["process_cpu_s"],
             "runs' compute, sum over the runs": compute["sum"], "runs' compute, median per run": compute["median"],
             "runs' CPU, sum over the runs": compute["cpu_sum"],
+            "first run started (s after the campaign opened)": record["runs_from_s"],
+            "after the last run ended (to the campaign's end)": record["elapsed_s"] - record["runs_until_s"],
             "MB returned per run": record["kept_result_bytes"] / record["runs_computed"] / 1e6}
 
 
@@ -67,9 +69,10 @@ def main() -> None:
     medians = {w: {name: statistics.median(r.get(name, 0.0) for r in rs) for name in dict.fromkeys(
         name for r in rs for name in r)} for w, rs in rows.items()}
     names = list(dict.fromkeys(name for m in medians.values() for name in m))
-    print(f"\nmedians of {args.repeats} (s unless stated)" + "".join(f"{f'--workers {w}':>14}" for w in medians))
+    heading = f"medians of {args.repeats} (s unless stated)"
+    print(f"\n{heading:50}" + "".join(f"{f'--workers {w}':>14}" for w in medians))
     for name in names:
-        print(f"{name:44}" + "".join(f"{m[name]:14.2f}" if name in m else f"{'-':>14}" for m in medians.values()))
+        print(f"{name:50}" + "".join(f"{m[name]:14.2f}" if name in m else f"{'-':>14}" for m in medians.values()))
     one, many = (m["wall (process start included)"] for m in medians.values())
     parallel = medians[1]["runs' compute, sum over the runs"] + medians[1]["figures"]  # tasks with W workers
     serial = one - parallel

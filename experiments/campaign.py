@@ -70,9 +70,9 @@ class Campaign:
         self._cluster: Any = None
         self._starting: Future | None = None  # the background start of the cluster (see __enter__)
         self._clock = _PhaseClock()
-        self._compute: list[tuple[float, float]] = []  # each run's own (wall, CPU) seconds, where it ran
+        self._compute: list[tuple[float, float, float]] = []  # each run's start (epoch s), wall and CPU seconds
         self._kept_bytes = 0
-        self._opened = time.perf_counter()
+        self._opened, self._opened_at = time.perf_counter(), time.time()
 
     @property
     def seconds(self) -> dict[str, float]:
@@ -86,12 +86,16 @@ class Campaign:
     def record(self) -> dict:
         """The account of the campaign so far: where its runs ran, how many ran here, their compute time where
         they ran (wall: sum and median; CPU: sum; s), the bytes of the results kept, the wall seconds of each phase
-        in the gfnav process, the time since the campaign was opened and the CPU time of the gfnav process."""
-        wall, cpu = np.reshape(self._compute, (-1, 2)).T
+        in the gfnav process, when the first run started and the last one ended (s since the campaign was opened;
+        the clocks of other machines may differ), the time since the campaign was opened and the CPU time of the
+        gfnav process."""
+        started, wall, cpu = np.reshape(self._compute, (-1, 3)).T
         return {"workers": self.workers if self.scheduler is None else None, "scheduler": self.scheduler,
                 "runs_computed": len(self._compute), "run_compute_s": {
                     "sum": float(np.sum(wall)), "median": float(np.median(wall)) if self._compute else None,
                     "cpu_sum": float(np.sum(cpu))},
+                "runs_from_s": float(np.min(started) - self._opened_at) if self._compute else None,
+                "runs_until_s": float(np.max(started + wall) - self._opened_at) if self._compute else None,
                 "kept_result_bytes": self._kept_bytes, "phases_s": dict(self.seconds),
                 "elapsed_s": time.perf_counter() - self._opened, "process_cpu_s": time.process_time()}
 
@@ -102,7 +106,7 @@ class Campaign:
     def __enter__(self) -> Campaign:
         """Start the cluster (if the campaign uses one) in the background: it comes up while the experiment
         prepares its runs."""
-        self._opened = time.perf_counter()
+        self._opened, self._opened_at = time.perf_counter(), time.time()
         if self.scheduler is not None or self.workers > 1:
             from concurrent.futures import ThreadPoolExecutor
 
@@ -211,9 +215,9 @@ class Campaign:
         finally:
             client.cancel(list(futures))
 
-    def _computed(self, wall: float, cpu: float, result: T) -> T:
-        """``result``, its run's compute time (``wall`` and ``cpu`` seconds) counted."""
-        self._compute.append((wall, cpu))
+    def _computed(self, started: float, wall: float, cpu: float, result: T) -> T:
+        """``result``, its run's start (``time.time()``) and compute time (``wall`` and ``cpu`` seconds) counted."""
+        self._compute.append((started, wall, cpu))
         return result
 
     def _connect(self):
@@ -261,12 +265,12 @@ class Campaign:
         return self._client
 
 
-def _timed_call(task: Callable[[Any, int], T], context: Any, k: int) -> tuple[float, float, T]:
-    """``(wall, cpu, task(context, k))``: a run and its compute time (wall and CPU seconds of its thread) where it
-    runs (a Dask task)."""
-    start, cpu = time.perf_counter(), time.thread_time()
+def _timed_call(task: Callable[[Any, int], T], context: Any, k: int) -> tuple[float, float, float, T]:
+    """``(started, wall, cpu, task(context, k))``: a run, when it started (``time.time()``) and its compute time
+    (wall and CPU seconds of its thread) where it runs (a Dask task)."""
+    started, start, cpu = time.time(), time.perf_counter(), time.thread_time()
     result = task(context, k)
-    return time.perf_counter() - start, time.thread_time() - cpu, result
+    return started, time.perf_counter() - start, time.thread_time() - cpu, result
 
 
 class _PhaseClock:
