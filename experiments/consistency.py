@@ -42,6 +42,7 @@ from gfnav.experiments.manoeuvres import GRAVITY, MANOEUVRE, START
 from gfnav.filter.config import FilterConfig, load_filter_config
 from gfnav.filter.health import assess
 from gfnav.filter.kalman import nis_band
+from gfnav.filter.measurements import AidingSeries
 from gfnav.filter.model import true_sensor_errors
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
@@ -73,8 +74,9 @@ BLOCKS = ("position", "velocity", "attitude", "rate")
 #: The statistics of a calibrated array (bias m/s², misalignment rad, scale), priors and draws alike: the slow
 #: motion once more with them (with the shipped, uncalibrated statistics it is beyond the filter).
 CALIBRATED = {"sensors_bias_sigma": 1e-3, "sensors_misalignment_sigma": 1e-4, "sensors_scale_sigma": 1e-4}
-#: The arrays of that extra case.
+#: The arrays of that extra case, and the seed of its first (array a: CALIBRATED_SEED + a).
 CALIBRATED_ARRAYS = (("paper10", 0.2), ("triad12", 0.1))
+CALIBRATED_SEED = 20262221
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,18 @@ def motion_class_settings(motion: HarmonicMotion, axes: tuple[int, ...]) -> dict
             "initial_angular_accel_sigma": np.sqrt(_mean_square_derivative(motion, 1, axes))}
 
 
+def unsensed_components(solver: ArraySolver) -> tuple[int, ...]:
+    """The rate components whose ω̇ the array cannot sense (paper10: (0,))."""
+    return tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3]))
+
+
+def case_config(solver: ArraySolver, motion_name: str, sensors: dict | None = None) -> FilterConfig:
+    """The filter of a case: the shipped defaults with the motion class's settings (:func:`motion_class_settings`)
+    and ``sensors`` (FilterConfig fields, e.g. :data:`CALIBRATED`) replacing the sensor statistics."""
+    return replace(load_filter_config(), **motion_class_settings(MOTIONS[motion_name], unsensed_components(solver)),
+                   **(sensors or {}))
+
+
 def drawn_errors(n: int, cfg: FilterConfig, rng: np.random.Generator) -> SensorErrors:
     """Sensor errors drawn from the filter's own priors (the 'told the truth' case)."""
     return SensorErrors.none(n).with_values(
@@ -138,21 +152,45 @@ def _run_task(ctx: RunContext, k: int) -> dict:
     return _one_run(ctx.arr, ctx.truth, ctx.cfg, run_rng(ctx.seed, k), ctx.duration)
 
 
-def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: float) -> dict:
+@dataclass(frozen=True)
+class RunDraws:
+    """What run k of a case draws from its stream: the sensor errors, the outputs (T, N), the initial state and
+    the position fixes."""
+
+    errors: SensorErrors
+    outputs: np.ndarray
+    init: InitialState
+    fixes: AidingSeries
+
+
+def draw_run(arr: SensorArray, truth: Kinematics, cfg: FilterConfig, rng: np.random.Generator,
+             duration: float) -> RunDraws:
+    """The draws of one run, in the campaign's order (sensor errors, outputs, initial state, fixes)."""
     errs = drawn_errors(arr.n, cfg, rng)
     y, _ = simulate_outputs(arr, errs, truth, RATE, rng)
     init = drawn_initial_state(truth.initial_state(GRAVITY), cfg, rng)
-    res = run_filter(ArraySolver(arr), truth.t, y, init, cfg, [position_fixes(truth, rng, duration)])
-    k = res.epoch_index
+    return RunDraws(errs, y, init, position_fixes(truth, rng, duration))
+
+
+def epoch_errors(res, truth: Kinematics) -> np.ndarray:
+    """Errors (K, 12) of position, velocity, attitude and rate at the covariance epochs of a filter result."""
     err = navigation_errors(res.trajectory, truth)
-    err = np.column_stack([err, res.trajectory.angular_rate - truth.angular_rate])[k]
+    return np.column_stack([err, res.trajectory.angular_rate - truth.angular_rate])[res.epoch_index]
+
+
+def _one_run(arr, truth, cfg: FilterConfig, rng: np.random.Generator, duration: float) -> dict:
+    draws = draw_run(arr, truth, cfg, rng, duration)
+    res = run_filter(ArraySolver(arr), truth.t, draws.outputs, draws.init, cfg, [draws.fixes])
+    k = res.epoch_index
+    err = epoch_errors(res, truth)
     nees = block_nees(err, res.epoch_cov)
     health = assess(res, cfg.health_limits())
     use = truth.t[k] >= 1.0
     z_sq = err[use, 0:6] ** 2 / np.einsum("kii->ki", res.epoch_cov[use, 0:6, 0:6])  # per axis (error/σ)²
     return {"nees": nees, "epoch_t": truth.t[k], "health": health.status, "axis_z_sq": z_sq.mean(axis=0),
             "problems": ",".join(c.name for c in health.problems()),
-            "sensor_norm": (res.sensor_estimates[-1] - true_sensor_errors(errs, res.state)) / res.sensor_sigma[-1],
+            "sensor_norm": ((res.sensor_estimates[-1] - true_sensor_errors(draws.errors, res.state))
+                            / res.sensor_sigma[-1]),
             "position_sq": np.sum(navigation_errors(res.trajectory, truth)[:, 0:3] ** 2, axis=1)}
 
 
@@ -162,8 +200,8 @@ def _case(arr, motion_name: str, setup: Setup, seed: int, campaign: Campaign, gr
     statistics, priors and draws alike."""
     motion = MOTIONS[motion_name]
     solver = ArraySolver(arr)
-    unsensed = tuple(int(c) for c in np.flatnonzero(~solver.observable[0:3]))
-    cfg = replace(load_filter_config(), **motion_class_settings(motion, unsensed), **(sensors or {}))
+    unsensed = unsensed_components(solver)
+    cfg = case_config(solver, motion_name, sensors)
     truth = simulate_truth(motion, START, setup.duration, RATE)
     runs = campaign.map(_run_task, RunContext(arr, truth, cfg, setup.duration, seed), setup.runs, group,
                         "Monte Carlo run")
@@ -253,7 +291,7 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
                                     20261221 + 100 * a + m, campaign) for m, motion in enumerate(setup.motions)}
         _figure(out_dir / f"anees_{name}_d{d:g}.png", f"{name}, d = {d:g} m", series, band, setup)
     series = {f"{name} d = {d:g} m, slow": _run_case(res, f"{name} d={d:g} slow calibrated", builtin_array(name, d),
-                                                      "slow", setup, 20262221 + a, campaign, CALIBRATED)
+                                                      "slow", setup, CALIBRATED_SEED + a, campaign, CALIBRATED)
               for a, (name, d) in enumerate(setup.calibrated)}
     if series:
         _figure(out_dir / "anees_slow_calibrated.png", "calibrated sensors", series, band, setup)

@@ -33,6 +33,11 @@ z − h(ω̂) = H(ω) δω − δωₐ δω_b, so the prediction gains +P_ab whe
 (z − h(ω̂) = H(ω̂) δω + δωₐ δω_b).  So does the second-order mean of the velocity error rate
 (:func:`~gfnav.filter.model.attitude_mean_drift`): expanded about the truth, exp([φ]×) Cf − Cf has the mean
 +½ (P_φφ − tr(P_φφ) I) Cf, about the estimate Ĉf − exp(−[φ]×) Ĉf has −½ (P_φφ − tr(P_φφ) I) Ĉf.
+
+**The second-order term at the actual error** (a diagnostic of issue 9, ``actual_second_order=`` the true
+kinematics): the velocity and position gain −½ [φ]×² Ĉf (+½ [φ]×² Cf for the oracle) with φ the nominal's *true*
+attitude error at the interval's start, instead of the mean over P_φφ: the filter then knows the term's zero-mean
+part, which no Gaussian error state can carry (``gfnav experiment slow-motion``).
 """
 
 from __future__ import annotations
@@ -55,7 +60,15 @@ from gfnav.filter.model import (
     sensor_sensitivity,
     true_sensor_errors,
 )
-from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_normalize, quat_rotate, quat_to_matrix
+from gfnav.rotation import (
+    quat_conjugate,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+    quat_to_rotvec,
+)
 from gfnav.sensor_model import SensorErrors
 from gfnav.solvers import ArraySolver
 from gfnav.state import Kinematics
@@ -130,10 +143,12 @@ def _van_loan(f_nav: np.ndarray, qn: np.ndarray, t_len: float) -> np.ndarray:
 
 class ReferencePropagator:
     """:func:`gfnav.filter.kernel.propagate_stretch` in plain numpy; with ``linearisation`` the oracle whose
-    Jacobians are evaluated at the truth (see the module docstring)."""
+    Jacobians are evaluated at the truth; with ``actual_second_order`` (the true kinematics on the log's times) the
+    second-order velocity term at the nominal's true attitude error (see the module docstring)."""
 
-    def __init__(self, linearisation: Linearisation | None = None):
+    def __init__(self, linearisation: Linearisation | None = None, actual_second_order: Kinematics | None = None):
         self.linearisation = linearisation
+        self.actual_second_order = actual_second_order
 
     def __call__(self, nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
                  out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
@@ -148,11 +163,13 @@ class ReferencePropagator:
         ep = stretch.epochs
         for j in range(len(ep) - 1):
             k0, k1 = int(ep[j]), int(ep[j + 1])
+            q_start = nominal.q.copy()
             rates, q_mid = self._mechanize(nominal, stretch, model, k0, k1, acc, out)
             _correct(out, slice(k0 + 1, k1), x, sigma)  # by x at the interval's start
             point = self._point(k0, k1, first, stretch, model, nominal.a, rates, q_mid)
             t_len = stretch.t[k1] - stretch.t[k0]
-            drift = attitude_mean_drift(p[state.attitude, state.attitude], point.c, point.f)  # P at the start
+            drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude], q_start,
+                                                              stretch.t[k0]), point.c, point.f)  # at the start
             phi, sens, integral, weighted = self._propagate(x, p, point, model, state, t_len)
             drift *= 1.0 if self.linearisation is None else -1.0  # the oracle's expansion is about the truth
             x[state.velocity] += drift * t_len
@@ -180,6 +197,15 @@ class ReferencePropagator:
                 nominal.a[list(state.accel_axes)] -= x[state.angular_accel]
                 x[state.rate], x[state.angular_accel] = 0.0, 0.0
         return OK
+
+    def _attitude_moment(self, p_att: np.ndarray, q: np.ndarray, t: float) -> np.ndarray:
+        """E[φφᵀ] (3, 3) rad² of the second-order velocity term at time ``t`` (s): P_φφ, or with
+        ``actual_second_order`` φφᵀ of the true attitude error of the nominal attitude ``q`` there."""
+        if self.actual_second_order is None:
+            return p_att
+        truth = self.actual_second_order
+        phi = quat_to_rotvec(quat_multiply(q, quat_conjugate(truth.attitude[int(np.searchsorted(truth.t, t))])))
+        return np.outer(phi, phi)
 
     @staticmethod
     def _remove_leak(terms: np.ndarray, w: np.ndarray, model: StretchModel) -> np.ndarray:
