@@ -531,8 +531,18 @@ def test_attitude_mean_drift_by_monte_carlo_and_in_the_kernel(rng):
     assert np.all(np.abs(exact - expected) < tol), (exact, expected, tol)
     assert np.all(tol < 0.05 * np.linalg.norm(expected))  # the test resolves the term
     drift = np.empty(3)
-    p = np.zeros((12, 12))
+    p, x = np.zeros((12, 12)), np.zeros(12)
     p[6:9, 6:9] = p_att
-    kernel.attitude_mean_drift(p, c, f_body, drift)
+    kernel.attitude_mean_drift(p, x, c, f_body, drift)
     assert np.allclose(drift, expected, rtol=1e-12, atol=1e-15)
     assert expected @ cf > 0  # Ĉf − E[Cf] along Ĉf: the truth's mean specific force is shorter
+    # With an error-state mean x_φ (before a reset) the second moment about the nominal is P + x_φ x_φᵀ; the
+    # quadratic's mean under N(x_φ, P) is exactly −½ (S − tr S I) Ĉf, here against the samples shifted by x_φ.
+    x[6:9] = rng.normal(0, 0.01, 3)
+    kernel.attitude_mean_drift(p, x, c, f_body, drift)
+    shifted = phi + x[6:9]
+    quadratic = -0.5 * (shifted * (shifted @ cf)[:, None] - np.sum(shifted**2, axis=1)[:, None] * cf)
+    assert np.allclose(drift, attitude_mean_drift(p_att + np.outer(x[6:9], x[6:9]), c, f_body), rtol=1e-12,
+                       atol=1e-15)
+    assert np.all(np.abs(drift - quadratic.mean(axis=0)) < 5 * quadratic.std(axis=0) / np.sqrt(len(phi)))
+    assert np.linalg.norm(drift - expected) > 0.05 * np.linalg.norm(expected)  # the mean's share is resolved

@@ -11,7 +11,7 @@ Every covariance interval j of a stretch between resets, in three steps:
    :func:`interval_blocks`, rotated to the navigation frame) and :func:`propagate_covariance`
    (x and P in blocks, Φ = [[Φ_nn, Φ_ns], [0, I]]: P_ss gets just the sensor random walks);
    x's velocity and position gain the second-order mean of the attitude error
-   (:func:`attitude_mean_drift`, with P at the interval's start);
+   (:func:`attitude_mean_drift`, with P_φφ + x_φx_φᵀ at the interval's start);
 3. centripetal update — :func:`centripetal_measurement` (H, ν, R), the noise terms of the
    interval-mean rate and :func:`gfnav.filter.kalman.cholesky_update`;
 
@@ -414,15 +414,17 @@ def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndar
 
 
 @_inline
-def attitude_mean_drift(p: np.ndarray, c: np.ndarray, fbar: np.ndarray, drift: np.ndarray) -> None:
-    """``drift`` (3,) m/s² ← −½ (P_φφ − tr(P_φφ) I) C f̄, the second-order mean of the velocity error rate
-    (:func:`gfnav.filter.model.attitude_mean_drift`)."""
+def attitude_mean_drift(p: np.ndarray, x: np.ndarray, c: np.ndarray, fbar: np.ndarray, drift: np.ndarray) -> None:
+    """``drift`` (3,) m/s² ← −½ (S − tr(S) I) C f̄ with S = E[φφᵀ] = P_φφ + x_φ x_φᵀ, the second-order mean of the
+    velocity error rate (:func:`gfnav.filter.model.attitude_mean_drift`)."""
     cf = np.dot(c, fbar)
-    trace = p[ATT, ATT] + p[ATT + 1, ATT + 1] + p[ATT + 2, ATT + 2]
+    trace = 0.0
+    for i in range(3):
+        trace += p[ATT + i, ATT + i] + x[ATT + i] * x[ATT + i]
     for i in range(3):
         val = -trace * cf[i]
         for k in range(3):
-            val += p[ATT + i, ATT + k] * cf[k]
+            val += (p[ATT + i, ATT + k] + x[ATT + i] * x[ATT + k]) * cf[k]
         drift[i] = -0.5 * val
 
 
@@ -607,7 +609,7 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
         t_len = t[k1] - t[k0]
         transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, accel_axes,
                         phi_top, qd, mcross)
-        attitude_mean_drift(p, c_half, fbar, drift)  # at the interval's start
+        attitude_mean_drift(p, x, c_half, fbar, drift)  # at the interval's start
         propagate_covariance(phi_top, qd, rw_var, t_len, x, p)
         for i in range(3):
             x[VEL + i] += drift[i] * t_len

@@ -23,7 +23,7 @@ crossing instead of stalling at zero.  Linearised: δṗ = δv, δv̇ = Ĉ δf �
 φ̇ = Ĉ δω, δω̇ = δ(ω̇) + Σ_c e_c δa_c, with δ[ω̇, f] = −U G δs + U n: U the unmixing
 matrix, G the sensitivities (:func:`sensitivity_blocks`), n the output noise.  Sensor
 errors follow random walks.  The velocity error's mean gains the second-order term of the attitude
-error, −½ (P_φφ − tr(P_φφ) I) Ĉf (:func:`attitude_mean_drift`; about ½ g σ²_tilt along gravity).
+error, −½ (S − tr(S) I) Ĉf with S = P_φφ + x_φx_φᵀ (:func:`attitude_mean_drift`; about ½ g σ²_tilt along gravity).
 
 **Centripetal measurement.**  The interval mean of the unmixed quadratic terms ωₐω_b
 (those the array observes) against the nominal rate: H = [−∂(ωₐω_b)/∂ω, −U_ab G, 0]
@@ -226,11 +226,11 @@ def mean_rate_covariance(p_rate: np.ndarray, qc_rate: np.ndarray, t_len: float) 
 def attitude_mean_drift(p_att: np.ndarray, c: np.ndarray, f_body: np.ndarray) -> np.ndarray:
     """The mean (3,) m/s² (navigation frame) that the attitude error adds to the velocity error rate at second order.
 
-    Given the data the truth is C = exp(−[φ]×) Ĉ with φ ~ N(0, P_φφ), so
-    ė_v = Ĉf − exp(−[φ]×) Ĉf = [φ]× Ĉf − ½ [φ]×² Ĉf + O(φ³); with E[[φ]×²] = P_φφ − tr(P_φφ) I the mean is
-    −½ (P_φφ − tr(P_φφ) I) Ĉf: the rotated specific force the truth integrates is on average shorter than Ĉf
-    by ½ tr(P_⊥)|f|, P_⊥ the attitude covariance across f (for f ≈ −g, ½ g (σ²_φN + σ²_φE) along gravity).
-    ``p_att`` P_φφ (3, 3) rad², ``c`` Ĉ body→navigation, ``f_body`` f̂ (3,) m/s².
+    Given the data the truth is C = exp(−[φ]×) Ĉ with φ ~ N(x_φ, P_φφ) about the nominal Ĉ, so
+    ė_v = Ĉf − exp(−[φ]×) Ĉf = [φ]× Ĉf − ½ [φ]×² Ĉf + O(φ³); with E[[φ]×²] = S − tr(S) I, S = E[φφᵀ] =
+    P_φφ + x_φ x_φᵀ, the mean is −½ (S − tr(S) I) Ĉf: the rotated specific force the truth integrates is on
+    average shorter than Ĉf by ½ tr(S_⊥)|f|, S_⊥ the attitude second moment across f (for f ≈ −g,
+    ½ g (S_NN + S_EE) along gravity).  ``p_att`` S (3, 3) rad², ``c`` Ĉ body→navigation, ``f_body`` f̂ (3,) m/s².
     """
     cf = c @ f_body
     return -0.5 * (p_att @ cf - np.trace(p_att) * cf)

@@ -11,7 +11,8 @@ model of :mod:`gfnav.filter.model` and scipy: per covariance interval
   linearisation point (mid-interval attitude, interval-mean specific force, the sensitivities at the
   interval-mean [ω̇, f] and the mean of the end rates); Q_d of the navigation block by Van Loan's method,
   the sensor and angular-acceleration random walks added to their diagonal (rate × T); x's velocity and
-  position gain the second-order mean of the attitude error over the interval (P_φφ at its start);
+  position gain the second-order mean of the attitude error over the interval (E[φφᵀ] = P_φφ + x_φx_φᵀ at its
+  start);
 * the centripetal update of the interval means of the observed products ωₐω_b with
   :func:`~gfnav.filter.model.centripetal_jacobian`, the Gaussian moments of the quadratic at
   Cov(δω̄) (:func:`~gfnav.filter.model.mean_rate_covariance`), the noise cross-covariance of the
@@ -168,8 +169,8 @@ class ReferencePropagator:
             _correct(out, slice(k0 + 1, k1), x, sigma)  # by x at the interval's start
             point = self._point(k0, k1, first, stretch, model, nominal.a, rates, q_mid)
             t_len = stretch.t[k1] - stretch.t[k0]
-            drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude], q_start,
-                                                              stretch.t[k0]), point.c, point.f)  # at the start
+            drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude], x[state.attitude],
+                                                              q_start, stretch.t[k0]), point.c, point.f)  # at the start
             phi, sens, integral, weighted = self._propagate(x, p, point, model, state, t_len)
             drift *= 1.0 if self.linearisation is None else -1.0  # the oracle's expansion is about the truth
             x[state.velocity] += drift * t_len
@@ -198,11 +199,12 @@ class ReferencePropagator:
                 x[state.rate], x[state.angular_accel] = 0.0, 0.0
         return OK
 
-    def _attitude_moment(self, p_att: np.ndarray, q: np.ndarray, t: float) -> np.ndarray:
-        """E[φφᵀ] (3, 3) rad² of the second-order velocity term at time ``t`` (s): P_φφ, or with
-        ``actual_second_order`` φφᵀ of the true attitude error of the nominal attitude ``q`` there."""
+    def _attitude_moment(self, p_att: np.ndarray, x_att: np.ndarray, q: np.ndarray, t: float) -> np.ndarray:
+        """E[φφᵀ] (3, 3) rad² of the second-order velocity term at time ``t`` (s): P_φφ + x_φ x_φᵀ (the nominal's
+        attitude error has the error-state mean x_φ), or with ``actual_second_order`` φφᵀ of the true attitude error
+        of the nominal attitude ``q`` there."""
         if self.actual_second_order is None:
-            return p_att
+            return p_att + np.outer(x_att, x_att)
         truth = self.actual_second_order
         phi = quat_to_rotvec(quat_multiply(q, quat_conjugate(truth.attitude[int(np.searchsorted(truth.t, t))])))
         return np.outer(phi, phi)
