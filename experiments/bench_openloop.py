@@ -178,8 +178,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.reference:
         reference_main(*args.reference)
         return {}
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
+    if cores is not None:
+        os.sched_setaffinity(0, {min(cores)})
     n, n_loop = args.samples, min(args.loop_samples, args.samples)
 
     array = builtin_array("paper10")
@@ -232,7 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
     t, y = io.read_accel_csv(inputs[".csv"], array)
     init = io.read_init_toml(init_path)
     names = ("navigate", "reference", "csv", "parquet", "compute", "solve", "mechanize", "savetxt", "write csv",
-             "write parquet", "loop")
+             "write parquet", "loop", "csv all cores", "parquet all cores")
     table = io.trajectory_table(sim.truth)
     times: dict[str, list[float]] = {name: [] for name in names}
     shares: dict[str, list[dict[str, float]]] = {"csv": [], "parquet": []}
@@ -243,6 +244,10 @@ def main(argv: list[str] | None = None) -> dict:
             spent = pipeline(suffix)
             times[suffix[1:]].append(sum(spent.values()))
             shares[suffix[1:]].append(spent)
+            if cores is not None and len(cores) > 1:  # the same on every core (the CSV writer formats in threads)
+                os.sched_setaffinity(0, cores)
+                times[f"{suffix[1:]} all cores"].append(sum(pipeline(suffix).values()))
+                os.sched_setaffinity(0, {min(cores)})
         elapsed, vectorised = timed(lambda: navigate_open_loop(solver, t, y, init))
         times["compute"].append(elapsed)
         elapsed, solution = timed(lambda: solver.solve(t, y, init.angular_rate))
@@ -259,26 +264,33 @@ def main(argv: list[str] | None = None) -> dict:
             (("navigate", tmp / "nav" / "openloop.csv"), ("reference", tmp / "reference.csv"),
              ("parquet", tmp / "openloop.parquet"))}
 
+    times = {name: v for name, v in times.items() if v}  # "all cores" only on a machine with more than one
+    names = tuple(name for name in names if name in times)
     median = {name: float(np.median(v)) for name, v in times.items()}
     rates = {name: (n_loop if name == "loop" else n) / median[name] for name in names}
     ratios = {"navigate_vs_reference": median["reference"] / median["navigate"],
               "compute_vs_loop": rates["compute"] / rates["loop"],
               "savetxt_vs_csv_writer": median["savetxt"] / median["write csv"]}
     print(f"open loop, paper10, {n} samples at {SAMPLE_RATE:g} Hz; medians of {args.repeats} repeats; one core "
-          f"({platform.processor() or platform.machine()}, numpy {np.__version__})")
+          f"unless said ({platform.processor() or platform.machine()}, numpy {np.__version__})")
     labels = {"navigate": "gfnav navigate, CSV in/out (new process)",
               "reference": "simple reference, CSV in/out (new process)",
               "csv": "read + compute + write, CSV", "parquet": "read + compute + write, Parquet",
               "compute": "compute (solve + mechanize)", "solve": "  solve (ArraySolver.solve)",
               "mechanize": "  mechanize", "savetxt": "write (T, 14): numpy.savetxt %.15g (inexact)",
               "write csv": "write (T, 14): gfnav CSV (pyarrow, exact)", "write parquet": "write (T, 14): Parquet",
-              "loop": f"per-sample Python loop ({n_loop} samples)"}
+              "loop": f"per-sample Python loop ({n_loop} samples)",
+              "csv all cores": f"read + compute + write, CSV, {len(cores or ())} cores",
+              "parquet all cores": f"read + compute + write, Parquet, {len(cores or ())} cores"}
+    labels = {name: label for name, label in labels.items() if name in median}
     for name, label in labels.items():
         print(f"  {label:46s} {median[name]:8.3f} s {rates[name]:12.4g} samples/s")
     targets = (("gfnav navigate vs the reference", ratios["navigate_vs_reference"], 3.0, "x"),
                ("read + compute + write, CSV", rates["csv"], 4e5, "samples/s"),
                ("read + compute + write, Parquet", rates["parquet"], 1e6, "samples/s"),
-               ("compute", rates["compute"], 1e6, "samples/s"))
+               ("compute", rates["compute"], 1e6, "samples/s"),
+               *((f"read + compute + write, {kind}, {len(cores)} cores", rates[f"{kind} all cores"], target,
+                  "samples/s") for kind, target in (("csv", 4e5), ("parquet", 1e6)) if f"{kind} all cores" in rates))
     for kind, spent in shares.items():
         total = sum(float(np.median([run[phase] for run in spent])) for phase in phases)
         print(f"  read + compute + write, {kind}, share of the time: " + ", ".join(
