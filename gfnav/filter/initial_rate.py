@@ -56,6 +56,7 @@ from gfnav.geometry import kinematic_vector
 from gfnav.progress import step
 from gfnav.solvers import ArraySolver
 from gfnav.state import InitialState
+from gfnav.validation import sample_interval
 
 __all__ = ["BLOCK", "LLR_THRESHOLD", "REFINE_WINDOW", "WINDOWS", "InitialRate", "initial_rate_from_data",
            "with_initial_rate"]
@@ -200,7 +201,7 @@ class _Log:
     def __init__(self, solver: ArraySolver, t: np.ndarray, y: np.ndarray, cfg: FilterConfig,
                  bias_sigma: np.ndarray | None, misalignment_sigma: np.ndarray | None):
         self.solver, self.t, self.y = solver, t, y
-        self.h = float(np.median(np.diff(t)))
+        self.h = sample_interval(t)
         state = cfg.error_state(solver.array.n)
         self.state = state
         sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)

@@ -140,7 +140,7 @@ def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries]
     excluded sensor's error moves as fast as its output: its estimate is fed back into the compensation often,
     keeping the nominal close and the error state small)."""
     n = len(t)
-    h = float(np.median(np.diff(t))) if n > 1 else 1.0
+    h = sample_interval(t)
     updates: dict[int, list] = {}
     unused = 0
     for series in aiding:
@@ -495,7 +495,7 @@ def event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries] 
     t = np.asarray(t, dtype=float)
     zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
     epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts, screening)
-    return Schedule(len(t), float(np.median(np.diff(t))) if len(t) > 1 else 1.0, epochs, ends, updates, unused)
+    return Schedule(len(t), sample_interval(t), epochs, ends, updates, unused)
 
 
 @dataclass(frozen=True)
