@@ -148,11 +148,18 @@ def run(args: argparse.Namespace) -> int:
             yield start, t, (correct(y) if correct is not None else y)
 
     # ---- first pass: the sample times and the fault screening
+    # the times in place when the log says how many (Parquet), else in parts joined at the end (twice their size then)
     times: list[np.ndarray] = []
+    placed = np.empty(log.n_rows if log.n_rows_exact else 0)
+    filled = [0]
 
     def timed():
         for start, t, y in outputs():
-            times.append(t)
+            if not times and start + len(t) <= len(placed):
+                placed[start:start + len(t)] = t
+                filled[0] = start + len(t)
+            else:
+                times.append(t)
             yield start, t, y
 
     began = time.perf_counter()
@@ -165,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
             screening = Screening()
             for _ in timed():
                 pass
-    t_all = np.concatenate(times)
+    t_all = placed[:filled[0]] if not times else np.concatenate([placed[:filled[0]], *times])
     times.clear()
     step(f"read {len(t_all)} samples from {args.accel}")
     if abs(t_all[0] - init.t0) > 1e-9 * max(1.0, abs(t_all[0])):
@@ -180,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         schedule = event_schedule(t_all, cfg, aiding, zupts, screening)
     n, span = len(t_all), (float(t_all[0]), float(t_all[-1]))
     del t_all
+    placed = np.empty(0)  # the times are no longer needed (the schedule holds what it needs of them)
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)
