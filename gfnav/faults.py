@@ -223,9 +223,9 @@ class Screening:
         return out
 
     def without_jumps(self, start: int, y: np.ndarray) -> np.ndarray:
-        """:meth:`screened` outputs y (n, N) of samples ``start`` … with every step's jump taken out from its sample
-        on (what the open loop, which has no bias states, navigates with)."""
-        out = self.screened(start, y)
+        """A copy of the :meth:`screened` outputs y (n, N) of samples ``start`` … with every step's jump taken out
+        from its sample on (what the open loop, which has no bias states, navigates with)."""
+        out = np.array(y, dtype=float)
         for jump in self.jumps:
             if jump.sample < start + len(out):
                 out[max(jump.sample - start, 0):, jump.sensor] -= jump.size

@@ -20,7 +20,9 @@ import contextlib
 import itertools
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +40,10 @@ from gfnav.streaming import (
     pieces_of,
 )
 from gfnav.validation import number
+
+if TYPE_CHECKING:
+    from gfnav.faults import Screening
+    from gfnav.filter.schedule import Schedule
 
 __all__ = ["SIGMA_COLUMNS", "add_arguments", "output_step", "run", "sensor_error_columns"]
 
@@ -147,19 +153,14 @@ def run(args: argparse.Namespace) -> int:
         for start, t, y in log.chunks(CHUNK_SAMPLES):
             yield start, t, (correct(y) if correct is not None else y)
 
-    # ---- first pass: the sample times and the fault screening
-    # the times in place when the log says how many (Parquet), else in parts joined at the end (twice their size then)
-    times: list[np.ndarray] = []
-    placed = np.empty(log.n_rows if log.n_rows_exact else 0)
-    filled = [0]
+    # ---- first pass: the fault screening, and the filter's schedule from the sample times (not kept)
+    from gfnav.filter.schedule import ScheduleBuilder
+
+    times = ScheduleBuilder(cfg, aiding, zupts)
 
     def timed():
         for start, t, y in outputs():
-            if not times and start + len(t) <= len(placed):
-                placed[start:start + len(t)] = t
-                filled[0] = start + len(t)
-            else:
-                times.append(t)
+            times.add(t)
             yield start, t, y
 
     began = time.perf_counter()
@@ -172,40 +173,28 @@ def run(args: argparse.Namespace) -> int:
             screening = Screening()
             for _ in timed():
                 pass
-    t_all = placed[:filled[0]] if not times else np.concatenate([placed[:filled[0]], *times])
-    times.clear()
-    step(f"read {len(t_all)} samples from {args.accel}")
-    if abs(t_all[0] - init.t0) > 1e-9 * max(1.0, abs(t_all[0])):
-        raise InputError(f"the first accel sample is at t = {float(t_all[0])!r} but the initial state is at "
+    step(f"read {times.n} samples from {args.accel}")
+    if abs(times.t_first - init.t0) > 1e-9 * max(1.0, abs(times.t_first)):
+        raise InputError(f"the first accel sample is at t = {times.t_first!r} but the initial state is at "
                          f"t0 = {float(init.t0)!r}",
                          source=args.init, where="t0")
-    every = output_step(log.h, len(t_all), args.output_rate)
-    schedule = None
-    if aided:
-        from gfnav.filter.runner import event_schedule
-
-        schedule = event_schedule(t_all, cfg, aiding, zupts, screening)
-    n, span = len(t_all), (float(t_all[0]), float(t_all[-1]))
-    del t_all
-    placed = np.empty(0)  # the times are no longer needed (the schedule holds what it needs of them)
+    every = output_step(log.h, times.n, args.output_rate)
+    schedule = times.finish(screening) if aided else None
+    first = FirstPass(screening, schedule, times.n, (times.t_first, times.t_last), len(aiding),
+                      0 if zupts is None else len(zupts), time.perf_counter() - began)
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
     out = Path(args.out)
     inputs = [path for path in (args.accel, args.init, args.position, args.velocity, args.attitude, args.zupt,
                                 args.filter, args.calibration, args.truth) if path]
-    suffix = TABLE_FORMATS[args.table_format]
     with io.run_outputs(out, "navigate", OUTPUT_FILES, inputs, args.command_line) as staged:
-        _print_screening(screening, span)
-        nav = _Navigation(args, solver, log, cfg, init, screening, schedule, priors, n, staged.dir, suffix, every)
-        nav.span = span
-        nav.phases = staged.record.setdefault("phases_s", {})
-        nav.phases["read and screen (first pass)"] = time.perf_counter() - began
-        nav.filter_line = (f"error-state EKF: {len(aiding)} aiding file(s), {0 if zupts is None else len(zupts)} ZUPT "
-                           "interval(s)")
+        _print_screening(screening, first.span)
+        nav = _Navigation(args, solver, log, cfg, init, first, priors, staged.dir,
+                          staged.record.setdefault("phases_s", {}), every)
         began = time.perf_counter()
         try:
             status = nav.run(outputs())
-            nav.phases["total"] = nav.phases["read and screen (first pass)"] + time.perf_counter() - began
+            nav.phases["total"] = first.seconds + time.perf_counter() - began
         finally:
             nav.close()
         staged.record["exit_status"] = status
@@ -238,18 +227,34 @@ def _print_screening(screening, span: tuple[float, float]) -> None:
               "rate, or the noise density too small)", file=sys.stderr)
 
 
+@dataclass(frozen=True)
+class FirstPass:
+    """What the first pass over the log found: its ``screening``, the filter's ``schedule`` (None unaided), the
+    number of samples ``n``, the time ``span`` (first, last) s, the aiding files and ZUPT intervals given, and its
+    seconds."""
+
+    screening: Screening
+    schedule: Schedule | None
+    n: int
+    span: tuple[float, float]
+    aiding_files: int
+    zupt_intervals: int
+    seconds: float
+
+
 class _Navigation:
     """The second pass of ``navigate`` over the log's chunks: the initial rate from the first seconds, the open
     loop and the filter chunk by chunk with their rows written as they come, then the smoother (batches, last
     first), the summary, the health verdict and the figures (see :mod:`gfnav.streaming`)."""
 
-    def __init__(self, args, solver, log, cfg, init, screening, schedule, priors, n: int, stage: Path, suffix: str,
+    def __init__(self, args, solver, log, cfg, init, first: FirstPass, priors, stage: Path, phases: dict,
                  every: int):
         from gfnav import io
 
-        self.args, self.solver, self.log, self.cfg, self.init = args, solver, log, cfg, init
-        self.screening, self.schedule, self.priors, self.n = screening, schedule, priors, n
-        self.stage, self.suffix, self.every = stage, suffix, every
+        self.args, self.solver, self.log, self.cfg, self.init, self.priors = args, solver, log, cfg, init, priors
+        self.screening, self.schedule, self.n, self.span = first.screening, first.schedule, first.n, first.span
+        schedule, n = first.schedule, first.n
+        self.stage, self.suffix, self.every = stage, TABLE_FORMATS[args.table_format], every
         self.aided = schedule is not None
         self.writers: dict = {}  # the per-sample tables being written (opened by run)
         self.truth = {}
@@ -259,8 +264,10 @@ class _Navigation:
         self.errors = {name: TruthErrors() for name in self.truth}
         self.thinned = {name: Thinned(n) for name in ("openloop", "ekf", "smoother", "truth")}
         self.scratch: list = []  # temporary folders in the staging folder
-        self.filter_line, self.span = "", (0.0, 0.0)
-        self.phases: dict[str, float] = {}  # seconds per phase (run.json → phases_s)
+        self.filter_line = (f"error-state EKF: {first.aiding_files} aiding file(s), {first.zupt_intervals} ZUPT "
+                            "interval(s)")
+        self.phases = phases  # seconds per phase (run.json → phases_s)
+        phases["read and screen (first pass)"] = first.seconds
 
     def close(self) -> None:
         for scratch in self.scratch:
@@ -304,7 +311,8 @@ class _Navigation:
     def _screened(self, chunks):
         """(start, t, y screened, y screened and without the steps' jumps) of each chunk."""
         for start, t, y in chunks:
-            yield start, t, self.screening.screened(start, y), self.screening.without_jumps(start, y)
+            screened = self.screening.screened(start, y)
+            yield start, t, screened, self.screening.without_jumps(start, screened)
 
     def _open_loop(self, chunks, open_loop):
         """The open loop over each chunk (rows written, reductions added); the chunks passed on for the filter."""

@@ -7,7 +7,8 @@ import pytest
 from ekf_data import fixes, simulated
 
 from gfnav.filter.config import load_filter_config
-from gfnav.filter.runner import Checkpoints, FilterRun, event_schedule, run_filter
+from gfnav.filter.runner import Checkpoints, FilterRun, run_filter
+from gfnav.filter.schedule import event_schedule
 from gfnav.filter.smoother import smooth_batches, smooth_result
 from gfnav.solvers import ArraySolver
 from gfnav.state import Trajectory

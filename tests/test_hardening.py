@@ -6,6 +6,7 @@ Every case fails at argument-check or reading time, so each test runs in well un
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -347,14 +348,22 @@ def test_a_simulation_larger_than_the_disk_is_refused(capsys, tmp_path):
 
 def test_zupt_samples_equal_the_plain_schedule_and_stay_bounded():
     """The ZUPT update samples equal the plain rule's (every ``interval`` from t0, each on its nearest sample inside
-    [t0 − h/2, t1 + h/2]) on random cases, while an interval of 10⁹ s or a step of 10⁻⁹ s allocates no more than the
-    log has samples."""
-    from gfnav.filter.runner import _zupt_samples
+    [t0 − h/2, t1 + h/2]) on random cases, whole and in random chunks, while an interval of 10⁹ s or a step of
+    10⁻⁹ s allocates no more than the log has samples."""
+    from gfnav.filter.config import load_filter_config
+    from gfnav.filter.schedule import ScheduleBuilder
 
     def plain(t, t0, t1, interval, h):
-        times = np.arange(t0, t1 + 1e-12, interval)
+        times = t0 + np.arange(int(np.floor((t1 + 1e-12 - t0) / interval)) + 1) * interval
         idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(len(t)))).astype(int), 0, len(t) - 1))
         return idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
+
+    def zupt_samples(t, t0, t1, interval, cuts=()):
+        builder = ScheduleBuilder(replace(load_filter_config(None), aiding_zupt_interval=interval,
+                                          aiding_zero_rate=False), zupts=np.array([[t0, t1]]))
+        for part in np.split(t, cuts):
+            builder.add(part)
+        return np.array(sorted(builder.finish().updates), dtype=int)
 
     rng = np.random.default_rng(3)
     for _ in range(400):
@@ -362,11 +371,12 @@ def test_zupt_samples_equal_the_plain_schedule_and_stay_bounded():
         t = rng.uniform(-5, 5) + np.arange(int(rng.integers(2, 2000))) * h
         t0 = rng.uniform(t[0] - 2, t[-1] + 1)
         t1, interval = t0 + rng.uniform(0, 3), float(rng.choice([0.1, 0.5, h, 1.5 * h, 0.003, 1e-4]))
-        assert np.array_equal(_zupt_samples(t, t0, t1, interval, h), plain(t, t0, t1, interval, h))
+        cuts = np.sort(rng.integers(0, len(t), int(rng.integers(0, 5))))
+        assert np.array_equal(zupt_samples(t, t0, t1, interval, cuts), plain(t, t0, t1, interval, h))
     t = np.arange(600001) / 1000.0
-    assert len(_zupt_samples(t, 4.5, 1e9, 0.1, 1e-3)) == 5956  # the ZUPT row 4.5,1e9 of a 600 s log
-    assert len(_zupt_samples(t, 10.0, 11.0, 1e-9, 1e-3)) == 1001
-    assert len(_zupt_samples(t, 700.0, 800.0, 0.1, 1e-3)) == 0  # outside the log: counted as unused aiding
+    assert len(zupt_samples(t, 4.5, 1e9, 0.1)) == 5956  # the ZUPT row 4.5,1e9 of a 600 s log
+    assert len(zupt_samples(t, 10.0, 11.0, 1e-9)) == 1001
+    assert len(zupt_samples(t, 700.0, 800.0, 0.1)) == 0  # outside the log: counted as unused aiding
 
 
 def test_aiding_outside_the_log_is_reported(sim, capsys, tmp_path):

@@ -72,8 +72,8 @@ def _assert_chunked_is_whole(t, y, sizes, **settings):
         assert getattr(chunked, name) == getattr(whole, name), (name, sizes[:10])
     pieces = list(_chunks(t, y, sizes))
     assert np.array_equal(np.concatenate([chunked.screened(s, yc) for s, _tc, yc in pieces]), whole.outputs)
-    assert np.array_equal(np.concatenate([chunked.without_jumps(s, yc) for s, _tc, yc in pieces]),
-                          whole.without_jumps(0, y))
+    assert np.array_equal(np.concatenate([chunked.without_jumps(s, chunked.screened(s, yc)) for s, _tc, yc in pieces]),
+                          whole.without_jumps(0, whole.outputs))
     return whole
 
 

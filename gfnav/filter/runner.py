@@ -51,6 +51,7 @@ from gfnav.filter.model import (
     term_noise,
     unsensed_leakage,
 )
+from gfnav.filter.schedule import Schedule, event_schedule
 from gfnav.geometry import design_matrix
 from gfnav.rotation import quat_from_rotvec, quat_multiply, rotate_components
 from gfnav.sensor_model import tangent_basis
@@ -111,72 +112,10 @@ class FilterResult:
     log: FilterLog
 
 
-def _zupt_samples(t: np.ndarray, t0: float, t1: float, interval: float, h: float) -> np.ndarray:
-    """Sample indices (sorted, unique) of the zero-velocity updates of the interval [t0, t1] (s): the times
-    t0 + k·interval, each on its nearest sample, kept where that sample lies in [t0 − h/2, t1 + h/2].  Only the
-    times near the log are made (one beyond it at each end, which lands on the first or last sample), and with an
-    interval below the sample step h every sample within h/2 of the times' span is one, so no input allocates more
-    than the log has samples."""
-    lo, hi = np.searchsorted(t, t0 - h / 2), np.searchsorted(t, t1 + h / 2, side="right") - 1
-    if hi < lo:
-        return np.zeros(0, dtype=int)
-    k_lo = max(0, int(np.ceil((t[lo] - h / 2 - t0) / interval)) - 1)
-    k_hi = min(int(np.floor((t1 + 1e-12 - t0) / interval)), int(np.floor((t[hi] + h / 2 - t0) / interval)) + 1)
-    if interval < h:  # denser than the samples: every sample within h/2 of the times' span [t0, t_last] is one
-        t_last = t0 + np.floor((t1 + 1e-12 - t0) / interval) * interval
-        j = np.arange(lo, hi + 1)
-        return j[(t[j] >= t0 - h / 2) & (t[j] <= t_last + h / 2)]
-    times = t0 + np.arange(k_lo, k_hi + 1) * interval
-    times = times[times < t1 + 1e-12]
-    idx = np.unique(np.clip(np.round(np.interp(times, t, np.arange(len(t)))).astype(int), 0, len(t) - 1))
-    return idx[(t[idx] >= t0 - h / 2) & (t[idx] <= t1 + h / 2)]
-
-
-def _event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries], zupts: np.ndarray,
-                    screening: Screening | None = None):
-    """Sample indices of covariance epochs and of stretch ends, and the aiding updates per sample.  With a
-    ``screening``, every sample where a fault's action starts or stops ends a stretch, and inside an exclusion
-    every sample is an epoch and each covariance interval's step ends a stretch (the
-    excluded sensor's error moves as fast as its output: its estimate is fed back into the compensation often,
-    keeping the nominal close and the error state small)."""
-    n = len(t)
-    h = sample_interval(t)
-    updates: dict[int, list] = {}
-    unused = 0
-    for series in aiding:
-        idx = np.searchsorted(t, series.t)
-        idx = np.clip(idx, 1, n - 1)
-        near = np.where(np.abs(series.t - t[idx - 1]) <= np.abs(series.t - t[idx]), idx - 1, idx)
-        inside = (series.t >= t[0] - h / 2) & (series.t <= t[-1] + h / 2)
-        unused += int(np.sum(~inside))
-        for k in np.flatnonzero(inside):
-            updates.setdefault(int(near[k]), []).append((series.kind, series.values[k], float(series.sigma[k]),
-                                                         float(series.t[k] - t[near[k]])))
-    for t0, t1 in zupts:
-        idx = _zupt_samples(t, t0, t1, cfg.aiding_zupt_interval, h)
-        unused += int(len(idx) == 0)
-        for k in idx:
-            lst = updates.setdefault(int(k), [])
-            lst.append(("zero_velocity", np.zeros(3), cfg.aiding_zupt_velocity_sigma, 0.0))
-            if cfg.aiding_zero_rate:
-                lst.append(("zero_rate", np.zeros(3), cfg.aiding_zupt_rate_sigma, 0.0))
-    step = max(1, int(round(cfg.numerics_covariance_interval / h)))
-    reset = max(step, int(round(cfg.numerics_reset_interval / h)))
-    ends = np.union1d(np.arange(reset, n - 1, reset), [k for k in updates if k > 0])
-    if screening is not None:
-        ends = np.union1d(ends, [k for k in screening.action_samples() if 0 < k < n - 1])
-    dense = [np.arange(ex.start, min(ex.stop, n)) for ex in (screening.exclusions if screening else ())]
-    for ex in (screening.exclusions if screening else ()):
-        ends = np.union1d(ends, np.arange(ex.start, min(ex.stop, n - 1), step))
-    ends = np.union1d(ends, [n - 1]).astype(int)
-    epochs = np.union1d(np.arange(0, n, step), np.concatenate([ends, *dense])).astype(int)
-    return epochs, ends, updates, unused
-
-
 class _Stepper:
     """The filter between stretches: error state x, P, the nominal, the sensor estimates and the logs.
 
-    ``epochs`` the sample indices of the covariance epochs (:func:`_event_schedule`): the per-epoch and
+    ``epochs`` the sample indices of the covariance epochs (:mod:`gfnav.filter.schedule`): the per-epoch and
     per-interval logs are allocated for all of them at once and filled stretch by stretch.
     """
 
@@ -473,29 +412,6 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
     arr = solver.array
     return screen_outputs(t, y, sigma, arr.ids, cfg.faults_false_alarm_rate, cfg.sensors_range, cfg.faults_stuck_window,
                           design_matrix(arr.positions, arr.axes)[:, solver.observable])
-
-
-@dataclass(frozen=True)
-class Schedule:
-    """When the filter does what over a log of ``n`` samples at step ``h`` (s): the sample indices of the covariance
-    epochs and of the stretch ends, the aiding updates per sample and the number of aiding values not used
-    (:func:`event_schedule`)."""
-
-    n: int
-    h: float
-    epochs: np.ndarray
-    ends: np.ndarray
-    updates: dict
-    unused: int
-
-
-def event_schedule(t: np.ndarray, cfg: FilterConfig, aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
-                   screening: Screening | None = None) -> Schedule:
-    """The :class:`Schedule` of a log with sample times t (T,) s (see :func:`_event_schedule`)."""
-    t = np.asarray(t, dtype=float)
-    zupts = np.zeros((0, 2)) if zupts is None else np.asarray(zupts, dtype=float)
-    epochs, ends, updates, unused = _event_schedule(t, cfg, list(aiding), zupts, screening)
-    return Schedule(len(t), sample_interval(t), epochs, ends, updates, unused)
 
 
 @dataclass(frozen=True)
