@@ -257,10 +257,14 @@ class _Navigation:
         self.stage, self.suffix, self.every = stage, TABLE_FORMATS[args.table_format], every
         self.aided = schedule is not None
         self.writers: dict = {}  # the per-sample tables being written (opened by run)
-        self.truth = {}
+        self.truth = {}  # output → its truth reader: one pass for the open loop and the filter, one for the smoother
         if args.truth:
-            for name in ("openloop", "ekf", "smoother"):
-                self.truth[name] = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES), args.truth)
+            second_pass = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES), args.truth,
+                                       ("openloop", "ekf") if self.aided else ("openloop",))
+            self.truth = {"openloop": second_pass, **({"ekf": second_pass} if self.aided else {})}
+            if args.smooth:
+                self.truth["smoother"] = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES),
+                                                      args.truth, ("smoother",))
         self.errors = {name: TruthErrors() for name in self.truth}
         self.thinned = {name: Thinned(n) for name in ("openloop", "ekf", "smoother", "truth")}
         self.scratch: list = []  # temporary folders in the staging folder
@@ -325,9 +329,9 @@ class _Navigation:
     def _open_loop_rows(self, start: int, traj) -> int:
         """Write and reduce the open loop's samples from ``start``; the samples written after them."""
         self.writers["openloop"].write(start, trajectory_table(traj))
-        self._reduce("openloop", start, traj)
-        if self.truth:
-            self.thinned["truth"].add(start, self.truth["openloop"].taken)
+        truth = self._reduce("openloop", start, traj)
+        if truth is not None:
+            self.thinned["truth"].add(start, truth)
         return start + len(traj.t)
 
     def _filter(self, chunks, rate_cov, found_rate) -> int:
@@ -352,6 +356,8 @@ class _Navigation:
                             chunk.products_measured, chunk.products_predicted, chunk.products_sigma)
             attitude.add(chunk.trajectory.t, chunk.sigma[:, 6:9])
             self._reduce("ekf", chunk.start, chunk.trajectory, chunk.sigma)
+        if self.truth:
+            self.truth["ekf"].release("ekf")
         for _ in chunks:  # after a divergence the open loop goes on to the end of the log
             pass
         self.phases["filter"] = run.seconds
@@ -409,11 +415,15 @@ class _Navigation:
         self.scratch.append(scratch)
         return Path(scratch.name)
 
-    def _reduce(self, name: str, start: int, trajectory, sigma=None) -> None:
-        """Add a chunk of output ``name`` to its figure's samples and its errors against the truth."""
+    def _reduce(self, name: str, start: int, trajectory, sigma=None):
+        """Add a chunk of output ``name`` to its figure's samples and its errors against the truth; the truth's
+        rows there (None without a truth)."""
         self.thinned[name].add(start, trajectory, sigma)
-        if name in self.truth:
-            self.errors[name].add(trajectory, self.truth[name].take(start, trajectory.t), sigma)
+        if name not in self.truth:
+            return None
+        truth = self.truth[name].take(start, trajectory.t, name)
+        self.errors[name].add(trajectory, truth, sigma)
+        return truth
 
     def _smooth(self, run, keep) -> None:
         """The smoother over the batches kept (last first, into pieces on disk), then its table in time order."""

@@ -59,18 +59,20 @@ class Thinned:
 
 
 class AlignedTruth:
-    """The truth trajectory read in chunks alongside the log: :meth:`take` returns the rows of samples
-    start … start + S − 1 (asked in order), checked against the log's times there."""
+    """The truth trajectory read in chunks alongside the log, once for several ``readers`` (the outputs checked
+    against it, each asking for its samples in order): :meth:`take` returns the rows of samples
+    start … start + S − 1, checked against the log's times there.  Rows that no reader can ask for again are
+    dropped, so what is held is the span between the readers (:meth:`release` one that asks no more)."""
 
-    def __init__(self, chunks: Iterable[Trajectory], source: str):
+    def __init__(self, chunks: Iterable[Trajectory], source: str, readers: tuple[str, ...] = ("output",)):
         self.chunks: Iterator[Trajectory] = iter(chunks)
         self.source = source
         self.buffer: Trajectory | None = None
         self.first = 0  # sample index of the buffer's first row
-        self.taken: Trajectory | None = None  # the rows of the last take
+        self.position = dict.fromkeys(readers, 0)  # per reader: the first sample it may still ask for
 
-    def take(self, start: int, t: np.ndarray) -> Trajectory:
-        """The truth at the samples start … start + len(t) − 1, whose times are t (s)."""
+    def take(self, start: int, t: np.ndarray, reader: str = "output") -> Trajectory:
+        """The truth at the samples start … start + len(t) − 1, whose times are t (s), for ``reader``."""
         need = start + len(t)
         while self.buffer is None or self.first + len(self.buffer.t) < need:
             try:
@@ -82,8 +84,19 @@ class AlignedTruth:
         rows = self.buffer.slice(start - self.first, need - self.first)
         if len(t) and np.max(np.abs(rows.t - t)) > 1e-6:
             raise InputError("truth times must equal the accel times (same samples)", source=self.source)
-        self.buffer, self.first, self.taken = self.buffer.slice(start - self.first), start, rows
+        self.position[reader] = start
+        self._drop()
         return rows
+
+    def release(self, reader: str) -> None:
+        """``reader`` asks for no more rows."""
+        self.position.pop(reader, None)
+        self._drop()
+
+    def _drop(self) -> None:
+        keep = min(self.position.values(), default=self.first + (0 if self.buffer is None else len(self.buffer.t)))
+        if self.buffer is not None and keep > self.first:
+            self.buffer, self.first = self.buffer.slice(keep - self.first), keep
 
     def finish(self, n: int) -> None:
         """Check that the truth has no sample beyond the log's ``n``."""
