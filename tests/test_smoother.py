@@ -9,7 +9,7 @@ from gfnav.filter.config import load_filter_config
 from gfnav.filter.model import reset_jacobian
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
-from gfnav.filter.smoother import rts_smooth, smooth_result
+from gfnav.filter.smoother import rts_smooth, rts_smooth_reference, smooth_result
 from gfnav.solvers import ArraySolver
 
 
@@ -168,3 +168,30 @@ def test_smoother_with_attitude_resets_equals_batch_solution(rng):
     _traj, sigma = smooth_result(res)
     np.testing.assert_allclose(sigma[res.epoch_index], np.sqrt([np.diag(batch_cov[b, b])[:9] for b in blk]),
                                rtol=1e-9)
+
+
+def test_compiled_recursion_equals_its_numpy_specification(rng):
+    """On an EKF run with attitude resets (G ≠ I folded into the stored transitions' first rows) the compiled RTS
+    pass, with and without the covariances, equals the step-by-step numpy recursion to rounding: a different
+    order of the same exact algebra (the means alone through one solve of a vector, C d = P Aᵀ (P⁻)⁻¹ d)."""
+    res = attitude_reset_run(rng).result
+    store = res.smoother
+    args = [store[name] for name in ("x_post", "p_post", "x_pred", "p_pred", "a")]
+    assert store["a"].shape[1:] == (12, res.state.dim)
+    xs_ref, ps_ref = rts_smooth_reference(*args)
+    steps = []
+    xs, ps = rts_smooth(*args, progress=lambda j, n: steps.append((j, n)))
+    xs_means, no_ps = rts_smooth(*args, covariances=False)
+    scale = np.sqrt(np.diagonal(ps_ref, axis1=1, axis2=2))
+    assert no_ps is None and steps[-1] == (len(xs) - 1, len(xs) - 1)
+    assert np.abs(xs_ref[0] - store["x_post"][0]).max() / scale[0].max() > 1e-3  # the pass changed something
+    for got in (xs, xs_means):
+        np.testing.assert_allclose(got / scale, xs_ref / scale, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(ps / (scale[:, :, None] * scale[:, None, :]),
+                               ps_ref / (scale[:, :, None] * scale[:, None, :]), rtol=0, atol=1e-11)
+    traj, sigma = smooth_result(res)
+    traj_means, no_sigma = smooth_result(res, sigma=False)
+    assert no_sigma is None
+    np.testing.assert_array_equal(sigma[res.epoch_index], np.sqrt(np.diagonal(ps, axis1=1, axis2=2)[:, :9]))
+    for name in ("position", "velocity", "attitude", "angular_rate"):
+        np.testing.assert_allclose(getattr(traj_means, name), getattr(traj, name), rtol=0, atol=1e-12)

@@ -263,8 +263,21 @@ class _Stepper:
         self.cnis = np.zeros(n_int)  # products and their noise σ
         self.c_accepted = np.ones(n_int, dtype=bool)
         self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
-        self.store = ({"x_post": [], "p_post": [], "x_pred": [], "p_pred": [], "a": [], "nominal": []}
-                      if smooth else None)
+        self.store = self._smoother_store(base, n_ep) if smooth else None
+
+    def _smoother_store(self, base: int, n_ep: int) -> dict:
+        """The smoother's quantities of a batch of ``n_ep`` epochs, allocated once and filled in place by the
+        kernel and :meth:`record_epoch`: per epoch it holds (the first one only in the first batch, ``base`` 0:
+        later batches start at the previous batch's last epoch) ``x_post`` (·, dim), ``p_post`` (·, dim, dim) and
+        ``nominal`` (·, 13) = [p, v, q, ω]; per interval from each epoch to the next ``x_pred`` (n_ep − 1, dim),
+        ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the transition's first rows (its other rows
+        are those of the identity)."""
+        dim, n_int = self.state.dim, max(n_ep - 1, 0)
+        self.post_base = self.e_base + (base > 0)  # the epoch of the store's first posterior
+        n_post = n_ep - (base > 0)
+        return {"x_post": np.empty((n_post, dim)), "p_post": np.empty((n_post, dim, dim)),
+                "nominal": np.empty((n_post, 13)), "x_pred": np.empty((n_int, dim)),
+                "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim))}
 
     # ---- at a sample: aiding updates, the reset, the outputs
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
@@ -297,13 +310,14 @@ class _Stepper:
         self.x, self.p, *_ = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen_now)
         self.recoveries.append((t, kind, nis))
 
-    def record_epoch(self) -> None:
-        """Keep x, P and the nominal after the updates and before the reset (for the smoother)."""
+    def record_epoch(self, epoch: int) -> None:
+        """Keep x, P and the nominal after the updates and before the reset at the covariance epoch ``epoch`` (for
+        the smoother)."""
         if self.store is not None:
-            nom = self.nominal
-            self.store["x_post"].append(self.x.copy())
-            self.store["p_post"].append(self.p.copy())
-            self.store["nominal"].append((nom.p.copy(), nom.v.copy(), nom.q.copy(), nom.w.copy()))
+            nom, row = self.nominal, epoch - self.post_base
+            self.store["x_post"][row] = self.x
+            self.store["p_post"][row] = self.p
+            self.store["nominal"][row] = np.concatenate([nom.p, nom.v, nom.q, nom.w])
 
     def reset(self, k: int, epoch: int) -> None:
         """Feed the error state back into the nominal and the sensor estimates at sample k, the covariance
@@ -332,7 +346,7 @@ class _Stepper:
         out.p[0], out.v[0], out.q[0], out.w[0] = nom.p, nom.v, nom.q, nom.w
         offset, umix = compensation(self.solver, self.state, self.sensor_hat, self.sigma_y)
         self.aiding_updates(0, umix[3:6] @ (self.y[0] - offset))
-        self.record_epoch()
+        self.record_epoch(0)
         self.reset(0, 0)
 
     # ---- a stretch between resets
@@ -396,7 +410,6 @@ class _Stepper:
 
     def stretch(self, s0: int, s1: int) -> None:
         """Propagate from sample s0 to s1 (the covariance epochs inside), then update and reset at s1."""
-        dim = self.state.dim
         if not np.isfinite(self.x).all() or not np.isfinite(self.p).all():
             raise DivergenceError("the error state or its covariance is not finite")
         # the stretch's epochs e0 … e1 (searched: a mask over every epoch of 1 h took ≈ 1 ms a stretch), local
@@ -418,9 +431,7 @@ class _Stepper:
         log = kernel.IntervalLog(self.epoch_cov[e0 + 1 - eb:e1 + 1 - eb], self.cnis[e0 - eb:e1 - eb],
                                  self.c_accepted[e0 - eb:e1 - eb],
                                  np.empty((n_int, 13)), measured, predicted)
-        kept = self.no_smoother if self.store is None else kernel.SmootherLog(
-            np.empty((n_int, NAV_DIM, dim)), np.empty((n_int, dim)), np.empty((n_int, dim, dim)),
-            np.empty((n_int, dim)), np.empty((n_int, dim, dim)))
+        kept = self.no_smoother if self.store is None else self._smoother_rows(e0, e1)
         ks = slice(s0 - b, s1 - b + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
         status = self.propagate(self.nominal, self.x, self.p, kernel.Stretch(self.t[ks], terms, ep, self.gravity),
@@ -436,32 +447,31 @@ class _Stepper:
             c_counts["accepted"] += int(log.accepted.sum())
             c_counts["rejected"] += int(n_int - log.accepted.sum())
         if self.store is not None:
-            self._keep_for_smoother(kept, log.nominal_end)
+            self._keep_for_smoother(kept, log.nominal_end, e0)
         self.aiding_updates(s1, terms[-1, 3:6])
-        self.record_epoch()
+        self.record_epoch(e1)
         self.sensor_hat[self.state.offset("bias") - NAV_DIM:][:self.state.n] += ramps[-1]  # the estimates at s1
         self.reset(s1, e1)
         self._jumps(s1)
         nom = self.nominal
         self.out.p[s1 - b], self.out.v[s1 - b], self.out.q[s1 - b], self.out.w[s1 - b] = nom.p, nom.v, nom.q, nom.w
 
-    def _keep_for_smoother(self, kept, nominal_end: np.ndarray) -> None:
-        """The smoother's transitions A = Φ G (G the reset before the first interval), predictions, posteriors."""
-        store, dim = self.store, self.state.dim
-        phi, eye = np.eye(dim), np.eye(dim)
-        n_int = len(nominal_end)
-        for j in range(n_int):
-            phi[:NAV_DIM] = kept.phi[j]
-            store["a"].append(phi @ self.g_prev)
-            self.g_prev = eye
-            store["x_pred"].append(kept.x_pred[j])
-            store["p_pred"].append(kept.p_pred[j])
-            if j < n_int - 1:
-                store["x_post"].append(kept.x_post[j])
-                store["p_post"].append(kept.p_post[j])
-                nm = nominal_end[j]
-                store["nominal"].append([nm[0:3], nm[3:6], nm[6:10], nm[10:13]])
+    def _smoother_rows(self, e0: int, e1: int) -> kernel.SmootherLog:
+        """The store's rows of the intervals e0 … e1 − 1 (run's epochs), for the kernel to fill: Φ's top rows, the
+        predictions and the posteriors at their ends (the last one replaced after the aiding updates,
+        :meth:`record_epoch`)."""
+        store, i0, i1 = self.store, e0 - self.e_base, e1 - self.e_base
+        return kernel.SmootherLog(store["a"][i0:i1], store["x_pred"][i0:i1], store["p_pred"][i0:i1],
+                                  store["x_post"][e0 + 1 - self.post_base:e1 + 1 - self.post_base],
+                                  store["p_post"][e0 + 1 - self.post_base:e1 + 1 - self.post_base])
 
+    def _keep_for_smoother(self, kept: kernel.SmootherLog, nominal_end: np.ndarray, e0: int) -> None:
+        """Complete what the kernel wrote into the store (:meth:`_smoother_rows` of the stretch from epoch e0): the
+        first interval's transition A = Φ G (G the reset before it; the other intervals' G is I) and the nominals
+        (J, 13) at the epochs inside."""
+        kept.phi[0] = kept.phi[0] @ self.g_prev
+        row = e0 + 1 - self.post_base
+        self.store["nominal"][row:row + len(nominal_end) - 1] = nominal_end[:-1]
 
 def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
     """The outputs y (T, N) of ``solver``'s array screened for sensor faults with the configuration's noise, range

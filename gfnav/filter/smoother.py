@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from gfnav.filter.error_state import PVA_DIM, ErrorState
@@ -31,15 +32,19 @@ from gfnav.state import Trajectory
 if TYPE_CHECKING:
     from gfnav.filter.runner import FilterResult
 
-__all__ = ["Following", "rts_smooth", "smooth_batches", "smooth_result"]
+__all__ = ["Following", "rts_smooth", "rts_smooth_reference", "smooth_batches", "smooth_result"]
+
+#: Epochs per call of the compiled recursion (``progress`` is called between calls).
+_BLOCK = 500
 
 
 @dataclass(frozen=True)
 class Following:
     """What the part of a run after a span of epochs hands back to it (a run smoothed in parts, last part first:
-    :func:`smooth_batches`): the transition A, prediction ê⁻, P⁻ of the interval from the span's last epoch to the
-    next epoch, the smoothed ê^s, P^s and the nominal (p, v, q, ω) at that next epoch, its sample index, and the
-    filter's output at the samples between the two epochs (a :class:`~gfnav.state.Trajectory`)."""
+    :func:`smooth_batches`): the transition A (its first rows, as :func:`rts_smooth`), prediction ê⁻, P⁻ of the
+    interval from the span's last epoch to the next epoch, the smoothed ê^s, P^s and the nominal [p, v, q, ω] (13,)
+    at that next epoch, its sample index, and the filter's output at the samples between the two epochs (a
+    :class:`~gfnav.state.Trajectory`)."""
 
     a: np.ndarray
     x_pred: np.ndarray
@@ -51,31 +56,95 @@ class Following:
     trajectory: Trajectory
 
 
-def rts_smooth(x_post, p_post, x_pred, p_pred, a, progress=None, following: tuple | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """RTS pass: filtered x_k, P_k (K), predictions x⁻_{k+1}, P⁻_{k+1} and transitions A_k (K−1, or K with
-    ``following`` = (ê^s, P^s) of the epoch after the last one).
+def rts_smooth(x_post, p_post, x_pred, p_pred, a, progress=None, following: Following | None = None,
+               covariances: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """RTS pass over K epochs: filtered x_k (K, n), P_k (K, n, n), and for the interval from each epoch to the next
+    the prediction x⁻_{k+1} (K − 1, n), P⁻_{k+1} (K − 1, n, n) and the first r rows of the transition A_k
+    (K − 1, r, n; its other rows are those of the identity, r = n for any A).  With ``following`` the last epoch's
+    interval and the smoothed ê^s, P^s after it are ``following``'s (the run continues).
 
-    Returns the smoothed means (K, n) and covariances (K, n, n); ``progress(j, K − 1)`` is called after step j.
+    Returns the smoothed means (K, n) and covariances (K, n, n), these None without ``covariances`` (the means do
+    not need them).  ``progress(j, J)`` is called as the J steps go.  Compiled (:func:`_backward`); its
+    specification is :func:`rts_smooth_reference`: equal to it to rounding (≈ 1e-13 relative), not bit for bit.
     """
-    n_ep = len(x_post)
-    xs = np.empty((n_ep, len(x_post[0])))
-    ps = np.empty((n_ep,) + np.shape(p_post[0]))
+    x_post, p_post, x_pred, p_pred, a = (np.ascontiguousarray(v, dtype=float) for v in (x_post, p_post, x_pred,
+                                                                                        p_pred, a))
+    n_ep, n = x_post.shape
+    xs = np.empty((n_ep, n))
+    ps = np.empty((n_ep if covariances else 0, n, n))
+    unread = np.empty((0, 0))  # P^s_next without the covariances
+    steps = n_ep - 1 if following is None else n_ep
     if following is None:
-        xs[-1], ps[-1] = x_post[-1], p_post[-1]
-    top = n_ep - 2 if following is None else n_ep - 1
-    for k in range(top, -1, -1):
-        x_next, p_next = (xs[k + 1], ps[k + 1]) if k + 1 < n_ep else following
-        gain = np.linalg.solve(p_pred[k], a[k] @ p_post[k]).T
-        xs[k] = x_post[k] + gain @ (x_next - x_pred[k])
-        pk = p_post[k] + gain @ (p_next - p_pred[k]) @ gain.T
-        ps[k] = (pk + pk.T) * 0.5
+        xs[-1] = x_post[-1]
+        if covariances:
+            ps[-1] = p_post[-1]
+    else:  # the last epoch, against the part of the run after it
+        last = slice(n_ep - 1, n_ep)
+        _backward(x_post[last], p_post[last], following.x_pred[None], following.p_pred[None],
+                  np.ascontiguousarray(following.a[None]), following.xs, following.ps if covariances else unread,
+                  xs[last], ps[last])
+    for hi in range(n_ep - 2, -1, -_BLOCK):  # epoch hi + 1 is smoothed
+        lo = max(hi + 1 - _BLOCK, 0)
+        block = slice(lo, hi + 1)
+        _backward(x_post[block], p_post[block], x_pred[block], p_pred[block], a[block], xs[hi + 1],
+                  ps[hi + 1] if covariances else unread, xs[block], ps[block])
         if progress is not None:
-            progress(top + 1 - k, top + 1)
+            progress(steps - lo, steps)
+    return xs, ps if covariances else None
+
+
+def rts_smooth_reference(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarray]:
+    """The RTS recursion of the module's docstring, step by step in numpy: the specification of
+    :func:`rts_smooth` (arguments as there, without ``following``); the smoothed means (K, n) and covariances
+    (K, n, n)."""
+    n_ep, n = np.shape(x_post)
+    xs, ps = np.empty((n_ep, n)), np.empty((n_ep, n, n))
+    xs[-1], ps[-1] = x_post[-1], p_post[-1]
+    for k in range(n_ep - 2, -1, -1):
+        a_k = np.eye(n)
+        a_k[:len(a[k])] = a[k]
+        gain = np.linalg.solve(p_pred[k], a_k @ p_post[k]).T
+        xs[k] = x_post[k] + gain @ (xs[k + 1] - x_pred[k])
+        pk = p_post[k] + gain @ (ps[k + 1] - p_pred[k]) @ gain.T
+        ps[k] = (pk + pk.T) * 0.5
     return xs, ps
 
 
-def smooth_result(result: FilterResult, progress=None) -> tuple[Trajectory, np.ndarray]:
+@numba.njit(cache=True, nogil=True)
+def _backward(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray, a: np.ndarray,
+              x_next: np.ndarray, p_next: np.ndarray, xs: np.ndarray, ps: np.ndarray) -> None:
+    """RTS steps k = J − 1 … 0 over J epochs (arguments as :func:`rts_smooth`, each interval's from its epoch,
+    J rows), from the smoothed x_next (n,), p_next (n, n) of the epoch after the last: xs (J, n) and ps (J, n, n)
+    in place; ps with no rows: the means only, then p_next is not read.
+
+    With the covariances: Cᵀ = (P⁻)⁻¹ (A P) (one LU solve, A P from A's first r rows), x^s = x + C d and
+    P^s = P + C (P^s_next − P⁻) Cᵀ.  The means alone need C d = P Aᵀ y with (P⁻) y = d: one solve of a vector."""
+    n_ep, n = x_post.shape
+    r = a.shape[1]
+    covariances = ps.shape[0] > 0
+    ap, d, z = np.empty((n, n)), np.empty(n), np.empty(n)
+    for k in range(n_ep - 1, -1, -1):
+        x_s = xs[k + 1] if k + 1 < n_ep else x_next
+        for i in range(n):
+            d[i] = x_s[i] - x_pred[k, i]
+        if covariances:
+            p_s = ps[k + 1] if k + 1 < n_ep else p_next
+            ap[:r] = a[k] @ p_post[k]
+            ap[r:] = p_post[k, r:]
+            gain_t = np.linalg.solve(p_pred[k], ap)
+            gain = np.ascontiguousarray(gain_t.T)
+            xs[k] = x_post[k] + gain @ d
+            pk = p_post[k] + gain @ ((p_s - p_pred[k]) @ gain_t)
+            ps[k] = (pk + pk.T) * 0.5
+        else:
+            y = np.linalg.solve(p_pred[k], d)
+            z[:r] = 0.0
+            z[r:] = y[r:]
+            z += a[k].T @ y[:r]  # Aᵀ y
+            xs[k] = x_post[k] + p_post[k] @ z
+
+
+def smooth_result(result: FilterResult, progress=None, sigma: bool = True) -> tuple[Trajectory, np.ndarray | None]:
     """Smoothed per-sample trajectory and σ (T, 9) of a filter run made with ``smooth=True``.
 
     At the covariance epochs the smoothed state is exact (nominal minus the
@@ -83,11 +152,12 @@ def smooth_result(result: FilterResult, progress=None) -> tuple[Trajectory, np.n
     filtered output is interpolated linearly from its value after the update
     at k_i to its value against the prediction at k_i+1 (the output is
     continuous there, it jumps only at the updates); the σ is held.  ``progress`` as in :func:`rts_smooth`.
+    Without ``sigma`` the smoothed covariances are not computed (a fraction of the time) and σ is None.
     """
     store = result.smoother
     if store is None:
         raise ValueError("the filter was run without smooth=True")
-    return _smooth_span(store, store["a"], result.epoch_index, result.trajectory, None, progress)[1:3]
+    return _smooth_span(store, 0, result.epoch_index, result.trajectory, None, progress, sigma)[1:3]
 
 
 def smooth_batches(run, batches, progress=None):
@@ -101,45 +171,41 @@ def smooth_batches(run, batches, progress=None):
     for i, (chunk, store) in enumerate(batches.rerun(run)):
         own = chunk.epoch_index  # the epochs whose posterior the batch holds (the first batch's from epoch 0)
         first = chunk.start == 0  # later batches' first interval starts at the batch before's last epoch
-        start, smoothed, sigma, xs0, ps0 = _smooth_span(store, store["a"] if first else store["a"][1:], own,
+        start, smoothed, sigma, xs0, ps0 = _smooth_span(store, 0 if first else 1, own,
                                                         chunk.trajectory.slice(int(own[0]) - chunk.start),
                                                         following)
         yield start, smoothed, sigma
         k = int(own[0])
-        following = Following(store["a"][0], store["x_pred"][0], store["p_pred"][0], xs0, ps0, store["nominal"][0],
+        following = Following(*(np.copy(v) for v in (store["a"][0], store["x_pred"][0], store["p_pred"][0], xs0,
+                                                      ps0, store["nominal"][0])),  # not views: the batch is freed
                               k, chunk.trajectory.slice(0, k - chunk.start))
         if progress is not None:
             progress(i + 1, len(batches))
 
 
-def _smooth_span(store: dict, a: list, epochs: np.ndarray, trajectory: Trajectory, following: Following | None,
-                 progress=None) -> tuple[int, Trajectory, np.ndarray, np.ndarray, np.ndarray]:
+def _smooth_span(store: dict, skip: int, epochs: np.ndarray, trajectory: Trajectory, following: Following | None,
+                 progress=None, covariances: bool = True
+                 ) -> tuple[int, Trajectory, np.ndarray | None, np.ndarray, np.ndarray | None]:
     """Smooth the epochs ``epochs`` (J,) (sample indices; their ê, P, nominal in ``store``'s x_post, p_post,
-    nominal; the intervals from them in ``a`` and store's x_pred, p_pred, with the last one's in ``following``
-    unless the span ends the run) and the samples from the first epoch to the next epoch after the span (to the
-    last epoch when it ends the run), whose filter output is ``trajectory`` (the samples up to the last epoch) and
-    ``following.trajectory``.  Returns the first sample, the smoothed trajectory and σ (S, 9), and ê^s, P^s at the
-    first epoch."""
-    x_pred, p_pred = store["x_pred"], store["p_pred"]
-    if following is not None:
-        x_pred, p_pred = [*x_pred[len(x_pred) - len(a):], following.x_pred], [*p_pred[len(p_pred) - len(a):],
-                                                                               following.p_pred]
-        a = [*a, following.a]
-        trajectory = Trajectory.concatenate([trajectory, following.trajectory])
-    else:
-        x_pred, p_pred = x_pred[len(x_pred) - len(a):], p_pred[len(p_pred) - len(a):]
-    xs, ps = rts_smooth(store["x_post"], store["p_post"], x_pred, p_pred, a, progress,
-                        None if following is None else (following.xs, following.ps))
+    nominal; the intervals from them in store's a, x_pred, p_pred after its first ``skip`` rows, with the last
+    one's in ``following`` unless the span ends the run) and the samples from the first epoch to the next epoch
+    after the span (to the last epoch when it ends the run), whose filter output is ``trajectory`` (the samples up
+    to the last epoch) and ``following.trajectory``.  Returns the first sample, the smoothed trajectory and σ
+    (S, 9), and ê^s, P^s at the first epoch (σ and P^s None without ``covariances``)."""
+    a, x_pred, p_pred = store["a"][skip:], store["x_pred"][skip:], store["p_pred"][skip:]
+    xs, ps = rts_smooth(store["x_post"], store["p_post"], x_pred, p_pred, a, progress, following, covariances)
     nominal = store["nominal"]
-    nom = [np.array([nm[i] for nm in nominal]) for i in range(4)]
     k, start = np.asarray(epochs), int(epochs[0])
     if following is not None:
-        nom_next = [np.vstack([v[1:], np.asarray(following.nominal[i])[None]]) for i, v in enumerate(nom)]
+        trajectory = Trajectory.concatenate([trajectory, following.trajectory])
+        x_pred, nominal_next = np.vstack([x_pred, following.x_pred[None]]), np.vstack([nominal[1:],
+                                                                                      following.nominal[None]])
         xs_next, k_all = np.vstack([xs[1:], following.xs[None]]), np.append(k, following.sample)
     else:
-        nom_next, xs_next, k_all = [v[1:] for v in nom], xs[1:], k
+        nominal_next, xs_next, k_all = nominal[1:], xs[1:], k
+    nom, nom_next = _split(nominal), _split(nominal_next)
     smoothed_states = _remove_error(nom, xs)
-    before_update = _remove_error(nom_next, np.array(x_pred))
+    before_update = _remove_error(nom_next, x_pred)
     local = k - start
     after = [trajectory.position[local], trajectory.velocity[local], trajectory.attitude[local],
              trajectory.angular_rate[local]]
@@ -156,8 +222,15 @@ def _smooth_span(store: dict, a: list, epochs: np.ndarray, trajectory: Trajector
     smoothed = Trajectory(traj.t, traj.position + full[:, es.position], traj.velocity + full[:, es.velocity],
                           quat_multiply(quat_from_rotvec(full[:, es.attitude]), traj.attitude),
                           traj.angular_rate + full[:, es.rate])
-    sig = np.sqrt(np.stack([np.diagonal(p)[:PVA_DIM] for p in ps]))
+    if ps is None:
+        return start, smoothed, None, xs[0], None
+    sig = np.sqrt(np.diagonal(ps, axis1=1, axis2=2)[:, :PVA_DIM])
     return start, smoothed, sig[seg], xs[0], ps[0]
+
+
+def _split(nominal: np.ndarray) -> list:
+    """The rows [p, v, q, ω] (K, 13) of nominal states as [p, v, q, ω] (each (K, ·))."""
+    return [nominal[:, 0:3], nominal[:, 3:6], nominal[:, 6:10], nominal[:, 10:13]]
 
 
 def _remove_error(nominal: list, err: np.ndarray) -> list:
