@@ -121,7 +121,7 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     solver = ArraySolver(arr)
     open_loop = navigate_open_loop(solver, t, y, init)
     res = run_filter(solver, t, y, init, cfg, [fixes], smooth=True)
-    smoothed, _ = smooth_result(res)
+    smoothed, _ = smooth_result(res, sigma=False)  # the smoother's σ is not reported: means only
     keep = fixes.t <= setup.release + 1e-9
     released = run_filter(solver, t, y, init, cfg, [AidingSeries("position", fixes.t[keep], fixes.values[keep],
                                                                  fixes.sigma[keep])])

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 
+from gfnav.compile_cache import announce_compile
 from gfnav.filter.error_state import PVA_DIM, ErrorState
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 from gfnav.state import Trajectory
@@ -36,6 +37,10 @@ __all__ = ["Following", "rts_smooth", "rts_smooth_reference", "smooth_batches", 
 
 #: Epochs per call of the compiled recursion (``progress`` is called between calls).
 _BLOCK = 500
+#: Time numba takes to compile :func:`_backward_covariances` and :func:`_backward_means` (s; measured on the 2-core
+#: machine, issue 13: numba's LU solve is most of it).
+COMPILE_SECONDS, MEANS_COMPILE_SECONDS = 9.0, 0.5
+_jit = numba.njit(cache=True, nogil=True)
 
 
 @dataclass(frozen=True)
@@ -64,15 +69,14 @@ def rts_smooth(x_post, p_post, x_pred, p_pred, a, progress=None, following: Foll
     interval and the smoothed ê^s, P^s after it are ``following``'s (the run continues).
 
     Returns the smoothed means (K, n) and covariances (K, n, n), these None without ``covariances`` (the means do
-    not need them).  ``progress(j, J)`` is called as the J steps go.  Compiled (:func:`_backward`); its
-    specification is :func:`rts_smooth_reference`: equal to it to rounding (≈ 1e-13 relative), not bit for bit.
+    not need them).  ``progress(j, J)`` is called as the J steps go.  Compiled (:func:`_backward_covariances`,
+    :func:`_backward_means`); the specification is :func:`rts_smooth_reference`, which the result equals to
+    rounding (a different order of the same exact algebra), not bit for bit.
     """
     x_post, p_post, x_pred, p_pred, a = (np.ascontiguousarray(v, dtype=float) for v in (x_post, p_post, x_pred,
                                                                                         p_pred, a))
     n_ep, n = x_post.shape
-    xs = np.empty((n_ep, n))
-    ps = np.empty((n_ep if covariances else 0, n, n))
-    unread = np.empty((0, 0))  # P^s_next without the covariances
+    xs, ps = np.empty((n_ep, n)), np.empty((n_ep, n, n)) if covariances else None
     steps = n_ep - 1 if following is None else n_ep
     if following is None:
         xs[-1] = x_post[-1]
@@ -80,17 +84,81 @@ def rts_smooth(x_post, p_post, x_pred, p_pred, a, progress=None, following: Foll
             ps[-1] = p_post[-1]
     else:  # the last epoch, against the part of the run after it
         last = slice(n_ep - 1, n_ep)
-        _backward(x_post[last], p_post[last], following.x_pred[None], following.p_pred[None],
-                  np.ascontiguousarray(following.a[None]), following.xs, following.ps if covariances else unread,
-                  xs[last], ps[last])
+        _steps(x_post[last], p_post[last], following.x_pred[None], following.p_pred[None],
+               np.ascontiguousarray(following.a[None]), following.xs, following.ps, xs[last],
+               None if ps is None else ps[last])
     for hi in range(n_ep - 2, -1, -_BLOCK):  # epoch hi + 1 is smoothed
-        lo = max(hi + 1 - _BLOCK, 0)
-        block = slice(lo, hi + 1)
-        _backward(x_post[block], p_post[block], x_pred[block], p_pred[block], a[block], xs[hi + 1],
-                  ps[hi + 1] if covariances else unread, xs[block], ps[block])
+        block = slice(max(hi + 1 - _BLOCK, 0), hi + 1)
+        _steps(x_post[block], p_post[block], x_pred[block], p_pred[block], a[block], xs[hi + 1],
+               None if ps is None else ps[hi + 1], xs[block], None if ps is None else ps[block])
         if progress is not None:
-            progress(steps - lo, steps)
-    return xs, ps if covariances else None
+            progress(steps - block.start, steps)
+    return xs, ps
+
+
+def _steps(x_post, p_post, x_pred, p_pred, a, x_next, p_next, xs, ps) -> None:
+    """RTS steps over J epochs (arrays as :func:`rts_smooth`, each interval's from its epoch, J rows) from the
+    smoothed x_next (n,), p_next (n, n) of the epoch after them: xs (J, n) and ps (J, n, n) in place, or the means
+    only when ps is None (then p_next is not read)."""
+    if ps is None:
+        with announce_compile(_backward_means, "the RTS smoother (means)", MEANS_COMPILE_SECONDS):
+            _backward_means(x_post, p_post, x_pred, np.linalg.cholesky(p_pred), a, x_next, xs)
+    else:
+        with announce_compile(_backward_covariances, "the RTS smoother", COMPILE_SECONDS):
+            _backward_covariances(x_post, p_post, x_pred, p_pred, a, x_next, p_next, xs, ps)
+
+
+@_jit
+def _backward_covariances(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray,
+                          a: np.ndarray, x_next: np.ndarray, p_next: np.ndarray, xs: np.ndarray,
+                          ps: np.ndarray) -> None:
+    """RTS steps k = J − 1 … 0 (arguments as :func:`_steps`): Cᵀ = (P⁻)⁻¹ (A P) by one LU solve (A P from A's
+    first r rows), x^s = x + C (x^s_next − x⁻) and P^s = P + C (P^s_next − P⁻) Cᵀ, symmetrised."""
+    n_ep, n = x_post.shape
+    r = a.shape[1]
+    ap = np.empty((n, n))
+    for k in range(n_ep - 1, -1, -1):
+        x_s, p_s = (xs[k + 1], ps[k + 1]) if k + 1 < n_ep else (x_next, p_next)
+        ap[:r] = a[k] @ p_post[k]
+        ap[r:] = p_post[k, r:]
+        gain_t = np.linalg.solve(p_pred[k], ap)
+        gain = np.ascontiguousarray(gain_t.T)
+        xs[k] = x_post[k] + gain @ (x_s - x_pred[k])
+        pk = p_post[k] + gain @ ((p_s - p_pred[k]) @ gain_t)
+        ps[k] = (pk + pk.T) * 0.5
+
+
+@_jit
+def _backward_means(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, chol: np.ndarray, a: np.ndarray,
+                    x_next: np.ndarray, xs: np.ndarray) -> None:
+    """RTS steps k = J − 1 … 0 for the means alone (arguments as :func:`_steps`, with the Cholesky factors L_k
+    (J, n, n), L Lᵀ = P⁻, instead of P⁻): x^s = x + C d with d = x^s_next − x⁻ and C d = P Aᵀ y, y = (P⁻)⁻¹ d by
+    two triangular solves of a vector; no matrix product."""
+    n_ep, n = x_post.shape
+    r = a.shape[1]
+    y, z = np.empty(n), np.empty(n)
+    for k in range(n_ep - 1, -1, -1):
+        x_s, low = xs[k + 1] if k + 1 < n_ep else x_next, chol[k]
+        for i in range(n):  # L u = d
+            acc = x_s[i] - x_pred[k, i]
+            for j in range(i):
+                acc -= low[i, j] * y[j]
+            y[i] = acc / low[i, i]
+        for i in range(n - 1, -1, -1):  # Lᵀ y = u
+            acc = y[i]
+            for j in range(i + 1, n):
+                acc -= low[j, i] * y[j]
+            y[i] = acc / low[i, i]
+        for j in range(n):  # z = Aᵀ y: the first r rows' part, and y itself from the identity rows
+            z[j] = y[j] if j >= r else 0.0
+        for i in range(r):
+            for j in range(n):
+                z[j] += a[k, i, j] * y[i]
+        for i in range(n):  # x^s = x + P z
+            acc = x_post[k, i]
+            for j in range(n):
+                acc += p_post[k, i, j] * z[j]
+            xs[k, i] = acc
 
 
 def rts_smooth_reference(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray, np.ndarray]:
@@ -108,40 +176,6 @@ def rts_smooth_reference(x_post, p_post, x_pred, p_pred, a) -> tuple[np.ndarray,
         pk = p_post[k] + gain @ (ps[k + 1] - p_pred[k]) @ gain.T
         ps[k] = (pk + pk.T) * 0.5
     return xs, ps
-
-
-@numba.njit(cache=True, nogil=True)
-def _backward(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray, a: np.ndarray,
-              x_next: np.ndarray, p_next: np.ndarray, xs: np.ndarray, ps: np.ndarray) -> None:
-    """RTS steps k = J − 1 … 0 over J epochs (arguments as :func:`rts_smooth`, each interval's from its epoch,
-    J rows), from the smoothed x_next (n,), p_next (n, n) of the epoch after the last: xs (J, n) and ps (J, n, n)
-    in place; ps with no rows: the means only, then p_next is not read.
-
-    With the covariances: Cᵀ = (P⁻)⁻¹ (A P) (one LU solve, A P from A's first r rows), x^s = x + C d and
-    P^s = P + C (P^s_next − P⁻) Cᵀ.  The means alone need C d = P Aᵀ y with (P⁻) y = d: one solve of a vector."""
-    n_ep, n = x_post.shape
-    r = a.shape[1]
-    covariances = ps.shape[0] > 0
-    ap, d, z = np.empty((n, n)), np.empty(n), np.empty(n)
-    for k in range(n_ep - 1, -1, -1):
-        x_s = xs[k + 1] if k + 1 < n_ep else x_next
-        for i in range(n):
-            d[i] = x_s[i] - x_pred[k, i]
-        if covariances:
-            p_s = ps[k + 1] if k + 1 < n_ep else p_next
-            ap[:r] = a[k] @ p_post[k]
-            ap[r:] = p_post[k, r:]
-            gain_t = np.linalg.solve(p_pred[k], ap)
-            gain = np.ascontiguousarray(gain_t.T)
-            xs[k] = x_post[k] + gain @ d
-            pk = p_post[k] + gain @ ((p_s - p_pred[k]) @ gain_t)
-            ps[k] = (pk + pk.T) * 0.5
-        else:
-            y = np.linalg.solve(p_pred[k], d)
-            z[:r] = 0.0
-            z[r:] = y[r:]
-            z += a[k].T @ y[:r]  # Aᵀ y
-            xs[k] = x_post[k] + p_post[k] @ z
 
 
 def smooth_result(result: FilterResult, progress=None, sigma: bool = True) -> tuple[Trajectory, np.ndarray | None]:
