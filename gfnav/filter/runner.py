@@ -229,6 +229,7 @@ class _Stepper:
         self.sens_hist: list = []
         self.sens_sig: list = []
         self.store = None  # the smoother's quantities of the current batch (begin_batch(…, smooth=True))
+        self.post_base = 0  # the epoch of the store's first posterior
         self.no_smoother = kernel.SmootherLog(np.empty((0, NAV_DIM, dim)), np.empty((0, dim)),
                                               np.empty((0, dim, dim)), np.empty((0, dim)), np.empty((0, dim, dim)))
         self.g_prev = np.eye(dim)
@@ -263,18 +264,17 @@ class _Stepper:
         self.cnis = np.zeros(n_int)  # products and their noise σ
         self.c_accepted = np.ones(n_int, dtype=bool)
         self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
-        self.store = self._smoother_store(base, n_ep) if smooth else None
+        self.post_base = self.e_base + (base > 0)  # the epoch of the smoother store's first posterior
+        self.store = self._smoother_store(n_ep - (base > 0), n_ep) if smooth else None
 
-    def _smoother_store(self, base: int, n_ep: int) -> dict:
+    def _smoother_store(self, n_post: int, n_ep: int) -> dict:
         """The smoother's quantities of a batch of ``n_ep`` epochs, allocated once and filled in place by the
-        kernel and :meth:`record_epoch`: per epoch it holds (the first one only in the first batch, ``base`` 0:
-        later batches start at the previous batch's last epoch) ``x_post`` (·, dim), ``p_post`` (·, dim, dim) and
-        ``nominal`` (·, 13) = [p, v, q, ω]; per interval from each epoch to the next ``x_pred`` (n_ep − 1, dim),
-        ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the transition's first rows (its other rows
-        are those of the identity)."""
+        kernel and :meth:`record_epoch`: per epoch from ``post_base`` (``n_post`` of them: the batch's first epoch
+        only in the first batch, later batches start at the previous batch's last epoch) ``x_post`` (·, dim),
+        ``p_post`` (·, dim, dim) and ``nominal`` (·, 13) = [p, v, q, ω]; per interval from each of the batch's epochs
+        to the next ``x_pred`` (n_ep − 1, dim), ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the
+        transition's first rows (its other rows are those of the identity)."""
         dim, n_int = self.state.dim, max(n_ep - 1, 0)
-        self.post_base = self.e_base + (base > 0)  # the epoch of the store's first posterior
-        n_post = n_ep - (base > 0)
         return {"x_post": np.empty((n_post, dim)), "p_post": np.empty((n_post, dim, dim)),
                 "nominal": np.empty((n_post, 13)), "x_pred": np.empty((n_int, dim)),
                 "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim))}
@@ -472,6 +472,7 @@ class _Stepper:
         kept.phi[0] = kept.phi[0] @ self.g_prev
         row = e0 + 1 - self.post_base
         self.store["nominal"][row:row + len(nominal_end) - 1] = nominal_end[:-1]
+
 
 def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
     """The outputs y (T, N) of ``solver``'s array screened for sensor faults with the configuration's noise, range
