@@ -39,7 +39,7 @@ __all__ = ["Following", "rts_smooth", "rts_smooth_reference", "smooth_batches", 
 _BLOCK = 500
 #: Time numba takes to compile :func:`_backward_covariances` and :func:`_backward_means` (s; measured on the 2-core
 #: machine, issue 13: numba's LU solve is most of it).
-COMPILE_SECONDS, MEANS_COMPILE_SECONDS = 9.0, 0.5
+COMPILE_SECONDS, MEANS_COMPILE_SECONDS = 9.0, 2.0
 _jit = numba.njit(cache=True, nogil=True)
 
 
@@ -102,7 +102,7 @@ def _steps(x_post, p_post, x_pred, p_pred, a, x_next, p_next, xs, ps) -> None:
     only when ps is None (then p_next is not read)."""
     if ps is None:
         with announce_compile(_backward_means, "the RTS smoother (means)", MEANS_COMPILE_SECONDS):
-            _backward_means(x_post, p_post, x_pred, np.linalg.cholesky(p_pred), a, x_next, xs)
+            _backward_means(x_post, p_post, x_pred, p_pred, a, x_next, xs)
     else:
         with announce_compile(_backward_covariances, "the RTS smoother", COMPILE_SECONDS):
             _backward_covariances(x_post, p_post, x_pred, p_pred, a, x_next, p_next, xs, ps)
@@ -129,16 +129,16 @@ def _backward_covariances(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.nda
 
 
 @_jit
-def _backward_means(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, chol: np.ndarray, a: np.ndarray,
+def _backward_means(x_post: np.ndarray, p_post: np.ndarray, x_pred: np.ndarray, p_pred: np.ndarray, a: np.ndarray,
                     x_next: np.ndarray, xs: np.ndarray) -> None:
-    """RTS steps k = J − 1 … 0 for the means alone (arguments as :func:`_steps`, with the Cholesky factors L_k
-    (J, n, n), L Lᵀ = P⁻, instead of P⁻): x^s = x + C d with d = x^s_next − x⁻ and C d = P Aᵀ y, y = (P⁻)⁻¹ d by
-    two triangular solves of a vector; no matrix product."""
+    """RTS steps k = J − 1 … 0 for the means alone (arguments as :func:`_steps`): x^s = x + C d with
+    d = x^s_next − x⁻ and C d = P Aᵀ y, y = (P⁻)⁻¹ d by the Cholesky factor L Lᵀ = P⁻ and two triangular solves
+    of a vector; no matrix product."""
     n_ep, n = x_post.shape
     r = a.shape[1]
     y, z = np.empty(n), np.empty(n)
     for k in range(n_ep - 1, -1, -1):
-        x_s, low = xs[k + 1] if k + 1 < n_ep else x_next, chol[k]
+        x_s, low = xs[k + 1] if k + 1 < n_ep else x_next, np.linalg.cholesky(p_pred[k])
         for i in range(n):  # L u = d
             acc = x_s[i] - x_pred[k, i]
             for j in range(i):
