@@ -6,7 +6,8 @@ after the update and before the reset, the error e_k is relative to the
 nominal N_k.  The reset e'_k = G_k (e_k − Π_k ê_k) (G_k the reset Jacobian,
 Π_k the fed-back components) and the propagation e_{k+1} = Φ_k e'_k + w_k
 combine into the affine transition e_{k+1} = A_k e_k + c_k + w_k with
-A_k = Φ_k G_k.  The filter stores ê_k, P_k (before the reset), A_k and the
+A_k = Φ_k G_k.  The filter stores ê_k, P_k (before the reset), the first 12 rows
+of A_k (the sensor states' rows of Φ_k and G_k are those of the identity) and the
 prediction ê⁻_{k+1}, P⁻_{k+1} (which already contains c_k); the standard RTS
 recursion then runs unchanged in the pre-reset coordinates of every epoch:
 
@@ -14,7 +15,10 @@ recursion then runs unchanged in the pre-reset coordinates of every epoch:
     ê^s_k = ê_k + C_k (ê^s_{k+1} − ê⁻_{k+1})
     P^s_k = P_k + C_k (P^s_{k+1} − P⁻_{k+1}) C_kᵀ
 
-and the smoothed total state is N_k with ê^s_k removed.
+and the smoothed total state is N_k with ê^s_k removed.  The means alone need
+no covariance: C_k d = P_k A_kᵀ y with P⁻_{k+1} y = d, one solve of a vector
+(about a fifth of the time of the pass with the covariances).  The pass is
+compiled (numba); :func:`rts_smooth_reference` is its specification in numpy.
 """
 
 from __future__ import annotations
