@@ -1,7 +1,7 @@
 """Benchmark of the RTS smoother in a campaign run: ``python -m gfnav.experiments.bench_smoother [--repeats R]``.
 
 One run of ``ekf-vs-openloop --fast`` (paper10, d = 0.2 m, 30 s at 1 kHz, 1 Hz fixes, run 0's draws), on one BLAS
-thread.  Prints, as medians of ``R`` repeats (default 7) taken alternately:
+thread.  Prints, as medians of ``R`` repeats (default 7) taken alternately, wall and CPU times:
 
 * the RTS pass alone on that run's stored quantities (3001 epochs of 53 states): the numpy recursion
   (:func:`gfnav.filter.smoother.rts_smooth_reference`, the pass before issue 13's smoother work) against the
@@ -43,15 +43,16 @@ from gfnav.solvers import ArraySolver  # noqa: E402
 SETUP = campaign.Setup(1, 30.0, 20.0)  # the --fast sizes
 
 
-def _medians(jobs: dict, repeats: int) -> dict[str, float]:
-    """Median wall time (s) of each of ``jobs`` (name → callable), the repeats interleaved."""
-    times: dict[str, list[float]] = {name: [] for name in jobs}
+def _medians(jobs: dict, repeats: int) -> dict[str, tuple[float, float]]:
+    """Median wall and CPU time (s) of each of ``jobs`` (name → callable), the repeats interleaved (the CPU time
+    does not count the waits for a core on a loaded machine)."""
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in jobs}
     for _ in range(repeats):
         for name, job in jobs.items():
-            began = time.perf_counter()
+            wall, cpu = time.perf_counter(), time.process_time()
             job()
-            times[name].append(time.perf_counter() - began)
-    return {name: statistics.median(t) for name, t in times.items()}
+            times[name].append((time.perf_counter() - wall, time.process_time() - cpu))
+    return {name: tuple(statistics.median(column) for column in zip(*t)) for name, t in times.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,13 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     rts = _medians({"numpy recursion (before)": lambda: rts_smooth_reference(*inputs),
                     "compiled, covariances": lambda: rts_smooth(*inputs),
                     "compiled, means only": lambda: rts_smooth(*inputs, covariances=False)}, args.repeats)
-    base = rts["numpy recursion (before)"]
+    base = rts["numpy recursion (before)"][1]
     (xs_ref, ps_ref), (xs, ps), (xs_means, _) = (rts_smooth_reference(*inputs), rts_smooth(*inputs),
                                                  rts_smooth(*inputs, covariances=False))
     sig = np.sqrt(np.diagonal(ps_ref, axis1=1, axis2=2))
-    print("\nRTS pass alone" + " " * 28 + "median s   ratio to the numpy recursion")
-    for name, seconds in rts.items():
-        print(f"  {name:40}{seconds:9.3f}{base / seconds:9.2f}x")
+    print("\nRTS pass alone" + " " * 28 + "wall s    CPU s   CPU ratio to the numpy recursion")
+    for name, (wall, cpu) in rts.items():
+        print(f"  {name:40}{wall:9.3f}{cpu:9.3f}{base / cpu:9.2f}x")
     print(f"  largest difference from the numpy recursion, in σ: means {np.abs((xs - xs_ref) / sig).max():.1e}, "
           f"means only {np.abs((xs_means - xs_ref) / sig).max():.1e}, covariances "
           f"{np.abs((ps - ps_ref) / (sig[:, :, None] * sig[:, None, :])).max():.1e}")
@@ -101,9 +102,9 @@ def main(argv: list[str] | None = None) -> int:
                       "filter of the release run": lambda: run_filter(solver, truth.t, y, init, cfg, released)},
                      args.repeats)
     after = resource.getrusage(resource.RUSAGE_SELF)
-    print("\ncampaign run and its parts alone                 median s")
-    for name, seconds in parts.items():
-        print(f"  {name:46}{seconds:9.3f}")
+    print("\ncampaign run and its parts alone                 wall s    CPU s")
+    for name, (wall, cpu) in parts.items():
+        print(f"  {name:46}{wall:9.3f}{cpu:9.3f}")
     tracemalloc.start()
     one_run()
     peak = tracemalloc.get_traced_memory()[1]
