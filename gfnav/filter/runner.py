@@ -632,8 +632,9 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
                     screening)
     dim = run.step.state.dim
-    if smooth and 3 * len(schedule.epochs) * dim**2 * 8 > SMOOTHER_MEMORY_LIMIT:
-        need = 3 * len(schedule.epochs) * dim**2 * 8 / 2**30
+    per_epoch = (2 * dim + NAV_DIM) * dim * 8  # the smoother store: P and P⁻, and the navigation rows of A
+    if smooth and len(schedule.epochs) * per_epoch > SMOOTHER_MEMORY_LIMIT:
+        need = len(schedule.epochs) * per_epoch / 2**30
         raise InputError(f"--smooth would keep {need:.1f} GiB of covariances ({len(schedule.epochs)} epochs); smooth "
                          "a shorter log or raise numerics.covariance_interval")
     chunks = list(run.chunks([(0, t, y)], progress, smooth))
