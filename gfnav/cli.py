@@ -352,8 +352,28 @@ def _terminated(_signum, _frame) -> None:
     raise Terminated
 
 
+#: glibc's M_ARENA_MAX parameter of mallopt, and the number of malloc arenas gfnav asks for.
+_M_ARENA_MAX, MALLOC_ARENAS = -8, 2
+
+
+def _fewer_malloc_arenas() -> None:
+    """Two malloc arenas, as ``MALLOC_ARENA_MAX=2`` (unless the environment sets it; glibc only).  By default glibc
+    gives threads arenas of their own (up to 8 per core), and the chunks that pyarrow's reader and writer threads
+    allocate and free then fragment them: `navigate --smooth` of an hour peaked at 649 MB against 610 MB with two
+    arenas, and the 10 min log at 574–584 against 549–568 MB (issue 13, docs/design.md "Logs in chunks")."""
+    import contextlib
+    import ctypes
+    import os
+
+    if "MALLOC_ARENA_MAX" in os.environ or not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(OSError, AttributeError):  # not glibc
+        ctypes.CDLL("libc.so.6").mallopt(_M_ARENA_MAX, MALLOC_ARENAS)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gfnav`` console script."""
+    _fewer_malloc_arenas()
     previous = signal.signal(signal.SIGTERM, _terminated)
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
