@@ -35,6 +35,8 @@ EXPERIMENTS = {
     "oracle": ("gfnav.experiments.oracle", "the EKF against the same filter linearised about the truth"),
     "slow-motion": ("gfnav.experiments.slow_motion", "why the EKF is overconfident in slow motion with calibrated "
                     "sensors (a study)"),
+    "invariant": ("gfnav.experiments.invariant", "standard against right-invariant (SE₂(3)) errors in slow motion "
+                  "(a study of the numpy reference)"),
     "faults": ("gfnav.experiments.faults", "single-sensor faults found, named and handled"),
     "noise-coverage": ("gfnav.experiments.noise_coverage", "do gfnav noise's 95 % intervals cover the truth?"),
     "mimu4444": ("gfnav.experiments.mimu4444", "the real MIMU4444 logs: import, static calibration, noise, rate "
@@ -45,7 +47,7 @@ DATA_EXPERIMENTS = ("mimu4444",)
 #: Experiments whose runs are Dask tasks (``run(out_dir, fast, campaign)``, :mod:`gfnav.experiments.campaign`): they
 #: take ``--workers`` and ``--scheduler``, and all but paper-section6 (four fixed error cases) take ``--runs``.
 CAMPAIGNS = ("ekf-vs-openloop", "calibration-montecarlo", "faults", "consistency", "oracle", "slow-motion",
-             "paper-section6")
+             "invariant", "paper-section6")
 SIZED_CAMPAIGNS = tuple(name for name in CAMPAIGNS if name != "paper-section6")
 #: The folder in ``--out`` that keeps a campaign's finished runs until the campaign completes (then it is removed;
 #: an interrupted campaign restarted with the same name and ``--fast`` resumes from it).

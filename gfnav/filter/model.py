@@ -50,7 +50,7 @@ import numpy as np
 
 from gfnav.filter.error_state import NAV_DIM, RATE, SENSOR_BLOCKS, ErrorState
 from gfnav.geometry import SensorArray, design_matrix
-from gfnav.rotation import skew
+from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec, skew
 from gfnav.sensor_model import SensorErrors, misaligned_axes, tangent_basis
 from gfnav.solvers import ArraySolver, restricted_unmixing
 
@@ -62,11 +62,18 @@ __all__ = [
     "continuous_error_model",
     "estimated_axes",
     "estimated_design",
+    "invariant_correction",
+    "invariant_error",
+    "invariant_error_model",
+    "invariant_reset_jacobian",
     "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
     "sensitivity_map",
     "sensor_sensitivity",
+    "so3_left_jacobian",
+    "standard_covariance",
+    "standard_error_map",
     "term_noise",
     "true_sensor_errors",
     "unsensed_leakage",
@@ -240,4 +247,99 @@ def reset_jacobian(phi: np.ndarray, dim: int) -> np.ndarray:
     """G = ∂e⁺/∂e of the reset that feeds back the estimate: I except the attitude block I − ½[φ̂]×."""
     g = np.eye(dim)
     g[ErrorState.attitude, ErrorState.attitude] -= 0.5 * skew(phi)
+    return g
+
+
+# ---- the right-invariant (SE₂(3)) error definition: a prototype of the numpy reference path (issue 9)
+#
+# The state's navigation part holds ξ = (ξ_p, ξ_v, φ) in the log coordinates of the right-invariant error
+# η = X̂ X⁻¹ = exp(ξ) of the extended pose X = (C, v, p − o), positions relative to an origin o near the vehicle:
+# exp(φ) = Ĉ Cᵀ (φ as in the standard definition), J(φ) ξ_v = v̂ − exp(φ) v, J(φ) ξ_p = (p̂ − o) − exp(φ) (p − o),
+# J the left Jacobian of SO(3).  The truth is X = exp(−ξ) X̂.
+
+def so3_left_jacobian(phi: np.ndarray) -> np.ndarray:
+    """J(φ) (3, 3) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×², θ = |φ| rad: exp([φ]×) = I + [φ]× J(φ)."""
+    theta, k = float(np.linalg.norm(phi)), skew(phi)
+    if theta < 1e-5:  # the series to O(θ²): errors below 1e-16
+        return np.eye(3) + k / 2 + k @ k / 6
+    return np.eye(3) + (1 - np.cos(theta)) / theta**2 * k + (theta - np.sin(theta)) / theta**3 * k @ k
+
+
+def _rotation(phi: np.ndarray) -> np.ndarray:
+    """exp([φ]×) (3, 3) of a rotation vector φ (3,) rad."""
+    return np.eye(3) + skew(phi) @ so3_left_jacobian(phi)
+
+
+def invariant_error(nominal: tuple, truth: tuple, origin: np.ndarray) -> np.ndarray:
+    """ξ = (ξ_p, ξ_v, φ) (9,) = log(X̂ X⁻¹) of the nominal (q̂, v̂, p̂) against the truth (q, v, p) (quaternions
+    body→navigation, navigation frame m/s and m), positions relative to ``origin`` (3,) m."""
+    (q_hat, v_hat, p_hat), (q, v, p) = nominal, truth
+    phi = quat_to_rotvec(quat_multiply(q_hat, quat_conjugate(q)))
+    r, jac = _rotation(phi), so3_left_jacobian(phi)
+    return np.concatenate([np.linalg.solve(jac, (p_hat - origin) - r @ (p - origin)),
+                           np.linalg.solve(jac, v_hat - r @ v), phi])
+
+
+def invariant_correction(q: np.ndarray, v: np.ndarray, p_rel: np.ndarray, x_nav: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """exp(−ξ̂) X̂: the nominal corrected by the error-state mean ``x_nav`` = (ξ̂_p, ξ̂_v, φ̂) (9,).
+
+    ``q`` (..., 4) body→navigation, ``v`` (..., 3) m/s and ``p_rel`` (..., 3) m the nominal (positions relative
+    to the origin); returns exp(−φ̂) ⊗ q, exp(−[φ̂]×) (v − J(φ̂) ξ̂_v) and exp(−[φ̂]×) (p_rel − J(φ̂) ξ̂_p).
+    """
+    back, jac = _rotation(-x_nav[6:9]), so3_left_jacobian(x_nav[6:9])
+    return (quat_multiply(quat_from_rotvec(-x_nav[6:9]), q), (v - jac @ x_nav[3:6]) @ back.T,
+            (p_rel - jac @ x_nav[0:3]) @ back.T)
+
+
+def invariant_error_model(c: np.ndarray, gravity: np.ndarray, v_hat: np.ndarray, p_rel: np.ndarray,
+                          bmat: np.ndarray, accel_axes: tuple[int, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """F and L of :func:`continuous_error_model` for the right-invariant error ξ (navigation rows ξ_p, ξ_v, φ, δω):
+
+    ξ̇_p = ξ_v + [p̂ − o]× Ĉ δω,  ξ̇_v = [g]× φ + Ĉ δf + [v̂]× Ĉ δω,  φ̇ = Ĉ δω
+
+    (δf, δω and their sensor and noise inputs as there; no specific-force term: without sensor errors the
+    navigation part is exactly linear in ξ, ξ̇ = A ξ).  ``gravity`` g (3,) m/s², ``v_hat`` v̂ (3,) m/s and
+    ``p_rel`` p̂ − o (3,) m the nominal at the linearisation point, navigation frame.
+    """
+    f, ell = continuous_error_model(c, np.zeros(3), bmat, accel_axes)
+    p, v, att, rate = ErrorState.position, ErrorState.velocity, ErrorState.attitude, ErrorState.rate
+    f[v, att] = skew(gravity)
+    f[v, rate] = skew(v_hat) @ c
+    f[p, rate] = skew(p_rel) @ c
+    return f, ell
+
+
+def standard_error_map(v: np.ndarray, p_rel: np.ndarray) -> np.ndarray:
+    """T (12, 12) with e_std ≈ T ξ: the standard errors (δp, δv, φ, δω) = (p̂ − p, v̂ − v, φ, δω) from the
+    invariant ones to first order, δp = ξ_p − [p̂ − o]× φ, δv = ξ_v − [v̂]× φ (``v`` v̂ (3,) m/s, ``p_rel``
+    p̂ − o (3,) m, navigation frame).  Measurement Jacobians over the invariant state are H_std T."""
+    t = np.eye(NAV_DIM)
+    t[ErrorState.position, ErrorState.attitude] = -skew(p_rel)
+    t[ErrorState.velocity, ErrorState.attitude] = -skew(v)
+    return t
+
+
+def standard_covariance(p: np.ndarray, v: np.ndarray, p_rel: np.ndarray) -> np.ndarray:
+    """The covariance (12, 12) of the standard errors [δp, δv, φ, δω], T P_nav Tᵀ, from P (≥12 square) of the
+    invariant ones (T of :func:`standard_error_map` at ``v``, ``p_rel``)."""
+    t_map = standard_error_map(v, p_rel)
+    return t_map @ p[:NAV_DIM, :NAV_DIM] @ t_map.T
+
+
+def invariant_reset_jacobian(x_nav: np.ndarray, shift: np.ndarray, dim: int) -> np.ndarray:
+    """G (dim, dim) of the invariant reset X̂ ← exp(−ξ̂) X̂ followed by moving the origin by ``shift`` (3,) m.
+
+    First-order BCH: ξ⁺ = log(exp(−ξ̂) exp(ξ)) ≈ (I − ½ ad_ξ̂)(ξ − ξ̂), ad_ξ̂ = [[φ̂]×, 0, 0; [ξ̂_v]×, [φ̂]×, 0;
+    [ξ̂_p]×, 0, [φ̂]×] on (φ, ξ_v, ξ_p); a new origin o + Δ changes ξ_p by −[Δ]× φ, exactly.  ``x_nav`` the mean
+    (ξ̂_p, ξ̂_v, φ̂) (9,); the other states are fed back by subtraction (I).
+    """
+    p, v, att = ErrorState.position, ErrorState.velocity, ErrorState.attitude
+    g = reset_jacobian(x_nav[6:9], dim)
+    half = 0.5 * skew(x_nav[6:9])
+    g[p, p] -= half
+    g[v, v] -= half
+    g[p, att] = -0.5 * skew(x_nav[0:3])
+    g[v, att] = -0.5 * skew(x_nav[3:6])
+    g[p] -= skew(shift) @ g[att]
     return g

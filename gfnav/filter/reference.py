@@ -56,9 +56,12 @@ from gfnav.filter.model import (
     centripetal_jacobian,
     compensation,
     continuous_error_model,
+    invariant_correction,
+    invariant_error_model,
     mean_rate_covariance,
     sensitivity_blocks,
     sensor_sensitivity,
+    standard_covariance,
     true_sensor_errors,
 )
 from gfnav.rotation import (
@@ -75,7 +78,10 @@ from gfnav.solvers import ArraySolver
 from gfnav.state import Kinematics
 from gfnav.strapdown import mechanize_step
 
-__all__ = ["Linearisation", "ReferencePropagator"]
+__all__ = ["ERROR_DEFINITIONS", "Linearisation", "ReferencePropagator"]
+
+#: The error definitions of the reference: the kernel's, and the right-invariant prototype (see the module docstring).
+ERROR_DEFINITIONS = ("standard", "invariant")
 
 
 @dataclass(frozen=True)
@@ -147,9 +153,15 @@ class ReferencePropagator:
     Jacobians are evaluated at the truth; with ``actual_second_order`` (the true kinematics on the log's times) the
     second-order velocity term at the nominal's true attitude error (see the module docstring)."""
 
-    def __init__(self, linearisation: Linearisation | None = None, actual_second_order: Kinematics | None = None):
+    def __init__(self, linearisation: Linearisation | None = None, actual_second_order: Kinematics | None = None,
+                 error_definition: str = "standard"):
+        if error_definition not in ERROR_DEFINITIONS:
+            raise ValueError(f"error_definition must be one of {ERROR_DEFINITIONS}, got {error_definition!r}")
+        if error_definition == "invariant" and (linearisation is not None or actual_second_order is not None):
+            raise ValueError("the invariant error definition has no oracle or second-order diagnostic")
         self.linearisation = linearisation
         self.actual_second_order = actual_second_order
+        self.error_definition = error_definition
 
     def __call__(self, nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
                  out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
@@ -160,21 +172,32 @@ class ReferencePropagator:
                            tuple(int(c) for c in model.accel_axes))
         first = 0 if self.linearisation is None else int(np.searchsorted(self.linearisation.truth.t, stretch.t[0]))
         acc = quat_rotate(nominal.q, self._remove_leak(stretch.terms[0], nominal.w, model)[3:6]) + stretch.gravity
-        sigma = np.sqrt(np.diag(p)[:PVA_DIM])
+        invariant = self.error_definition == "invariant"
+        origin = nominal.p.copy()  # the invariant errors' positions are relative to the nominal's after the reset
+        sigma = np.sqrt(np.diag(self._reported(p, nominal.v, np.zeros(3)))[:PVA_DIM])
         ep = stretch.epochs
         for j in range(len(ep) - 1):
             k0, k1 = int(ep[j]), int(ep[j + 1])
             q_start = nominal.q.copy()
             rates, q_mid = self._mechanize(nominal, stretch, model, k0, k1, acc, out)
-            _correct(out, slice(k0 + 1, k1), x, sigma)  # by x at the interval's start
+            v_mid, p_mid = out.v[k0 + 1:k1 + 1].mean(axis=0), out.p[k0 + 1:k1 + 1].mean(axis=0) - origin
+            self._correct(out, slice(k0 + 1, k1), x, sigma, origin)  # by x at the interval's start
             point = self._point(k0, k1, first, stretch, model, nominal.a, rates, q_mid)
             t_len = stretch.t[k1] - stretch.t[k0]
-            drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude], x[state.attitude],
-                                                              q_start, stretch.t[k0]), point.c, point.f)  # at the start
-            phi, sens, integral, weighted = self._propagate(x, p, point, model, state, t_len)
-            drift *= 1.0 if self.linearisation is None else -1.0  # the oracle's expansion is about the truth
-            x[state.velocity] += drift * t_len
-            x[state.position] += 0.5 * drift * t_len**2
+            sens = sensor_sensitivity(model.sens_map, point.kinematics)
+            blocks = sensitivity_blocks(point.rows_u, sens, state)
+            if invariant:  # no second-order mean: the gravity term is linear in ξ
+                f, ell = invariant_error_model(point.c, stretch.gravity, v_mid, p_mid, blocks, state.accel_axes)
+                phi, integral, weighted = self._propagate(x, p, f, ell, model, t_len)
+            else:
+                drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude],
+                                                                  x[state.attitude], q_start, stretch.t[k0]),
+                                            point.c, point.f)  # at the start
+                phi, integral, weighted = self._propagate(
+                    x, p, *continuous_error_model(point.c, point.f, blocks, state.accel_axes), model, t_len)
+                drift *= 1.0 if self.linearisation is None else -1.0  # the oracle's expansion is about the truth
+                x[state.velocity] += drift * t_len
+                x[state.position] += 0.5 * drift * t_len**2
             if len(smoother.phi):
                 smoother.phi[j], smoother.x_pred[j], smoother.p_pred[j] = phi[:NAV_DIM], x, p
             if len(model.pairs):
@@ -183,9 +206,9 @@ class ReferencePropagator:
                         x, p, stretch, model, state, point, phi, sens, integral, weighted, rates, k0, k1)
                 except DivergenceError:
                     return NOT_POSITIVE_DEFINITE
-            sigma = np.sqrt(np.diag(p)[:PVA_DIM])
-            log.cov_end[j] = p[:NAV_DIM, :NAV_DIM]
-            _correct(out, slice(k1, k1 + 1), x, sigma)  # by the updated x
+            self._correct(out, slice(k1, k1 + 1), x, sigma, origin)  # by the updated x
+            log.cov_end[j] = self._reported(p, out.v[k1], out.p[k1] - origin)
+            sigma = out.sigma[k1] = np.sqrt(np.diag(log.cov_end[j])[:PVA_DIM])
             a, b, rows = model.pairs[:, 0], model.pairs[:, 1], slice(k0 + 1, k1 + 1)
             log.products_measured[j] = stretch.terms[rows, 6 + model.pairs[:, 2]].mean(axis=0)
             log.products_predicted[j] = (out.w[rows, a] * out.w[rows, b]).mean(axis=0)
@@ -252,14 +275,29 @@ class ReferencePropagator:
         umix, c = self.linearisation.unmixing, quat_to_matrix(_mid(tr.attitude[first + k0:first + k1 + 1]))
         return _Point(c, f, kin, tr.angular_rate[ks].mean(axis=0), umix[0:6], umix[obs])
 
+    def _reported(self, p: np.ndarray, v: np.ndarray, p_rel: np.ndarray) -> np.ndarray:
+        """The covariance (12, 12) of the standard errors [δp, δv, φ, δω] the outputs report: P's navigation block,
+        or for the invariant errors :func:`~gfnav.filter.model.standard_covariance` at the output's v (m/s) and
+        p − o (m)."""
+        return p[:NAV_DIM, :NAV_DIM] if self.error_definition == "standard" else standard_covariance(p, v, p_rel)
+
+    def _correct(self, out: Outputs, rows: slice, x: np.ndarray, sigma: np.ndarray, origin: np.ndarray) -> None:
+        """Output rows ``rows``: the nominal there corrected by the error-state mean x (for the invariant errors
+        exp(−ξ̂) X̂, positions relative to ``origin``), σ ``sigma`` (9,)."""
+        if self.error_definition == "standard":
+            _correct(out, rows, x, sigma)
+            return
+        out.q[rows], out.v[rows], p_rel = invariant_correction(out.q[rows], out.v[rows], out.p[rows] - origin,
+                                                               x[:PVA_DIM])
+        out.p[rows] = origin + p_rel
+        out.w[rows] -= x[ErrorState.rate]
+        out.sigma[rows] = sigma
+
     @staticmethod
-    def _propagate(x: np.ndarray, p: np.ndarray, point: _Point, model: StretchModel, state: ErrorState,
-                   t_len: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """x ← Φ x, P ← Φ P Φᵀ + Q_d over one interval, in place.  Returns Φ (dim, dim), the sensitivities
-        (K, N) and the noise integrals of :func:`_noise_integrals`."""
-        sens = sensor_sensitivity(model.sens_map, point.kinematics)
-        f, ell = continuous_error_model(point.c, point.f, sensitivity_blocks(point.rows_u, sens, state),
-                                        state.accel_axes)
+    def _propagate(x: np.ndarray, p: np.ndarray, f: np.ndarray, ell: np.ndarray, model: StretchModel,
+                   t_len: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x ← Φ x, P ← Φ P Φᵀ + Q_d over one interval of the continuous model F, L, in place.  Returns
+        Φ = expm(F T) (dim, dim) and the noise integrals of :func:`_noise_integrals`."""
         phi = expm(f * t_len)
         qd = np.zeros_like(p)
         nav = slice(0, NAV_DIM)
@@ -268,7 +306,7 @@ class ReferencePropagator:
         x[:] = phi @ x
         p_new = phi @ p @ phi.T + qd
         p[:] = 0.5 * (p_new + p_new.T)
-        return phi, sens, *_noise_integrals(f[nav, nav], ell[nav], t_len)
+        return phi, *_noise_integrals(f[nav, nav], ell[nav], t_len)
 
     def _centripetal(self, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel, state: ErrorState,
                      point: _Point, phi: np.ndarray, sens: np.ndarray, integral: np.ndarray, weighted: np.ndarray,

@@ -46,8 +46,12 @@ from gfnav.filter.model import (
     QUADRATIC_PAIRS,
     compensation,
     estimated_design,
+    invariant_correction,
+    invariant_reset_jacobian,
     reset_jacobian,
     sensitivity_map,
+    standard_covariance,
+    standard_error_map,
     term_noise,
     unsensed_leakage,
 )
@@ -186,6 +190,8 @@ class _Stepper:
         self.solver, self.cfg, self.state, self.updates = solver, cfg, state, updates
         self.epochs, self.screening = epochs, screening
         self.propagate = kernel.propagate_stretch if propagator is None else propagator
+        # the right-invariant errors of the reference prototype (gfnav.filter.reference): x and P hold ξ
+        self.invariant = getattr(propagator, "error_definition", "standard") == "invariant"
         dim = state.dim
         self.h = h
         self.sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
@@ -205,6 +211,11 @@ class _Stepper:
         self.nominal = kernel.Nominal(np.array(init.attitude, float), np.array(init.angular_rate, float),
                                       np.array(init.velocity, float), np.array(init.position, float), np.zeros(3))
         self.gravity = np.asarray(init.gravity, float)
+        self.origin = self.nominal.p.copy()  # of the invariant errors' positions: the nominal's after the last reset
+        if self.invariant:  # the prior of the standard errors in ξ = T⁻¹ e_std
+            t_inv = np.eye(dim)
+            t_inv[:NAV_DIM, :NAV_DIM] = np.linalg.inv(standard_error_map(self.nominal.v, np.zeros(3)))
+            self.p = t_inv @ self.p @ t_inv.T
         self.sensor_hat = np.zeros(state.sensors.stop - NAV_DIM)
         self.accel_axes = np.array(state.accel_axes, dtype=np.int64)
         self.gate = Gate(cfg.aiding_gate_probability)
@@ -234,7 +245,8 @@ class _Stepper:
         self.g_prev = np.eye(dim)
 
     #: What a stretch reads and changes (a snapshot of these restarts the filter at a batch: :meth:`snapshot`) …
-    STATE = ("x", "p", "nominal", "sensor_hat", "streak", "ramp_memory", "g_prev", "frozen_now", "intervals")
+    STATE = ("x", "p", "nominal", "sensor_hat", "streak", "ramp_memory", "g_prev", "frozen_now", "intervals",
+             "origin")
     #: … and what it only adds to (the run's logs).
     LOGS = ("innovations", "update_sigma_p", "recoveries", "reset_t", "sens_hist", "sens_sig", "gate")
 
@@ -276,6 +288,8 @@ class _Stepper:
         for kind, value, sig, dt in self.updates[k]:
             r, hn, rr = measurement_model(kind, value, sig, NavPoint(nom.p, nom.v, nom.q, nom.w, f_nav, self.gravity,
                                                                      dt))
+            if self.invariant:  # over ξ: H_std T
+                hn = hn @ standard_error_map(nom.v, nom.p - self.origin)
             hh = np.zeros((len(r), self.state.dim))
             hh[:, :NAV_DIM] = hn
             nu = r - hh @ self.x
@@ -309,12 +323,18 @@ class _Stepper:
         """Feed the error state back into the nominal and the sensor estimates at sample k, the covariance
         epoch ``epoch``; σ of row k."""
         state, x, nom = self.state, self.x, self.nominal
-        g_reset = reset_jacobian(x[state.attitude], state.dim)
-        nom.p[:] = nom.p - x[state.position]
-        nom.v[:] = nom.v - x[state.velocity]
+        if self.invariant:  # X̂ ← exp(−ξ̂) X̂, then the origin moves to the new position
+            nom.q[:], nom.v[:], p_rel = invariant_correction(nom.q, nom.v, nom.p - self.origin, x[:PVA_DIM])
+            nom.p[:] = self.origin + p_rel
+            g_reset = invariant_reset_jacobian(x[:PVA_DIM], p_rel, state.dim)
+            self.origin = nom.p.copy()
+        else:
+            g_reset = reset_jacobian(x[state.attitude], state.dim)
+            nom.p[:] = nom.p - x[state.position]
+            nom.v[:] = nom.v - x[state.velocity]
+            nom.q[:] = quat_multiply(quat_from_rotvec(-x[state.attitude]), nom.q)
         nom.w[:] = nom.w - x[state.rate]
         nom.a[self.accel_axes] -= x[state.angular_accel]
-        nom.q[:] = quat_multiply(quat_from_rotvec(-x[state.attitude]), nom.q)
         self.sensor_hat = self.sensor_hat - x[state.sensors]
         self.p = g_reset @ self.p @ g_reset.T
         self.x = np.zeros(state.dim)
@@ -322,8 +342,9 @@ class _Stepper:
         self.sens_hist.append(self.sensor_hat.copy())
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
-        self.out.sigma[k - self.base] = np.sqrt(np.diag(self.p)[:PVA_DIM])
-        self.epoch_cov[epoch - self.e_base] = self.p[:NAV_DIM, :NAV_DIM]
+        reported = standard_covariance(self.p, nom.v, np.zeros(3)) if self.invariant else self.p[:NAV_DIM, :NAV_DIM]
+        self.out.sigma[k - self.base] = np.sqrt(np.diag(reported)[:PVA_DIM])
+        self.epoch_cov[epoch - self.e_base] = reported
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
@@ -701,6 +722,8 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
+    if smooth and getattr(propagator, "error_definition", "standard") != "standard":
+        raise ValueError("the smoother is not written for the invariant error definition")
     schedule = event_schedule(t, cfg, aiding, zupts, screening)
     run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
                     screening)
