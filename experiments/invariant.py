@@ -41,7 +41,7 @@ from gfnav.experiments.manoeuvres import START
 from gfnav.filter.health import assess
 from gfnav.filter.kalman import nis_band
 from gfnav.filter.model import invariant_error, standard_error_map
-from gfnav.filter.reference import ERROR_DEFINITIONS, ReferencePropagator
+from gfnav.filter.reference import ReferencePropagator
 from gfnav.filter.runner import event_schedule, run_filter
 from gfnav.geometry import builtin_array
 from gfnav.io import write_json
@@ -51,6 +51,10 @@ from gfnav.solvers import ArraySolver
 
 #: Epochs before this time (s) are left out of the time means, as in ``consistency``.
 SETTLE = 1.0
+#: The filters: name → (error definition, whether the invariant model's second-order rate-error terms are evaluated
+#: at the actual error, a diagnostic: ``ReferencePropagator(actual_second_order=truth)``).
+FILTERS = {"standard": ("standard", False), "invariant": ("invariant", False),
+           "invariant_actual_second_order": ("invariant", True)}
 
 
 @dataclass(frozen=True)
@@ -113,9 +117,10 @@ def _one_run(ctx: RunContext, rng: np.random.Generator) -> dict:
     draws = draw_run(arr, truth, cfg, rng, ctx.duration)
     solver = ArraySolver(arr)
     out: dict = {}
-    for name in ERROR_DEFINITIONS:
+    for name in FILTERS:
         res = run_filter(solver, truth.t, draws.outputs, draws.init, cfg, [draws.fixes],
-                         propagator=ReferencePropagator(error_definition=name))
+                         propagator=ReferencePropagator(error_definition=FILTERS[name][0],
+                                                        actual_second_order=truth if FILTERS[name][1] else None))
         err, cov = epoch_errors(res, truth), res.epoch_cov
         use = truth.t[res.epoch_index] >= SETTLE
         grid = event_schedule(truth.t, cfg, [draws.fixes]).epochs  # both filters' (a divergence ends one early)
@@ -125,7 +130,7 @@ def _one_run(ctx: RunContext, rng: np.random.Generator) -> dict:
         out[name] = {"nees": nees, "axis_z_sq": z_sq.mean(axis=0), "position_sq": float(np.mean(
             np.sum(err[use, 0:3] ** 2, axis=1))), "health": assess(res, cfg.health_limits()).status,
             "diverged": res.log.diverged is not None}
-        if name == "invariant":
+        if FILTERS[name][0] == "invariant":
             own, own_cov = own_errors(res, truth, res.epoch_index)
             own_nees = np.full((len(grid), 2), np.nan)
             own_nees[np.searchsorted(grid, res.epoch_index)] = block_nees(own[:, 0:6], own_cov)
@@ -148,7 +153,7 @@ def _summary(runs: list[dict], name: str, use: np.ndarray) -> tuple[dict, np.nda
         "position_rmse_m": float(np.sqrt(np.mean([r[name]["position_sq"] for r in runs]))),
         "health": {s: health.count(s) for s in ("ok", "warning", "failed")},
         "diverged": int(sum(r[name]["diverged"] for r in runs))}
-    if name == "invariant":
+    if FILTERS[name][0] == "invariant":
         own = np.stack([r[name]["own_nees"] for r in runs])[:, use]
         summary["own_coordinates_anees"] = dict(zip(("position", "velocity"),
                                                     np.round(np.nanmean(own, axis=(0, 1)), 3).tolist()))
@@ -168,14 +173,14 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
                                         case_config(ArraySolver(arr), case.motion, case.sensors), setup.duration,
                                         case.seed)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "calibrated": CALIBRATED,
-                           "filters": list(ERROR_DEFINITIONS)}, "cases": {}}
+                           "filters": list(FILTERS)}, "cases": {}}
     curves = {}
     groups = {key.replace(" ", "-"): ctx for key, ctx in contexts.items()}
     for key, (_group, runs) in zip(contexts, campaign.map_groups(_run_task, groups, setup.runs, "Monte Carlo run")):
         use = runs[0]["t"] >= SETTLE
         case: dict = {"band_95": nis_band(len(runs), 3), "filters": {}}
         curves[key] = {"t": runs[0]["t"][use]}
-        for name in ERROR_DEFINITIONS:
+        for name in FILTERS:
             case["filters"][name], curves[key][name] = _summary(runs, name, use)
         res["cases"][key] = case
         step(f"invariant: {key}: " + "; ".join(
@@ -183,8 +188,9 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
             + f", D error/σ p/v {c['error_over_sigma_rms_per_axis']['position'][2]:.2f}/"
               f"{c['error_over_sigma_rms_per_axis']['velocity'][2]:.2f}, RMSE {c['position_rmse_m']:.2f} m, "
               f"diverged {c['diverged']}" for name, c in case["filters"].items())
-            + "; invariant own p/v " + "/".join(
-                f"{a:.2f}" for a in case["filters"]["invariant"]["own_coordinates_anees"].values()))
+            + "; own coordinates p/v: " + ", ".join(
+                f"{name} " + "/".join(f"{a:.2f}" for a in case["filters"][name]["own_coordinates_anees"].values())
+                for name in FILTERS if FILTERS[name][0] == "invariant"))
     _figure(Path(out_dir) / "invariant.png", curves, res, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
@@ -198,13 +204,14 @@ def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
     fig, axes = new_figure(len(curves), 4, (16.0, 3.2 * len(curves) + 1.0),
                            f"Standard against right-invariant errors: ANEES over {setup.runs} runs", sharey=True)
     axes = np.atleast_2d(axes)
-    styles = {"standard": COLORS["EKF"], "invariant": COLORS["reference"]}
+    styles = {"standard": (COLORS["EKF"], "-"), "invariant": (COLORS["reference"], "-"),
+              "invariant_actual_second_order": (COLORS["reference"], ":")}
     for row, (key, series) in zip(axes, curves.items()):
         band = res["cases"][key]["band_95"]
         for b, ax in enumerate(row):
             ax.axhspan(*band, color=COLORS["sensors"], alpha=0.2, lw=0, label="95 % band of a consistent filter")
-            for name in ERROR_DEFINITIONS:
-                ax.plot(series["t"], series[name][:, b], color=styles[name], lw=0.7, label=f"{name} errors")
+            for name, (color, ls) in styles.items():
+                ax.plot(series["t"], series[name][:, b], color=color, ls=ls, lw=0.7, label=name.replace("_", " "))
             ax.set(title=f"{key}: {BLOCKS[b]} error", xlabel=UNITS["time"].axis(), ylim=(0, 4 * band[1]))
         row[0].set_ylabel(UNITS["ratio"].axis("ANEES"))
     figure_legend(fig, ncols=3)

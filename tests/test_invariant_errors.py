@@ -3,6 +3,8 @@ differences of the true dynamics and of the reset, and the filter with it on a s
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from gfnav.filter.model import (
@@ -11,6 +13,7 @@ from gfnav.filter.model import (
     invariant_error,
     invariant_error_model,
     invariant_reset_jacobian,
+    invariant_second_order,
     standard_error_map,
 )
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_to_matrix
@@ -70,11 +73,12 @@ def test_invariant_navigation_error_is_exactly_linear_without_sensor_errors():
 
 def test_invariant_error_model_against_finite_differences():
     """With rate and specific-force errors δω, δf, F (and L's δf column) is the first-order part of the true ξ̇:
-    the remainder falls as the square of the errors (×1/100 for errors ×1/10)."""
+    the remainder falls as the square of the errors (×1/100 for errors ×1/10).  Without δf, the rate error's
+    second-order terms (invariant_second_order) are that remainder: what is left falls as the cube."""
     rng = np.random.default_rng(4)
     truth_q, v, p, origin = _pose(rng)
     w, f = rng.normal(0, 0.5, 3), np.array([0.3, -0.5, -9.7])
-    remainders = []
+    remainders, third = [], []
     for scale in (1e-2, 1e-3):
         sub = np.random.default_rng(5)
         nominal, xi = _perturbed(sub, (truth_q, v, p), origin, scale)
@@ -85,7 +89,14 @@ def test_invariant_error_model_against_finite_differences():
         actual = _error_rate((truth_q, v, p), nominal, origin, (w, f), (w + dw, f + df))
         assert np.linalg.norm(actual) > 10 * scale  # the linear part is what is tested
         remainders.append(np.linalg.norm(actual - predicted))
+        no_df = _error_rate((truth_q, v, p), nominal, origin, (w, f), (w + dw, f))[:6] - (
+            f_model[:6, :12] @ np.concatenate([xi, dw]))
+        second = np.concatenate([invariant_second_order(xi[6:9], xi[0:3], c_hat @ dw, nominal[2] - origin),
+                                 invariant_second_order(xi[6:9], xi[3:6], c_hat @ dw, nominal[1])])
+        third.append(np.linalg.norm(no_df - second))
+        assert third[-1] < 0.01 * np.linalg.norm(no_df)
     assert 50 < remainders[0] / remainders[1] < 200, remainders
+    assert 500 < third[0] / third[1] < 2000, third
 
 
 def test_invariant_reset_jacobian_against_finite_differences():
@@ -121,3 +132,21 @@ def test_standard_error_map_against_the_exact_errors():
     exact = np.concatenate([nominal[2] - p, nominal[1] - v, xi[6:9]])
     np.testing.assert_allclose((t_map[:9, :9] @ xi), exact, atol=1e-6)
     assert np.abs(exact - xi).max() > 1e-4  # the map is not the identity here
+
+
+def test_fast_variant(tmp_path):
+    """The study's fast variant (2 runs × 5 s, slow calibrated paper10): both definitions estimate the same
+    trajectory (the invariant reset, fix Jacobian and output correction are in use), and the invariant filter's own
+    coordinates are about as consistent as its standard errors."""
+    from gfnav.experiments.invariant import FILTERS, run
+
+    results = run(tmp_path, fast=True)
+    assert json.loads((tmp_path / "results.json").read_text())["setup"]["filters"] == list(FILTERS)
+    assert (tmp_path / "invariant.png").stat().st_size > 1000
+    filters = results["cases"]["paper10 d=0.2 slow calibrated"]["filters"]
+    standard, invariant = filters["standard"], filters["invariant"]
+    # measured 0.7424 / 0.7426 m: a wrong sign in the reset or the fix Jacobian moves the position by metres
+    assert abs(invariant["position_rmse_m"] / standard["position_rmse_m"] - 1) < 0.01
+    own = invariant["own_coordinates_anees"]  # measured 3.15 / 3.16 against 2.80 / 3.17 in the standard errors
+    assert abs(own["position"] / invariant["anees"]["position"] - 1) < 0.3
+    assert abs(own["velocity"] / invariant["anees"]["velocity"] - 1) < 0.3

@@ -66,6 +66,7 @@ __all__ = [
     "invariant_error",
     "invariant_error_model",
     "invariant_reset_jacobian",
+    "invariant_second_order",
     "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
@@ -343,3 +344,14 @@ def invariant_reset_jacobian(x_nav: np.ndarray, shift: np.ndarray, dim: int) -> 
     g[v, att] = -0.5 * skew(x_nav[3:6])
     g[p] -= skew(shift) @ g[att]
     return g
+
+
+def invariant_second_order(phi: np.ndarray, xi: np.ndarray, c_dw: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """The second-order part (3,) of ξ̇_v (or ξ̇_p) that :func:`invariant_error_model` leaves out, from the rate error:
+    ½ [Ĉδω]× ξ + ½ [φ]× [Ĉδω]× r, with ξ = ξ_v and r = v̂ (m/s; m/s²) or ξ = ξ_p and r = p̂ − o (m; m/s).
+
+    From J(φ)ξ_v = v̂ − exp(φ) v: ė_v ∋ −[Ĉδω]× (v̂ − e_v), and d/dt J⁻¹ = −½ [Ĉδω]× + O(φ δω).  The rate error is a
+    state here, not a sensor's white noise, so this product of current errors is of the size of g|φ|² (|ξ_v| grows
+    as g|φ| over the time |φ|/|δω|).  ``phi`` φ (3,) rad, ``c_dw`` Ĉδω (3,) rad/s, navigation frame.
+    """
+    return 0.5 * np.cross(c_dw, xi) + 0.5 * np.cross(phi, np.cross(c_dw, reference))

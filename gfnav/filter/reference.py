@@ -57,7 +57,9 @@ from gfnav.filter.model import (
     compensation,
     continuous_error_model,
     invariant_correction,
+    invariant_error,
     invariant_error_model,
+    invariant_second_order,
     mean_rate_covariance,
     sensitivity_blocks,
     sensor_sensitivity,
@@ -157,8 +159,8 @@ class ReferencePropagator:
                  error_definition: str = "standard"):
         if error_definition not in ERROR_DEFINITIONS:
             raise ValueError(f"error_definition must be one of {ERROR_DEFINITIONS}, got {error_definition!r}")
-        if error_definition == "invariant" and (linearisation is not None or actual_second_order is not None):
-            raise ValueError("the invariant error definition has no oracle or second-order diagnostic")
+        if error_definition == "invariant" and linearisation is not None:
+            raise ValueError("the invariant error definition has no oracle")
         self.linearisation = linearisation
         self.actual_second_order = actual_second_order
         self.error_definition = error_definition
@@ -178,7 +180,7 @@ class ReferencePropagator:
         ep = stretch.epochs
         for j in range(len(ep) - 1):
             k0, k1 = int(ep[j]), int(ep[j + 1])
-            q_start = nominal.q.copy()
+            start = nominal.q.copy(), nominal.v.copy(), nominal.p.copy()
             rates, q_mid = self._mechanize(nominal, stretch, model, k0, k1, acc, out)
             v_mid, p_mid = out.v[k0 + 1:k1 + 1].mean(axis=0), out.p[k0 + 1:k1 + 1].mean(axis=0) - origin
             self._correct(out, slice(k0 + 1, k1), x, sigma, origin)  # by x at the interval's start
@@ -189,9 +191,13 @@ class ReferencePropagator:
             if invariant:  # no second-order mean: the gravity term is linear in ξ
                 f, ell = invariant_error_model(point.c, stretch.gravity, v_mid, p_mid, blocks, state.accel_axes)
                 phi, integral, weighted = self._propagate(x, p, f, ell, model, t_len)
+                if self.actual_second_order is not None:  # the rate error's products at the actual error
+                    s_p, s_v = self._invariant_second_order(start, rates[0], origin, stretch.t[k0])
+                    x[state.velocity] += s_v * t_len
+                    x[state.position] += s_p * t_len + 0.5 * s_v * t_len**2
             else:
                 drift = attitude_mean_drift(self._attitude_moment(p[state.attitude, state.attitude],
-                                                                  x[state.attitude], q_start, stretch.t[k0]),
+                                                                  x[state.attitude], start[0], stretch.t[k0]),
                                             point.c, point.f)  # at the start
                 phi, integral, weighted = self._propagate(
                     x, p, *continuous_error_model(point.c, point.f, blocks, state.accel_axes), model, t_len)
@@ -231,6 +237,18 @@ class ReferencePropagator:
         truth = self.actual_second_order
         phi = quat_to_rotvec(quat_multiply(q, quat_conjugate(truth.attitude[int(np.searchsorted(truth.t, t))])))
         return np.outer(phi, phi)
+
+    def _invariant_second_order(self, start: tuple, w_hat: np.ndarray, origin: np.ndarray, t: float
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        """With ``actual_second_order``: the second-order parts (m/s, m/s²) of ξ̇_p and ξ̇_v
+        (:func:`~gfnav.filter.model.invariant_second_order`) at the true error at time ``t`` (s) of the nominal
+        ``start`` = (q, v, p) with rate ``w_hat`` (rad/s), positions relative to ``origin``."""
+        truth = self.actual_second_order
+        i = int(np.searchsorted(truth.t, t))
+        xi = invariant_error(start, (truth.attitude[i], truth.velocity[i], truth.position[i]), origin)
+        c_dw = quat_rotate(start[0], w_hat - truth.angular_rate[i])
+        return (invariant_second_order(xi[6:9], xi[0:3], c_dw, start[2] - origin),
+                invariant_second_order(xi[6:9], xi[3:6], c_dw, start[1]))
 
     @staticmethod
     def _remove_leak(terms: np.ndarray, w: np.ndarray, model: StretchModel) -> np.ndarray:
