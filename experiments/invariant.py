@@ -38,6 +38,7 @@ from gfnav.experiments.consistency import (
 )
 from gfnav.experiments.ekf_vs_openloop import RATE, block_nees
 from gfnav.experiments.manoeuvres import START
+from gfnav.experiments.slow_motion import anees_figure
 from gfnav.filter.health import assess
 from gfnav.filter.kalman import nis_band
 from gfnav.filter.model import invariant_error, standard_error_map
@@ -199,20 +200,9 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
 
 
 def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
-    from gfnav.plots import COLORS, UNITS, figure_legend, new_figure, save_figure
+    from gfnav.plots import COLORS
 
-    fig, axes = new_figure(len(curves), 4, (16.0, 3.2 * len(curves) + 1.0),
-                           f"Standard against right-invariant errors: ANEES over {setup.runs} runs", sharey=True)
-    axes = np.atleast_2d(axes)
     styles = {"standard": (COLORS["EKF"], "-"), "invariant": (COLORS["reference"], "-"),
               "invariant_actual_second_order": (COLORS["reference"], ":")}
-    for row, (key, series) in zip(axes, curves.items()):
-        band = res["cases"][key]["band_95"]
-        for b, ax in enumerate(row):
-            ax.axhspan(*band, color=COLORS["sensors"], alpha=0.2, lw=0, label="95 % band of a consistent filter")
-            for name, (color, ls) in styles.items():
-                ax.plot(series["t"], series[name][:, b], color=color, ls=ls, lw=0.7, label=name.replace("_", " "))
-            ax.set(title=f"{key}: {BLOCKS[b]} error", xlabel=UNITS["time"].axis(), ylim=(0, 4 * band[1]))
-        row[0].set_ylabel(UNITS["ratio"].axis("ANEES"))
-    figure_legend(fig, ncols=3)
-    save_figure(fig, path)
+    anees_figure(path, f"Standard against right-invariant errors: ANEES over {setup.runs} runs", curves, res, styles,
+                 len(BLOCKS))

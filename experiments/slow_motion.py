@@ -201,21 +201,28 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
     return res
 
 
-def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
+def anees_figure(path: Path, title: str, curves: dict, res: dict, styles: dict, columns: int) -> None:
+    """ANEES over time of each case (rows) and of its first ``columns`` blocks (columns): ``curves`` {case: {"t": (K,),
+    filter: (K, ≥columns)}}, the band of ``res["cases"][case]["band_95"]``, a line per filter of ``styles``
+    {filter: (colour, line style)}."""
     from gfnav.plots import COLORS, UNITS, figure_legend, new_figure, save_figure
 
-    fig, axes = new_figure(len(curves), 2, (12.0, 3.4 * len(curves) + 1.0),
-                           f"Slow motion, calibrated sensors: ANEES over {setup.runs} runs", sharey=True)
-    styles = {"ekf": (COLORS["EKF"], "-"), "oracle": (COLORS["reference"], "-"),
-              "ekf_actual_second_order": (COLORS["EKF"], ":"), "oracle_actual_second_order": (COLORS["reference"], ":")}
-    for row, (key, series) in zip(axes, curves.items()):
+    fig, axes = new_figure(len(curves), columns, (4.0 * columns + 4.0, 3.4 * len(curves) + 1.0), title, sharey=True)
+    for row, (key, series) in zip(np.atleast_2d(axes), curves.items()):
         band = res["cases"][key]["band_95"]
         for b, ax in enumerate(row):
             ax.axhspan(*band, color=COLORS["sensors"], alpha=0.2, lw=0, label="95 % band of a consistent filter")
-            for name in FILTERS:
-                color, ls = styles[name]
+            for name, (color, ls) in styles.items():
                 ax.plot(series["t"], series[name][:, b], color=color, ls=ls, lw=0.7, label=name.replace("_", " "))
             ax.set(title=f"{key}: {BLOCKS[b]} error", xlabel=UNITS["time"].axis(), ylim=(0, 4 * band[1]))
         row[0].set_ylabel(UNITS["ratio"].axis("ANEES"))
     figure_legend(fig, ncols=3)
     save_figure(fig, path)
+
+
+def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
+    from gfnav.plots import COLORS
+
+    styles = {"ekf": (COLORS["EKF"], "-"), "oracle": (COLORS["reference"], "-"),
+              "ekf_actual_second_order": (COLORS["EKF"], ":"), "oracle_actual_second_order": (COLORS["reference"], ":")}
+    anees_figure(path, f"Slow motion, calibrated sensors: ANEES over {setup.runs} runs", curves, res, styles, 2)

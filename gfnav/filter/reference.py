@@ -39,6 +39,20 @@ z − h(ω̂) = H(ω) δω − δωₐ δω_b, so the prediction gains +P_ab whe
 kinematics): the velocity and position gain −½ [φ]×² Ĉf (+½ [φ]×² Cf for the oracle) with φ the nominal's *true*
 attitude error at the interval's start, instead of the mean over P_φφ: the filter then knows the term's zero-mean
 part, which no Gaussian error state can carry (``gfnav experiment slow-motion``).
+
+**The right-invariant errors** (a prototype of issue 9, ``error_definition="invariant"``; the kernel has only the
+standard ones): x and P hold ξ = (ξ_p, ξ_v, φ, δω, …), the SE₂(3) log coordinates of X̂ X⁻¹ with positions from the
+origin o = the nominal position at the stretch's start (:mod:`gfnav.filter.error_state`).  F is
+:func:`~gfnav.filter.model.invariant_error_model` at the interval-mean nominal v̂ and p̂ − o ([g]× φ instead of
+−[Ĉf]× φ, the rate error's couplings [v̂]× Ĉ and [p̂ − o]× Ĉ), without the second-order mean of the attitude error
+(the gravity term is linear in ξ); the outputs are exp(−ξ̂) X̂ (:func:`~gfnav.filter.model.invariant_correction`)
+and their σ and the logged covariances those of the standard errors
+(:func:`~gfnav.filter.model.standard_covariance`).  The runner does the rest: the prior mapped into ξ, the aiding
+Jacobians H_std T, the reset X̂ ← exp(−ξ̂) X̂ with G = I − ½ ad_ξ̂ and the origin moved to the new position
+(:func:`~gfnav.filter.model.invariant_reset_jacobian`); no smoother.  With ``actual_second_order`` (the truth) the
+velocity and position gain the rate error's second-order terms at the actual error
+(:func:`~gfnav.filter.model.invariant_second_order`), a diagnostic like the one above (``gfnav experiment
+invariant``).
 """
 
 from __future__ import annotations
@@ -153,7 +167,9 @@ def _van_loan(f_nav: np.ndarray, qn: np.ndarray, t_len: float) -> np.ndarray:
 class ReferencePropagator:
     """:func:`gfnav.filter.kernel.propagate_stretch` in plain numpy; with ``linearisation`` the oracle whose
     Jacobians are evaluated at the truth; with ``actual_second_order`` (the true kinematics on the log's times) the
-    second-order velocity term at the nominal's true attitude error (see the module docstring)."""
+    second-order velocity term at the nominal's true attitude error; with ``error_definition="invariant"`` the
+    right-invariant errors (with ``actual_second_order``: their rate-error terms at the actual error); see the
+    module docstring."""
 
     def __init__(self, linearisation: Linearisation | None = None, actual_second_order: Kinematics | None = None,
                  error_definition: str = "standard"):

@@ -10,6 +10,10 @@ updates (:func:`gfnav.filter.kalman.joseph_update`) and the **reset**: the whole
 is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates updated) and
 P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
+With a propagator whose ``error_definition`` is ``"invariant"`` (the numpy reference's prototype,
+:mod:`gfnav.filter.reference`) the stepper's prior, aiding Jacobians and reset are those of the right-invariant
+errors.
+
 Sensor errors are random constants unless ``sensors.bias_random_walk``,
 ``sensors.misalignment_random_walk`` or ``sensors.scale_random_walk`` is set.
 
