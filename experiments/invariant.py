@@ -53,9 +53,11 @@ from gfnav.solvers import ArraySolver
 #: Epochs before this time (s) are left out of the time means, as in ``consistency``.
 SETTLE = 1.0
 #: The filters: name → (error definition, whether the invariant model's second-order rate-error terms are evaluated
-#: at the actual error, a diagnostic: ``ReferencePropagator(actual_second_order=truth)``).
-FILTERS = {"standard": ("standard", False), "invariant": ("invariant", False),
-           "invariant_actual_second_order": ("invariant", True)}
+#: at the actual error, a diagnostic: ``ReferencePropagator(actual_second_order=truth)``, whether their mean is
+#: modelled: ``second_order_mean``).
+FILTERS = {"standard": ("standard", False, False), "invariant": ("invariant", False, False),
+           "invariant_actual_second_order": ("invariant", True, False),
+           "invariant_second_order_mean": ("invariant", False, True)}
 
 
 @dataclass(frozen=True)
@@ -82,11 +84,19 @@ CASES = (Case("paper10", 0.2, "slow", CALIBRATED, CALIBRATED_SEED), Case("triad1
 
 @dataclass(frozen=True)
 class Setup:
-    """Sizes: runs per case, duration (s) and the cases."""
+    """Sizes: runs per case, duration (s), the cases and the filters (names of :data:`FILTERS`)."""
 
     runs: int
     duration: float
     cases: tuple
+    filters: tuple = tuple(FILTERS)
+
+
+@dataclass(frozen=True)
+class StudyContext(RunContext):
+    """What every run of one case shares: that of ``consistency`` and the filters run."""
+
+    filters: tuple = tuple(FILTERS)
 
 
 def own_errors(res, truth, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,23 +115,24 @@ def own_errors(res, truth, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return err, cov
 
 
-def _run_task(ctx: RunContext, k: int) -> dict:
+def _run_task(ctx: StudyContext, k: int) -> dict:
     """Run ``k`` of a case (a Dask task)."""
     return _one_run(ctx, run_rng(ctx.seed, k))
 
 
-def _one_run(ctx: RunContext, rng: np.random.Generator) -> dict:
-    """One log through both error definitions: per filter the NEES series (K, 4) on the full epoch grid (NaN after a
+def _one_run(ctx: StudyContext, rng: np.random.Generator) -> dict:
+    """One log through the filters of ``ctx``: per filter the NEES series (K, 4) on the full epoch grid (NaN after a
     divergence), per-axis (error/σ)² of position and velocity, mean squared position error, health; for the
     invariant filter its own coordinates' NEES (K, 2)."""
     arr, truth, cfg = ctx.arr, ctx.truth, ctx.cfg
     draws = draw_run(arr, truth, cfg, rng, ctx.duration)
     solver = ArraySolver(arr)
     out: dict = {}
-    for name in FILTERS:
+    for name in ctx.filters:
         res = run_filter(solver, truth.t, draws.outputs, draws.init, cfg, [draws.fixes],
                          propagator=ReferencePropagator(error_definition=FILTERS[name][0],
-                                                        actual_second_order=truth if FILTERS[name][1] else None))
+                                                        actual_second_order=truth if FILTERS[name][1] else None,
+                                                        second_order_mean=FILTERS[name][2]))
         err, cov = epoch_errors(res, truth), res.epoch_cov
         use = truth.t[res.epoch_index] >= SETTLE
         grid = event_schedule(truth.t, cfg, [draws.fixes]).epochs  # both filters' (a divergence ends one early)
@@ -161,27 +172,29 @@ def _summary(runs: list[dict], name: str, use: np.ndarray) -> tuple[dict, np.nda
     return summary, np.nanmean(nees, axis=0)
 
 
-def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> dict:
+def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS, cases: tuple | None = None,
+        filters: tuple | None = None) -> dict:
     """Run the study (its runs as the ``campaign``'s tasks); writes results.json and invariant.png; returns the
-    results."""
+    results.  ``cases`` (indices into :data:`CASES`) and ``filters`` (names of :data:`FILTERS`) select a part."""
     setup = Setup(2, 5.0, CASES[:1]) if fast else Setup(20, 60.0, CASES)
-    setup = replace(setup, runs=campaign.size(setup.runs))
+    setup = replace(setup, runs=campaign.size(setup.runs), cases=setup.cases if cases is None else tuple(
+        CASES[i] for i in cases), filters=setup.filters if filters is None else tuple(filters))
     start = time.monotonic()
     contexts = {}
     for case in setup.cases:
         arr = builtin_array(case.array, case.d)
-        contexts[case.key] = RunContext(arr, simulate_truth(MOTIONS[case.motion], START, setup.duration, RATE),
-                                        case_config(ArraySolver(arr), case.motion, case.sensors), setup.duration,
-                                        case.seed)
+        contexts[case.key] = StudyContext(arr, simulate_truth(MOTIONS[case.motion], START, setup.duration, RATE),
+                                          case_config(ArraySolver(arr), case.motion, case.sensors), setup.duration,
+                                          case.seed, setup.filters)
     res: dict = {"setup": {"runs": setup.runs, "duration_s": setup.duration, "calibrated": CALIBRATED,
-                           "filters": list(FILTERS)}, "cases": {}}
+                           "filters": list(setup.filters)}, "cases": {}}
     curves = {}
     groups = {key.replace(" ", "-"): ctx for key, ctx in contexts.items()}
     for key, (_group, runs) in zip(contexts, campaign.map_groups(_run_task, groups, setup.runs, "Monte Carlo run")):
         use = runs[0]["t"] >= SETTLE
         case: dict = {"band_95": nis_band(len(runs), 3), "filters": {}}
         curves[key] = {"t": runs[0]["t"][use]}
-        for name in FILTERS:
+        for name in setup.filters:
             case["filters"][name], curves[key][name] = _summary(runs, name, use)
         res["cases"][key] = case
         step(f"invariant: {key}: " + "; ".join(
@@ -191,7 +204,7 @@ def run(out_dir: Path, fast: bool = False, campaign: Campaign = IN_PROCESS) -> d
               f"diverged {c['diverged']}" for name, c in case["filters"].items())
             + "; own coordinates p/v: " + ", ".join(
                 f"{name} " + "/".join(f"{a:.2f}" for a in case["filters"][name]["own_coordinates_anees"].values())
-                for name in FILTERS if FILTERS[name][0] == "invariant"))
+                for name in setup.filters if FILTERS[name][0] == "invariant"))
     _figure(Path(out_dir) / "invariant.png", curves, res, setup)
     res["run_time_s"] = time.monotonic() - start
     write_json(Path(out_dir) / "results.json", res)
@@ -203,6 +216,7 @@ def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
     from gfnav.plots import COLORS
 
     styles = {"standard": (COLORS["EKF"], "-"), "invariant": (COLORS["reference"], "-"),
-              "invariant_actual_second_order": (COLORS["reference"], ":")}
-    anees_figure(path, f"Standard against right-invariant errors: ANEES over {setup.runs} runs", curves, res, styles,
-                 len(BLOCKS))
+              "invariant_actual_second_order": (COLORS["reference"], ":"),
+              "invariant_second_order_mean": (COLORS["smoother"], "--")}
+    anees_figure(path, f"Standard against right-invariant errors: ANEES over {setup.runs} runs", curves, res,
+                 {name: styles[name] for name in setup.filters}, len(BLOCKS))

@@ -14,6 +14,7 @@ from gfnav.filter.model import (
     invariant_error_model,
     invariant_reset_jacobian,
     invariant_second_order,
+    invariant_second_order_mean,
     standard_error_map,
 )
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_to_matrix
@@ -97,6 +98,23 @@ def test_invariant_error_model_against_finite_differences():
         assert third[-1] < 0.01 * np.linalg.norm(no_df)
     assert 50 < remainders[0] / remainders[1] < 200, remainders
     assert 500 < third[0] / third[1] < 2000, third
+
+
+def test_second_order_mean_against_sampling():
+    """The mean of the rate error's second-order terms over a Gaussian ξ (the filter's modelled part) against
+    2·10⁵ draws, within 4 standard errors of the sample mean; it is not small against their spread."""
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(12, 12))
+    moment = a @ a.T * 1e-3
+    c, v, p_rel = quat_to_matrix(quat_from_rotvec(rng.normal(0, 1, 3))), rng.normal(0, 5, 3), rng.normal(0, 3, 3)
+    xi = rng.multivariate_normal(np.zeros(12), moment, 200_000)
+    c_dw = xi[:, 9:12] @ c.T
+    for block, reference, mean in zip((slice(0, 3), slice(3, 6)), (p_rel, v),
+                                      invariant_second_order_mean(moment, c, v, p_rel)):
+        samples = invariant_second_order(xi[:, 6:9], xi[:, block], c_dw, reference)
+        standard_error = samples.std(axis=0) / np.sqrt(len(samples))
+        np.testing.assert_array_less(np.abs(samples.mean(axis=0) - mean), 4 * standard_error)
+        assert np.linalg.norm(mean) > 0.1 * np.linalg.norm(samples.std(axis=0))
 
 
 def test_invariant_reset_jacobian_against_finite_differences():

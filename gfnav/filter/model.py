@@ -67,6 +67,7 @@ __all__ = [
     "invariant_error_model",
     "invariant_reset_jacobian",
     "invariant_second_order",
+    "invariant_second_order_mean",
     "mean_rate_covariance",
     "reset_jacobian",
     "sensitivity_blocks",
@@ -355,3 +356,20 @@ def invariant_second_order(phi: np.ndarray, xi: np.ndarray, c_dw: np.ndarray, re
     as g|φ| over the time |φ|/|δω|).  ``phi`` φ (3,) rad, ``c_dw`` Ĉδω (3,) rad/s, navigation frame.
     """
     return 0.5 * np.cross(c_dw, xi) + 0.5 * np.cross(phi, np.cross(c_dw, reference))
+
+
+def invariant_second_order_mean(moment: np.ndarray, c: np.ndarray, v_hat: np.ndarray, p_rel: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """The means (3,) m/s and (3,) m/s² of :func:`invariant_second_order` for ξ_p and ξ_v, given the second moment
+    ``moment`` (≥12 square) = E[ξξᵀ] = P + x xᵀ of the navigation states (ξ_p, ξ_v, φ, δω): with M_ab = Ĉ E[δω bᵀ],
+    E[½ (Ĉδω) × b]_i = ½ ε_ijk (M_ab)_jk and E[½ φ × ((Ĉδω) × r)] = ½ (M_aφ r − tr(M_aφ) r).  ``c`` Ĉ
+    body→navigation, ``v_hat`` v̂ (m/s), ``p_rel`` p̂ − o (m)."""
+    rate, att = ErrorState.rate, ErrorState.attitude
+    m_att = c @ moment[rate, att]
+
+    def mean(block: slice, reference: np.ndarray) -> np.ndarray:
+        m_b = c @ moment[rate, block]
+        cross = np.array([m_b[1, 2] - m_b[2, 1], m_b[2, 0] - m_b[0, 2], m_b[0, 1] - m_b[1, 0]])
+        return 0.5 * cross + 0.5 * (m_att @ reference - np.trace(m_att) * reference)
+
+    return mean(ErrorState.position, p_rel), mean(ErrorState.velocity, v_hat)

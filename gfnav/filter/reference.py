@@ -51,8 +51,9 @@ and their σ and the logged covariances those of the standard errors
 Jacobians H_std T, the reset X̂ ← exp(−ξ̂) X̂ with G = I − ½ ad_ξ̂ and the origin moved to the new position
 (:func:`~gfnav.filter.model.invariant_reset_jacobian`); no smoother.  With ``actual_second_order`` (the truth) the
 velocity and position gain the rate error's second-order terms at the actual error
-(:func:`~gfnav.filter.model.invariant_second_order`), a diagnostic like the one above (``gfnav experiment
-invariant``).
+(:func:`~gfnav.filter.model.invariant_second_order`), a diagnostic like the one above; with ``second_order_mean``
+their mean over P + x xᵀ at the interval's start (:func:`~gfnav.filter.model.invariant_second_order_mean`), as the
+standard errors have that of the attitude error (``gfnav experiment invariant``).
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ from gfnav.filter.model import (
     invariant_error,
     invariant_error_model,
     invariant_second_order,
+    invariant_second_order_mean,
     mean_rate_covariance,
     sensitivity_blocks,
     sensor_sensitivity,
@@ -172,14 +174,17 @@ class ReferencePropagator:
     module docstring."""
 
     def __init__(self, linearisation: Linearisation | None = None, actual_second_order: Kinematics | None = None,
-                 error_definition: str = "standard"):
+                 error_definition: str = "standard", second_order_mean: bool = False):
         if error_definition not in ERROR_DEFINITIONS:
             raise ValueError(f"error_definition must be one of {ERROR_DEFINITIONS}, got {error_definition!r}")
         if error_definition == "invariant" and linearisation is not None:
             raise ValueError("the invariant error definition has no oracle")
+        if second_order_mean and error_definition != "invariant":
+            raise ValueError("second_order_mean is the invariant errors' (the standard ones always have theirs)")
         self.linearisation = linearisation
         self.actual_second_order = actual_second_order
         self.error_definition = error_definition
+        self.second_order_mean = second_order_mean
 
     def __call__(self, nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
                  out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
@@ -204,11 +209,15 @@ class ReferencePropagator:
             t_len = stretch.t[k1] - stretch.t[k0]
             sens = sensor_sensitivity(model.sens_map, point.kinematics)
             blocks = sensitivity_blocks(point.rows_u, sens, state)
-            if invariant:  # no second-order mean: the gravity term is linear in ξ
+            if invariant:  # no attitude-error mean: the gravity term is linear in ξ
                 f, ell = invariant_error_model(point.c, stretch.gravity, v_mid, p_mid, blocks, state.accel_axes)
-                phi, integral, weighted = self._propagate(x, p, f, ell, model, t_len)
+                s_p, s_v = (invariant_second_order_mean(p + np.outer(x, x), quat_to_matrix(start[0]), start[1],
+                                                        start[2] - origin)
+                            if self.second_order_mean else (np.zeros(3), np.zeros(3)))  # at the start
                 if self.actual_second_order is not None:  # the rate error's products at the actual error
                     s_p, s_v = self._invariant_second_order(start, rates[0], origin, stretch.t[k0])
+                phi, integral, weighted = self._propagate(x, p, f, ell, model, t_len)
+                if self.second_order_mean or self.actual_second_order is not None:
                     x[state.velocity] += s_v * t_len
                     x[state.position] += s_p * t_len + 0.5 * s_v * t_len**2
             else:
