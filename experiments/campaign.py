@@ -254,10 +254,16 @@ class Campaign:
             # runs by a third on the 2-core machine.  Worker processes forked from a fork server (where the system
             # has one) start and stop faster than fresh interpreters ("spawn", Dask's default): measured on the
             # 2-core machine, a 2-worker cluster started in 1.8 s instead of 2.5 s and shut down in 0.06 s
-            # instead of 0.9 s.
+            # instead of 0.9 s.  Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536 (to give memory
+            # back to the system sooner); that fixes glibc's mmap threshold at 128 kB, so every larger numpy array
+            # is mapped and zeroed afresh: measured, 48 500 page faults a campaign run instead of 7900 and 0.16 s
+            # of system time instead of 0.04 s.  The workers keep the single-threaded BLAS and glibc's defaults.
             method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            environ = {name: value for name, value in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+                       if not name.startswith("MALLOC_")}
             with dask.config.set({"distributed.worker.profile.enabled": False,
-                                  "distributed.worker.multiprocessing-method": method}):
+                                  "distributed.worker.multiprocessing-method": method,
+                                  "distributed.nanny.pre-spawn-environ": environ}):
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                              silence_logs=logging.ERROR, dashboard_address=None,
                                              scheduler_kwargs=NO_FIXED_PORT)
