@@ -92,3 +92,18 @@ def test_the_schedule_in_chunks_follows_its_rules(monkeypatch, span):
         for k, values in whole.updates.items():
             assert [(u[0], u[2], u[3]) for u in parts.updates[k]] == [(u[0], u[2], u[3]) for u in values]
             assert all(np.array_equal(a[1], b[1]) for a, b in zip(parts.updates[k], values))
+
+
+def test_a_zupt_sample_on_both_sides_of_a_chunk_join_is_one_update(monkeypatch):
+    """ZUPT times on either side of a chunk's last sample that both round to it (a gap after it) make one update."""
+    monkeypatch.setattr(schedule_module, "SAMPLE_INTERVAL_SPAN", 7)  # chunks placed as they come
+    monkeypatch.setattr("gfnav.validation.SAMPLE_INTERVAL_SPAN", 7)
+    t = np.concatenate([np.arange(11) * 1e-3, 0.020 + np.arange(200) * 1e-3])  # a 10 ms gap after sample 10
+    cfg = replace(load_filter_config(None), aiding_zupt_interval=0.003, aiding_zero_rate=False)
+    zupts = np.array([[0.0098, 0.1]])  # times 0.0098 (sample 10, first chunk) and 0.0128 (sample 10, second chunk)
+    expected = plain_zupt(t, 0.0098, 0.1, 0.003, 1e-3)
+    assert 10 in expected
+    for cuts in ([], [11]):
+        schedule = built(cfg, t, [], zupts, cuts)
+        assert sorted(schedule.updates) == list(expected)
+        assert all(len(v) == 1 for v in schedule.updates.values())
