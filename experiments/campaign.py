@@ -42,6 +42,11 @@ T = TypeVar("T")
 #: LocalCluster(scheduler_kwargs=…): the scheduler's HTTP server (metrics; no dashboard) on a free port, not 8787,
 #: which another cluster may hold (Dask then warns on the console).
 NO_FIXED_PORT = {"dashboard_address": ":0"}
+#: glibc malloc settings of the workers (a campaign's runs allocate and free arrays of up to a few tens of MB, run
+#: after run): arrays below 64 MiB come from the heap and what is freed is kept, not given back to the system and
+#: faulted in again.  Measured on one campaign run in a thread: 8600 → 700 page faults, 0.050 → 0.018 s of system
+#: time, 0.36 → 0.32 s.
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": 64 * 2**20, "MALLOC_TRIM_THRESHOLD_": 256 * 2**20}
 
 
 def run_rng(seed: int, *key: int) -> np.random.Generator:
@@ -257,10 +262,12 @@ class Campaign:
             # instead of 0.9 s.  Dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536 (to give memory
             # back to the system sooner); that fixes glibc's mmap threshold at 128 kB, so every larger numpy array
             # is mapped and zeroed afresh: measured, 48 500 page faults a campaign run instead of 7900 and 0.16 s
-            # of system time instead of 0.04 s.  The workers keep the single-threaded BLAS and glibc's defaults.
+            # of system time instead of 0.04 s.  The workers keep the single-threaded BLAS, and their malloc keeps
+            # what a run frees for the next (WORKER_MALLOC: 700 page faults a run in a worker's thread, 0.02 s of
+            # system time).
             method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
             environ = {name: value for name, value in dask.config.get("distributed.nanny.pre-spawn-environ").items()
-                       if not name.startswith("MALLOC_")}
+                       if not name.startswith("MALLOC_")} | WORKER_MALLOC
             with dask.config.set({"distributed.worker.profile.enabled": False,
                                   "distributed.worker.multiprocessing-method": method,
                                   "distributed.nanny.pre-spawn-environ": environ}):
