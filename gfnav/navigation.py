@@ -156,11 +156,11 @@ def run(args: argparse.Namespace) -> int:
     # ---- first pass: the fault screening, and the filter's schedule from the sample times (not kept)
     from gfnav.filter.schedule import ScheduleBuilder
 
-    times = ScheduleBuilder(cfg, aiding, zupts)
+    builder = ScheduleBuilder(cfg, aiding, zupts)
 
     def timed():
         for start, t, y in outputs():
-            times.add(t)
+            builder.add(t)
             yield start, t, y
 
     began = time.perf_counter()
@@ -173,14 +173,14 @@ def run(args: argparse.Namespace) -> int:
             screening = Screening()
             for _ in timed():
                 pass
-    step(f"read {times.n} samples from {args.accel}")
-    if abs(times.t_first - init.t0) > 1e-9 * max(1.0, abs(times.t_first)):
-        raise InputError(f"the first accel sample is at t = {times.t_first!r} but the initial state is at "
+    step(f"read {builder.n} samples from {args.accel}")
+    if abs(builder.t_first - init.t0) > 1e-9 * max(1.0, abs(builder.t_first)):
+        raise InputError(f"the first accel sample is at t = {builder.t_first!r} but the initial state is at "
                          f"t0 = {float(init.t0)!r}",
                          source=args.init, where="t0")
-    every = output_step(log.h, times.n, args.output_rate)
-    schedule = times.finish(screening) if aided else None
-    first = FirstPass(screening, schedule, times.n, (times.t_first, times.t_last), len(aiding),
+    every = output_step(log.h, builder.n, args.output_rate)
+    schedule = builder.finish(screening) if aided else None
+    first = FirstPass(screening, schedule, builder.n, (builder.t_first, builder.t_last), len(aiding),
                       0 if zupts is None else len(zupts), time.perf_counter() - began)
 
     # ---- compute and write (all files staged, then put in place together: io.run_outputs)
@@ -253,9 +253,8 @@ class _Navigation:
 
         self.args, self.solver, self.log, self.cfg, self.init, self.priors = args, solver, log, cfg, init, priors
         self.screening, self.schedule, self.n, self.span = first.screening, first.schedule, first.n, first.span
-        schedule, n = first.schedule, first.n
         self.stage, self.suffix, self.every = stage, TABLE_FORMATS[args.table_format], every
-        self.aided = schedule is not None
+        self.aided = first.schedule is not None
         self.writers: dict = {}  # the per-sample tables being written (opened by run)
         self.truth = {}  # output → its truth reader: one pass for the open loop and the filter, one for the smoother
         if args.truth:
@@ -266,7 +265,7 @@ class _Navigation:
                 self.truth["smoother"] = AlignedTruth(io.open_trajectory(args.truth).chunks(CHUNK_SAMPLES),
                                                       args.truth, ("smoother",))
         self.errors = {name: TruthErrors() for name in self.truth}
-        self.thinned = {name: Thinned(n) for name in ("openloop", "ekf", "smoother", "truth")}
+        self.thinned = {name: Thinned(first.n) for name in ("openloop", "ekf", "smoother", "truth")}
         self.scratch: list = []  # temporary folders in the staging folder
         self.filter_line = (f"error-state EKF: {first.aiding_files} aiding file(s), {first.zupt_intervals} ZUPT "
                             "interval(s)")

@@ -80,7 +80,7 @@ class ScheduleBuilder:
         self._pending: list[np.ndarray] = []  # times held until they give h
         self._done = [0] * len(self.aiding)  # per series: values placed so far
         self._near: list[list] = [[] for _ in self.aiding]  # per series: (samples, their times) of its values placed
-        self._zupt_samples: list[list[int]] = [[] for _ in range(len(self.zupts))]
+        self._zupt_samples: list[list[np.ndarray]] = [[] for _ in range(len(self.zupts))]  # per interval
 
     def add(self, t: np.ndarray) -> None:
         """The next chunk's sample times (S,) s."""
