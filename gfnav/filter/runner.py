@@ -653,11 +653,11 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    if smooth and getattr(propagator, "error_definition", "standard") != "standard":
-        raise ValueError("the smoother is not written for the invariant error definition")
     schedule = event_schedule(t, cfg, aiding, zupts, screening)
     run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
                     screening)
+    if smooth and run.step.invariant:
+        raise ValueError("the smoother is not written for the invariant error definition")
     dim = run.step.state.dim
     per_epoch = (2 * dim + NAV_DIM) * dim * 8  # the smoother store: P and P⁻, and the navigation rows of A
     if smooth and len(schedule.epochs) * per_epoch > SMOOTHER_MEMORY_LIMIT:
