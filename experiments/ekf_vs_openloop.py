@@ -23,9 +23,11 @@ estimation error against the filter's σ; the release ratio.  Figures
 of 30 s, release at 20 s.  Run k draws its errors, noise and fixes from ``run_rng(SEED, k)``
 (:mod:`gfnav.experiments.campaign`).
 
-A run returns what the summary needs at every sample (:func:`squared_errors`: 5 numbers per sample and estimator
-instead of 9 errors, and no σ), per-run values, and the series the figures plot at 100 Hz (FIGURE_STEP); an
-array's figures are drawn as the campaign's tasks while the next array's runs go on.
+A run returns its sums of squared errors over every sample (:func:`squared_error_sums`: what the RMSEs need, 11
+numbers per estimator however long the run), per-run values, and the series the figures plot at 100 Hz
+(FIGURE_STEP): about 0.3 MB a run of the fast variant instead of 3.8 MB with the squared errors of every sample,
+which the campaign's process received, kept and stacked (measured: ``python -m gfnav.experiments.bench_campaign``,
+"MB returned per run").  An array's figures are drawn as the campaign's tasks while the next array's runs go on.
 """
 
 from __future__ import annotations
@@ -135,8 +137,8 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     health = assess(res, cfg.health_limits())
     return {
         "health": health.status, "health_problems": ",".join(c.name for c in health.problems()),
-        **squared_errors(navigation_errors(open_loop, truth), "open"), **squared_errors(err_ekf, "ekf"),
-        **squared_errors(navigation_errors(smoothed, truth), "smooth"),
+        **squared_error_sums(navigation_errors(open_loop, truth), "open"), **squared_error_sums(err_ekf, "ekf"),
+        **squared_error_sums(navigation_errors(smoothed, truth), "smooth"),
         "sigma_ekf_sq": np.stack([np.sum(res.sigma[::FIGURE_STEP, 3 * b:3 * b + 3] ** 2, axis=-1) for b in range(3)],
                                  axis=1),
         "nees": block_nees(err_ekf[ek], res.epoch_cov), "epoch_t": t[ek],
@@ -150,23 +152,27 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
     }
 
 
-def squared_errors(err: np.ndarray, name: str) -> dict[str, np.ndarray]:
-    """Of the navigation errors ``err`` (T, 9) of ``name``: the squared position errors per axis (T, 3) and the
-    squared 3-D norms of the velocity and attitude errors (T,), keyed ``<name>_<block>_sq`` — what the RMSEs over
-    every sample of every run need (m², (m/s)², rad²)."""
-    return {f"{name}_position_sq": err[:, 0:3] ** 2, f"{name}_velocity_sq": np.sum(err[:, 3:6] ** 2, axis=-1),
-            f"{name}_attitude_sq": np.sum(err[:, 6:9] ** 2, axis=-1)}
+def squared_error_sums(err: np.ndarray, name: str) -> dict[str, np.ndarray]:
+    """Of the navigation errors ``err`` (T, 9) of ``name``, keyed ``<name>_<what>``: ``sq_sums`` (5,), the sums over
+    the samples of the squared position error per axis (m²) and of the squared 3-D norms of the velocity and attitude
+    errors ((m/s)², rad²) — what the RMSEs over every sample of every run need (:func:`rmse_summary`);
+    ``position_sq_end`` (3,), the squared position error per axis at the last sample; ``sq_curve`` (T', 3), the
+    squared 3-D norms of the position, velocity and attitude errors at every FIGURE_STEP-th sample (the figures)."""
+    squared = np.column_stack([err[:, 0:3] ** 2, np.sum(err[:, 3:6] ** 2, axis=-1), np.sum(err[:, 6:9] ** 2, axis=-1)])
+    curve = np.column_stack([np.sum(squared[::FIGURE_STEP, 0:3], axis=-1), squared[::FIGURE_STEP, 3:5]])
+    return {f"{name}_sq_sums": np.sum(squared, axis=0), f"{name}_position_sq_end": squared[-1, 0:3],
+            f"{name}_sq_curve": curve}
 
 
-def rmse_summary(stack: dict[str, np.ndarray], name: str) -> dict:
-    """The RMSEs of ``name`` over every sample of every run, from the runs' :func:`squared_errors` stacked (runs
-    first): 3-D position (m), position per axis, velocity (m/s), attitude (rad), 3-D position at the end."""
-    position_sq = stack[f"{name}_position_sq"]  # (runs, T, 3)
-    return {"position_m": float(np.sqrt(np.mean(np.sum(position_sq, axis=-1)))),
-            "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(position_sq, axis=(0, 1)))],
-            "velocity_mps": float(np.sqrt(np.mean(stack[f"{name}_velocity_sq"]))),
-            "attitude_rad": float(np.sqrt(np.mean(stack[f"{name}_attitude_sq"]))),
-            "position_at_end_m": float(np.sqrt(np.mean(np.sum(position_sq[:, -1], axis=-1))))}
+def rmse_summary(stack: dict[str, np.ndarray], name: str, samples: int) -> dict:
+    """The RMSEs of ``name`` over every sample of every run, from the runs' :func:`squared_error_sums` stacked (runs
+    first) for runs of ``samples`` samples each: 3-D position (m), position per axis, velocity (m/s), attitude (rad),
+    3-D position at the end."""
+    mean_sq = np.sum(stack[f"{name}_sq_sums"], axis=0) / (len(stack[f"{name}_sq_sums"]) * samples)  # (5,)
+    return {"position_m": float(np.sqrt(np.sum(mean_sq[0:3]))),
+            "position_per_axis_m": [float(v) for v in np.sqrt(mean_sq[0:3])],
+            "velocity_mps": float(np.sqrt(mean_sq[3])), "attitude_rad": float(np.sqrt(mean_sq[4])),
+            "position_at_end_m": float(np.sqrt(np.mean(np.sum(stack[f"{name}_position_sq_end"], axis=-1))))}
 
 
 def rms_norm(e: np.ndarray, axis=None) -> np.ndarray:
@@ -214,7 +220,7 @@ def _campaign(context: RunContext, runs: list[dict], d: str) -> tuple[dict, Figu
     stack = {k: np.stack([r[k] for r in runs]) for k in runs[0]}
     m = setup.runs
     res: dict = {}
-    rmse = {name: rmse_summary(stack, name) for name in ("open", "ekf", "smooth")}
+    rmse = {name: rmse_summary(stack, name, len(truth.t)) for name in ("open", "ekf", "smooth")}
     res["rmse"] = rmse
     res["position_rmse_ratio_open_over_ekf_at_end"] = rmse["open"]["position_at_end_m"] / rmse["ekf"][
         "position_at_end_m"]
@@ -268,12 +274,9 @@ def _figure_curves(t: np.ndarray, stack: dict) -> dict[str, np.ndarray]:
     ``stack`` (each key stacked over the runs): ``t``; RMS over the runs of the 3-D error of each block (position,
     velocity, attitude) by estimator (``open``, ``ekf``, ``smooth``; (T', 3)) and of the EKF's σ (``sigma_ekf``);
     RMS over the runs of the position error growth after the release (``release_ekf``, ``release_open``; (T'',))."""
-    every = slice(None, None, FIGURE_STEP)
-    curves = {"t": t[every], "sigma_ekf": np.sqrt(np.mean(stack["sigma_ekf_sq"], axis=0))}
+    curves = {"t": t[::FIGURE_STEP], "sigma_ekf": np.sqrt(np.mean(stack["sigma_ekf_sq"], axis=0))}
     for name in ("open", "ekf", "smooth"):
-        squared = np.stack([np.sum(stack[f"{name}_position_sq"][:, every], axis=-1),
-                            stack[f"{name}_velocity_sq"][:, every], stack[f"{name}_attitude_sq"][:, every]], axis=-1)
-        curves[name] = np.sqrt(np.mean(squared, axis=0))
+        curves[name] = np.sqrt(np.mean(stack[f"{name}_sq_curve"], axis=0))
     for name in ("ekf", "open"):
         curves[f"release_{name}"] = np.sqrt(np.mean(stack[f"release_{name}_position_sq"], axis=0))
     return curves

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from gfnav.experiments.ekf_vs_openloop import LEVER_ARMS, rmse_summary, run, squared_errors
+from gfnav.experiments.ekf_vs_openloop import FIGURE_STEP, LEVER_ARMS, rmse_summary, run, squared_error_sums
 from gfnav.filter.kalman import nis_band
 
 
@@ -31,17 +31,24 @@ def test_fast_variant(tmp_path):
     assert np.isfinite(small) and large < small  # a larger array senses ω better
 
 
-def test_rmse_from_the_squared_errors_is_bit_equal_to_that_of_the_errors(rng):
-    """A run returns its squared errors only (5 numbers per sample instead of 9): the RMSEs computed from them are
-    the very numbers the reduction of the full errors (runs, samples, 9) gives, the published one before."""
+def test_rmse_from_the_runs_sums_equals_that_of_the_errors(rng):
+    """A run returns its sums of squared errors (11 numbers per estimator, not 9 errors per sample): the RMSEs
+    computed from them are those of the reduction of the full errors (runs, samples, 9) to round-off, and the figure
+    curves are the squared 3-D norms at every FIGURE_STEP-th sample."""
     errors = rng.normal(size=(5, 3001, 9)) * np.repeat([10.0, 0.1, 1e-3], 3)
-    runs = [squared_errors(e, "ekf") for e in errors]
-    summary = rmse_summary({key: np.stack([r[key] for r in runs]) for key in runs[0]}, "ekf")
+    runs = [squared_error_sums(e, "ekf") for e in errors]
+    summary = rmse_summary({key: np.stack([r[key] for r in runs]) for key in runs[0]}, "ekf", 3001)
 
     def rms(e, axis=None):  # the reduction of the errors, as written before
         return np.sqrt(np.mean(np.sum(e**2, axis=-1), axis=axis))
 
-    assert summary == {"position_m": float(rms(errors[..., 0:3])),
-                       "position_per_axis_m": [float(v) for v in np.sqrt(np.mean(errors[..., 0:3] ** 2, axis=(0, 1)))],
-                       "velocity_mps": float(rms(errors[..., 3:6])), "attitude_rad": float(rms(errors[..., 6:9])),
-                       "position_at_end_m": float(rms(errors[:, -1, 0:3]))}
+    expected = {"position_m": rms(errors[..., 0:3]), "velocity_mps": rms(errors[..., 3:6]),
+                "attitude_rad": rms(errors[..., 6:9]), "position_at_end_m": rms(errors[:, -1, 0:3])}
+    for key, value in expected.items():
+        assert abs(summary[key] - value) <= 1e-13 * value, key
+    np.testing.assert_allclose(summary["position_per_axis_m"], np.sqrt(np.mean(errors[..., 0:3] ** 2, axis=(0, 1))),
+                               rtol=1e-13)
+    curve = runs[2]["ekf_sq_curve"]
+    assert curve.shape == (len(range(0, 3001, FIGURE_STEP)), 3)
+    np.testing.assert_allclose(curve[7], [np.sum(errors[2, 7 * FIGURE_STEP, b:b + 3] ** 2) for b in (0, 3, 6)],
+                               rtol=1e-15)
