@@ -220,6 +220,7 @@ class _Stepper:
         self.c_accepted = np.ones(n_int, dtype=bool)
         self.products = (np.empty((n_int, m)), np.empty((n_int, m)), np.empty((n_int, m)))
         self.post_base = self.e_base + (base > 0)  # the epoch of the smoother store's first posterior
+        self.store = None  # the last batch's store is freed before the next is allocated
         self.store = self._smoother_store(n_ep - (base > 0), n_ep) if smooth else None
 
     def _smoother_store(self, n_post: int, n_ep: int) -> dict:

@@ -217,6 +217,7 @@ def smooth_batches(run, batches, progress=None):
         following = Following(*(np.copy(v) for v in (store["a"][0], store["x_pred"][0], store["p_pred"][0], xs0,
                                                       ps0, store["nominal"][0])),  # not views: the batch is freed
                               k, chunk.trajectory.slice(0, k - chunk.start))
+        del chunk, store  # freed before the next batch's are made
         if progress is not None:
             progress(i + 1, len(batches))
 
