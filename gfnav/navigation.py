@@ -36,6 +36,7 @@ from gfnav.streaming import (
     AlignedTruth,
     Pieces,
     Thinned,
+    ThinnedRows,
     TruthErrors,
     pieces_of,
 )
@@ -85,11 +86,11 @@ def sensor_error_columns(state: ErrorState, ids: tuple[str, ...]) -> list[str]:
     return cols
 
 
-def _sensor_error_table(result) -> np.ndarray:
-    """The rows of sensor_errors.csv (:func:`sensor_error_columns`): one per reset."""
-    state = result.state
-    est, sig = state.unpack_sensors(result.sensor_estimates), state.unpack_sensors(result.sensor_sigma)
-    cols = [result.reset_t]
+def _sensor_error_table(state, reset_t: np.ndarray, estimates: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """The rows of sensor_errors.csv (:func:`sensor_error_columns`) of the resets at ``reset_t`` (R,) s, after which
+    the sensor-error estimates of ``state`` were ``estimates`` (R, N·B) with σ ``sigma`` (R, N·B)."""
+    est, sig = state.unpack_sensors(estimates), state.unpack_sensors(sigma)
+    cols = [reset_t]
     for k in range(state.n):
         for name in state.blocks:
             cols += [est[name][:, k], sig[name][:, k]]
@@ -349,12 +350,20 @@ class _Navigation:
         centripetal, attitude = CentripetalTally(lim), AttitudeTally(lim)
         keep = Checkpoints(self._scratch("smoother")) if args.smooth else None
         batches = pieces_of(chunks, SMOOTHER_BATCH_SAMPLES) if args.smooth else chunks
-        for chunk in run.chunks(batches, Progress("EKF stretch", every=5.0), keep=keep):
-            self.writers["ekf"].write(chunk.start, np.hstack([io.trajectory_table(chunk.trajectory), chunk.sigma]))
-            centripetal.add(chunk.centripetal_t, chunk.centripetal_nis, chunk.centripetal_accepted,
-                            chunk.products_measured, chunk.products_predicted, chunk.products_sigma)
-            attitude.add(chunk.trajectory.t, chunk.sigma[:, 6:9])
-            self._reduce("ekf", chunk.start, chunk.trajectory, chunk.sigma)
+        state, ids = run.step.state, self.solver.array.ids
+        resets, n_sensors = 0, state.sensors.stop - state.sensors.start  # rows of sensor_errors written
+        thinned_resets = ThinnedRows(len(self.schedule.ends) + 1, 1 + 2 * n_sensors)  # at most a reset a stretch
+        with io.TableWriter(stage / f"sensor_errors{self.suffix}", sensor_error_columns(state, ids)) as sensor_rows:
+            for chunk in run.chunks(batches, Progress("EKF stretch", every=5.0), keep=keep):
+                self.writers["ekf"].write(chunk.start, np.hstack([io.trajectory_table(chunk.trajectory), chunk.sigma]))
+                centripetal.add(chunk.centripetal_t, chunk.centripetal_nis, chunk.centripetal_accepted,
+                                chunk.products_measured, chunk.products_predicted, chunk.products_sigma)
+                attitude.add(chunk.trajectory.t, chunk.sigma[:, 6:9])
+                self._reduce("ekf", chunk.start, chunk.trajectory, chunk.sigma)
+                sensor_rows.write(resets, _sensor_error_table(state, chunk.reset_t, chunk.sensor_estimates,
+                                                              chunk.sensor_sigma))
+                thinned_resets.add(resets, np.column_stack([chunk.reset_t, chunk.sensor_estimates, chunk.sensor_sigma]))
+                resets += len(chunk.reset_t)
         if self.truth:
             self.truth["ekf"].release("ekf")
         for _ in chunks:  # after a divergence the open loop goes on to the end of the log
@@ -382,15 +391,12 @@ class _Navigation:
                                 if name != "smoother" or smoothed}
 
         # ---- write
-        ids = self.solver.array.ids
-        io.write_csv(stage / f"sensor_errors{self.suffix}", sensor_error_columns(result.state, ids),
-                     _sensor_error_table(result))
         rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
                 for t_m, code, dim, nis, ok, nu, std in result.innovations]
         io.write_csv(stage / f"innovations{self.suffix}", INNOVATION_COLUMNS,
                      np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
         io.write_json(stage / "summary.json", summary)
-        self._figures(result, smoothed)
+        self._figures(result, smoothed, np.split(thinned_resets.rows, [1, 1 + n_sensors], axis=1))
         out = Path(args.out)
         tables = [stem + self.suffix for stem in TABLE_OUTPUTS if stem != "smoothed" or smoothed]
         step(f"wrote {', '.join(tables)}, summary.json and plots to {out}")
@@ -443,7 +449,9 @@ class _Navigation:
                 self._reduce("smoother", start, traj, sigma)
         self.phases["smoothed table"] = time.perf_counter() - began
 
-    def _figures(self, result, smoothed: bool) -> None:
+    def _figures(self, result, smoothed: bool, resets: list[np.ndarray]) -> None:
+        """The figures; ``resets``: the times (R, 1) s, sensor-error estimates and σ (R, N·B) of the resets the
+        sensor-error figure draws (every k-th)."""
         from gfnav.plots.filter import plot_errors, plot_sensor_errors, plot_tracks
         from gfnav.progress import Progress
 
@@ -453,8 +461,9 @@ class _Navigation:
         figures, drawn = 2 if truth is None else 3, Progress("figure", every=5.0)
         plot_tracks(stage / "openloop_vs_ekf.png", thin["openloop"].trajectory, ekf, truth, smooth)
         drawn(1, figures)
-        plot_sensor_errors(stage / "sensor_errors.png", result.reset_t, result.sensor_estimates, result.sensor_sigma,
-                           result.state, self.solver.array.ids, faults=self.screening.faults)
+        reset_t, estimates, sigma = resets
+        plot_sensor_errors(stage / "sensor_errors.png", reset_t[:, 0], estimates, sigma, result.state,
+                           self.solver.array.ids, faults=self.screening.faults)
         drawn(2, figures)
         if truth is not None:
             plot_errors(stage / "errors_3sigma.png", truth.slice(0, len(ekf.t)), ekf, thin["ekf"].sigma, smooth,

@@ -7,7 +7,8 @@ their rows as they come.  The smoother runs after it, last batch first
 (:func:`gfnav.filter.smoother.smooth_batches`), into :class:`Pieces` put back in time order.  What the summary
 and the plots need of the per-sample outputs is reduced on the way: :class:`TruthErrors` (RMSE and RMS of
 error/σ against ``--truth``, read alongside by :class:`AlignedTruth`) and :class:`Thinned` (every k-th sample for
-the figures, at most :data:`PLOT_POINTS`).
+the figures, at most :data:`PLOT_POINTS`); the sensor-error estimates after each reset are written as they come and
+thinned for their figure (:class:`ThinnedRows`).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ import numpy as np
 from gfnav.exceptions import InputError
 from gfnav.state import Trajectory
 
-__all__ = ["CHUNK_SAMPLES", "PLOT_POINTS", "SMOOTHER_BATCH_SAMPLES", "AlignedTruth", "Pieces", "Thinned", "TruthErrors",
-           "pieces_of"]
+__all__ = ["CHUNK_SAMPLES", "PLOT_POINTS", "SMOOTHER_BATCH_SAMPLES", "AlignedTruth", "Pieces", "Thinned", "ThinnedRows",
+           "TruthErrors", "pieces_of"]
 
 #: Samples read, solved and filtered at a time (about 6 MB of a 10-sensor log).
 CHUNK_SAMPLES = 65536
@@ -56,6 +57,25 @@ class Thinned:
     @property
     def sigma(self) -> np.ndarray | None:
         return np.concatenate(self.sigmas) if self.sigmas else None
+
+
+class ThinnedRows:
+    """Every k-th row of a table given in blocks, k = ⌈n / ``points``⌉ for a table of at most n rows (global row
+    indices, so the blocks do not change which are kept): e.g. the sensor-error estimates after each reset, for
+    their figure."""
+
+    def __init__(self, n: int, width: int, points: int = PLOT_POINTS):
+        self.every, self.width = max(1, -(-n // points)), width
+        self.parts: list[np.ndarray] = []
+
+    def add(self, start: int, rows: np.ndarray) -> None:
+        """Keep the rows (R, width), whose first has the global index ``start``, at multiples of k."""
+        self.parts.append(np.asarray(rows, dtype=float)[(-start) % self.every::self.every])
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The rows kept, (R', width)."""
+        return np.concatenate(self.parts) if self.parts else np.zeros((0, self.width))
 
 
 class AlignedTruth:

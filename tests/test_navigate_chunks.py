@@ -10,6 +10,7 @@ from ekf_data import write_log
 
 from gfnav import navigation
 from gfnav.cli import main
+from gfnav.streaming import ThinnedRows
 
 TABLES = ("openloop", "ekf", "smoothed", "sensor_errors", "innovations")
 
@@ -60,3 +61,17 @@ def test_small_chunks_write_the_same_outputs(logged, tmp_path, fmt, monkeypatch)
             assert pq.read_table(tmp_path / "whole" / name).equals(pq.read_table(tmp_path / "small" / name)), name
     _close(whole, small)
     assert not [p.name for p in (tmp_path / "small").iterdir() if p.name.startswith(".")]  # no scratch left
+
+
+def test_thinned_rows_keep_every_kth_row_whatever_the_blocks():
+    """The sensor-error figure's rows: every k-th of the table, k = ⌈n / points⌉, however the rows come in blocks."""
+    rng = np.random.default_rng(3)
+    rows = rng.normal(size=(1003, 4))
+    for _ in range(20):
+        cuts = np.sort(rng.choice(np.arange(1, len(rows)), size=rng.integers(0, 30), replace=False))
+        thinned = ThinnedRows(len(rows) + 5, 4, points=100)  # an upper bound on the rows, as navigate gives
+        for start, block in zip(np.r_[0, cuts], np.split(rows, cuts)):
+            thinned.add(int(start), block)
+        assert thinned.every == 11
+        np.testing.assert_array_equal(thinned.rows, rows[::11])
+    assert ThinnedRows(10, 4).rows.shape == (0, 4)

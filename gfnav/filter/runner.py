@@ -179,7 +179,7 @@ class _Stepper:
         self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
         self.recoveries: list = []  # (t, kind, NIS) of every recovery
         self.intervals = 0  # covariance intervals done (global count)
-        self.reset_t: list = []
+        self.reset_t: list = []  # the current batch's full resets: times, sensor-error estimates and σ after them
         self.sens_hist: list = []
         self.sens_sig: list = []
         self.store = None  # the smoother's quantities of the current batch (begin_batch(…, smooth=True))
@@ -209,6 +209,7 @@ class _Stepper:
         its epochs (local index = global epoch − ``e_base``) and of the intervals between them are allocated here;
         with ``smooth`` the smoother's quantities are kept too (``store``)."""
         self.base, self.t, self.y = base, t, y
+        self.reset_t, self.sens_hist, self.sens_sig = [], [], []
         n_s, m = len(t), len(self.obs)
         self.out = kernel.Outputs(np.empty((n_s, 3)), np.empty((n_s, 3)), np.empty((n_s, 4)), np.empty((n_s, 3)),
                                   np.empty((n_s, PVA_DIM)))
@@ -455,8 +456,9 @@ def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig)
 class FilterChunk:
     """The filter's output over the samples ``start`` … ``start`` + S − 1 of a log: the estimate and σ (S, 9) at
     each, the covariance (E, 12, 12) of [δp, δv, φ, δω] at the covariance epochs among them (global sample indices
-    ``epoch_index`` (E,)), and per covariance interval ending among them (K) its end time, centripetal NIS, gate
-    decision, measured and predicted observed products ωₐω_b (K, m) and their noise σ (K, m)."""
+    ``epoch_index`` (E,)), per covariance interval ending among them (K) its end time, centripetal NIS, gate
+    decision, measured and predicted observed products ωₐω_b (K, m) and their noise σ (K, m), and per full reset
+    among them (R) its time (s), the sensor-error estimates and their σ after it (R, N·B, in state order)."""
 
     start: int
     trajectory: Trajectory
@@ -469,6 +471,9 @@ class FilterChunk:
     products_measured: np.ndarray
     products_predicted: np.ndarray
     products_sigma: np.ndarray
+    reset_t: np.ndarray
+    sensor_estimates: np.ndarray
+    sensor_sigma: np.ndarray
 
 
 class Checkpoints:
@@ -520,6 +525,7 @@ class FilterRun:
         self.diverged: dict | None = None
         self.stretches_done = 0
         self.smoother_store: dict | None = None  # a one-batch run's smoother quantities (chunks(…, smooth=True))
+        self.last_reset: tuple | None = None  # (t, sensor-error estimates, σ) after the run's last full reset
         self.seconds = 0.0  # time spent filtering (s; reruns for the smoother included)
 
     def chunks(self, samples, progress=None, smooth: bool = False, keep: Checkpoints | None = None):
@@ -554,7 +560,7 @@ class FilterRun:
         logs are left as they were."""
         step = self.step
         now, logs = step.snapshot(), {name: getattr(step, name) for name in step.LOGS}
-        counters = self.diverged, self.stretches_done, self.smoother_store, self.seconds
+        counters = self.diverged, self.stretches_done, self.smoother_store, self.seconds, self.last_reset
         step.restore(snapshot)
         for name, value in logs.items():  # what the batch adds to the logs is thrown away
             setattr(step, name, copy.deepcopy(value) if name == "gate" else type(value)())
@@ -565,19 +571,23 @@ class FilterRun:
             step.restore(now)
             for name, value in logs.items():
                 setattr(step, name, value)
-            self.diverged, self.stretches_done, self.smoother_store, self.seconds = counters
+            self.diverged, self.stretches_done, self.smoother_store, self.seconds, self.last_reset = counters
 
     def result(self, chunks: list[FilterChunk]) -> FilterResult:
-        """The run as one :class:`FilterResult`, from all its chunks (none: a result without the per-sample and
-        per-interval outputs, for a run whose chunks were written and reduced as they came)."""
+        """The run as one :class:`FilterResult`, from all its chunks (none: a result without the per-sample,
+        per-interval and per-reset outputs but the last reset's, for a run whose chunks were written and reduced as
+        they came)."""
         step, join = self.step, np.concatenate
         if not chunks:
             m, none = len(step.obs), np.zeros((0, 3))
+            t_last, est_last, sig_last = (np.array([v]) for v in self.last_reset)
             chunks = [FilterChunk(0, Trajectory(np.zeros(0), none, none, np.zeros((0, 4)), none), np.zeros((0, 9)),
                                   np.zeros(0, dtype=np.int64), np.zeros((0, NAV_DIM, NAV_DIM)), np.zeros(0),
-                                  np.zeros(0), np.zeros(0, dtype=bool), *(np.zeros((0, m)) for _ in range(3)))]
+                                  np.zeros(0), np.zeros(0, dtype=bool), *(np.zeros((0, m)) for _ in range(3)),
+                                  t_last, est_last, sig_last)]
         return FilterResult(Trajectory.concatenate([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
-                            step.state, np.array(step.reset_t), np.array(step.sens_hist), np.array(step.sens_sig),
+                            step.state, *(join([getattr(c, name) for c in chunks]) for name in
+                                          ("reset_t", "sensor_estimates", "sensor_sigma")),
                             step.innovations, join([c.centripetal_nis for c in chunks]), len(step.obs),
                             step.gate.counts, step.prior_sensor, step.p, join([c.epoch_index for c in chunks]),
                             join([c.epoch_cov for c in chunks]), self.smoother_store,
@@ -615,10 +625,15 @@ class FilterRun:
                 if progress is not None:
                     progress(self.stretches_done, len(ends))
         except DivergenceError as exc:  # keep what is valid, up to the last reset, for diagnosis (health: failed)
-            last = int(s0) + 1 if step.reset_t else 1
+            last = int(s0) + 1 if done >= 0 or step.reset_t else 1
             self.diverged = {"t": float(t[last - 1 - base]), "reason": str(exc)}
             step.store = None
         self.smoother_store = step.store
+        n_sensors = step.sensor_hat.size
+        resets = (np.array(step.reset_t), np.reshape(step.sens_hist, (-1, n_sensors)),
+                  np.reshape(step.sens_sig, (-1, n_sensors)))
+        if len(resets[0]):
+            self.last_reset = tuple(r[-1] for r in resets)
         lo = base if done < 0 else base + 1
         out, ks = step.out, slice(lo - base, last - base)
         epochs = self.schedule.epochs
@@ -629,7 +644,7 @@ class FilterRun:
         return FilterChunk(lo, Trajectory(t[ks], out.p[ks], out.v[ks], out.q[ks], out.w[ks]), out.sigma[ks],
                            epochs[e_lo:e_hi], step.epoch_cov[e_lo - step.e_base:e_hi - step.e_base],
                            t[epochs[step.e_base + 1:step.e_base + 1 + n_int] - base], step.cnis[ints],
-                           step.c_accepted[ints], *(a[ints] for a in step.products))
+                           step.c_accepted[ints], *(a[ints] for a in step.products), *resets)
 
 def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialState, cfg: FilterConfig,
                aiding: list[AidingSeries] = (), zupts: np.ndarray | None = None,
