@@ -148,7 +148,7 @@ def _one_run(arr, truth, init, cfg, rng, setup: Setup) -> dict:
         "release_ekf_position_sq": np.sum(release_ekf[::FIGURE_STEP, 0:3] ** 2, axis=-1),
         "release_open_position_sq": np.sum(release_open[::FIGURE_STEP, 0:3] ** 2, axis=-1),
         "cnis": float(np.mean(res.centripetal_nis)),
-        "pos_nis": float(np.mean([i[3] for i in res.innovations if i[4]])),
+        "pos_nis": float(np.mean(res.innovations[res.innovations[:, 4] == 1, 3])),
     }
 
 

@@ -87,7 +87,7 @@ def _one_run(arr, truth, cfg, rng, duration: float) -> dict:
         res = run_filter(solver, truth.t, y, init, cfg, [fixes], propagator=propagator)
         out[f"err_{name}"], out[f"sigma_{name}"] = navigation_errors(res.trajectory, truth), res.sigma
         out[f"cnis_{name}"] = float(np.mean(res.centripetal_nis))
-        out[f"gated_{name}"] = int(sum(not i[4] for i in res.innovations))
+        out[f"gated_{name}"] = int(np.sum(res.innovations[:, 4] == 0))
     out["ekf_minus_reference_m"] = float(np.max(np.abs(out["err_ekf"][:, 0:3] - out["err_reference"][:, 0:3])))
     return out
 

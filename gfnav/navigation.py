@@ -28,6 +28,7 @@ import numpy as np
 
 from gfnav.exceptions import InputError
 from gfnav.filter.error_state import ErrorState
+from gfnav.filter.measurements import INNOVATION_COLUMNS
 from gfnav.io import TABLE_FORMATS, TRAJECTORY_COLUMNS, table_files, trajectory_table
 from gfnav.strapdown import OpenLoop
 from gfnav.streaming import (
@@ -50,7 +51,6 @@ __all__ = ["SIGMA_COLUMNS", "add_arguments", "output_step", "run", "sensor_error
 
 SIGMA_COLUMNS = ("sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",
                  "sigma_ax", "sigma_ay", "sigma_az")
-INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3")
 #: The tables ``navigate`` may write (``--format``: ``.csv`` or ``.parquet``); the first three have a row per sample.
 TABLE_OUTPUTS = ("openloop", "ekf", "smoothed", "sensor_errors", "innovations")
 #: Every file ``navigate`` may write into ``--out`` (an earlier run's are replaced, see gfnav.io.run_outputs).
@@ -391,10 +391,7 @@ class _Navigation:
                                 if name != "smoother" or smoothed}
 
         # ---- write
-        rows = [[t_m, code, dim, nis, float(ok), *np.pad(nu, (0, 3 - dim)), *np.pad(std, (0, 3 - dim))]
-                for t_m, code, dim, nis, ok, nu, std in result.innovations]
-        io.write_csv(stage / f"innovations{self.suffix}", INNOVATION_COLUMNS,
-                     np.array(rows).reshape(-1, len(INNOVATION_COLUMNS)))
+        io.write_csv(stage / f"innovations{self.suffix}", INNOVATION_COLUMNS, result.innovations)
         io.write_json(stage / "summary.json", summary)
         self._figures(result, smoothed, np.split(thinned_resets.rows, [1, 1 + n_sensors], axis=1))
         out = Path(args.out)

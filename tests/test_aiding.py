@@ -8,7 +8,7 @@ from scipy.stats import chi2
 
 from gfnav.exceptions import InputError
 from gfnav.filter.kalman import Gate, joseph_update
-from gfnav.filter.measurements import NavPoint, measurement_model
+from gfnav.filter.measurements import INNOVATION_COLUMNS, KIND_CODES, InnovationLog, NavPoint, measurement_model
 from gfnav.io import read_aiding_csv, read_zupt_csv
 from gfnav.rotation import quat_from_rotvec, quat_multiply, quat_rotate
 
@@ -115,3 +115,20 @@ def test_reader_rejects_bad_quaternion_and_intervals(tmp_path):
         read_zupt_csv(write(tmp_path, "z.csv", "t_start,t_end\n0,1\n2,2\n"))
     with pytest.raises(InputError, match="overlaps"):
         read_zupt_csv(write(tmp_path, "z2.csv", "t_start,t_end\n0,1\n0.5,3\n"))
+
+
+def test_innovation_log_rows_are_the_updates_in_the_file_layout():
+    """Each update a row of INNOVATION_COLUMNS (ν and L⁻¹ν zero-padded to 3), in order, past the buffer's growth."""
+    rng = np.random.default_rng(5)
+    log, expected = InnovationLog(), []
+    for k in range(200):
+        kind = ("position", "zero_rate", "attitude")[k % 3]
+        nu, std = rng.normal(size=3), rng.normal(size=3)
+        nis, ok = float(std @ std), bool(k % 7)
+        log.append(0.01 * k, kind, nis, ok, nu, std)
+        expected.append([0.01 * k, KIND_CODES[kind], 3, nis, float(ok), *nu, *std])
+    assert len(log) == 200 and log.rows.shape == (200, len(INNOVATION_COLUMNS))
+    np.testing.assert_array_equal(log.rows, expected)
+    short = InnovationLog()
+    short.append(1.5, "velocity", 0.3, False, np.array([0.1, 0.2]), np.array([0.3, 0.4]))
+    np.testing.assert_array_equal(short.rows, [[1.5, 2, 2, 0.3, 0.0, 0.1, 0.2, 0.0, 0.3, 0.4, 0.0]])

@@ -308,7 +308,7 @@ def test_consistency_short_run(name, rng):
     dof = len(res.centripetal_nis) * res.centripetal_dim
     if name == "triad12":
         assert chdtri(dof, 0.9995) / dof < cnis < chdtri(dof, 0.0005) / dof, cnis
-    std = np.concatenate([i[6] for i in res.innovations])
+    std = res.innovations[:, 8:11].ravel()  # the standardised innovations of the position fixes
     assert 0.6 < np.sqrt(np.mean(std**2)) < 1.5
     assert chdtri(len(std), 0.9995) < np.sum(std**2) < chdtri(len(std), 0.0005)
     assert np.linalg.eigvalsh(res.final_cov)[0] > 0
@@ -447,7 +447,7 @@ def test_gates_accept_exactly_the_updates_at_or_below_the_chi2_threshold(rng):
     assert np.sum((nis > chdtri(m - 1, 0.1)) & (nis <= threshold)) >= 3  # a χ²(m − 1) gate would reject these
     counts = res.gate_counts["centripetal"]
     assert counts == {"accepted": int(np.sum(nis <= threshold)), "rejected": int(np.sum(nis > threshold))}
-    decided = [(inn[3], inn[4], inn[2]) for inn in res.innovations]
+    decided = [(inn[3], bool(inn[4]), int(inn[2])) for inn in res.innovations]
     assert [ok for _nis, ok, _dim in decided] == [bool(v <= chdtri(dim, 0.1)) for v, _ok, dim in decided]
     assert res.gate_counts["position"]["rejected"] == sum(not ok for _nis, ok, _dim in decided)
 

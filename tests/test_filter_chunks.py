@@ -51,7 +51,7 @@ def test_chunks_equal_the_whole_log(aided_run, sizes):
     np.testing.assert_array_equal(joined.log.products_measured, whole.log.products_measured)
     np.testing.assert_array_equal(joined.final_cov, whole.final_cov)
     np.testing.assert_array_equal(joined.sensor_estimates, whole.sensor_estimates)
-    assert [r[:5] for r in joined.innovations] == [r[:5] for r in whole.innovations]
+    np.testing.assert_array_equal(joined.innovations[:, :5], whole.innovations[:, :5])
     assert joined.gate_counts == whole.gate_counts
 
 

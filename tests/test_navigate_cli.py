@@ -123,6 +123,7 @@ def test_output_files_read_back_equal_the_run(logged, tmp_path):
     """ekf.csv, smoothed.csv, sensor_errors.csv and innovations.csv, read back column by column under their
     documented names (docs/formats.md), equal the FilterResult and the smoother run in memory on the same inputs."""
     from gfnav.filter.config import load_filter_config
+    from gfnav.filter.kalman import Gate
     from gfnav.filter.runner import run_filter
     from gfnav.filter.smoother import smooth_result
     from gfnav.solvers import ArraySolver
@@ -158,12 +159,15 @@ def test_output_files_read_back_equal_the_run(logged, tmp_path):
             np.testing.assert_allclose(col[f"{sid}_{block}_sigma"], sig[block][:, k], rtol=1e-14)
     header, data = io.read_numeric_csv(out / "innovations.csv")
     assert header == ["t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3"]
+    np.testing.assert_array_equal(data, res.innovations)
     col = dict(zip(header, data.T))
-    for i, (t_m, code, dim, nis, ok, nu, std) in enumerate(res.innovations):
-        row = {"t": t_m, "kind": code, "dim": dim, "nis": nis, "accepted": float(ok),
-               **{f"nu{j + 1}": nu[j] for j in range(3)}, **{f"std{j + 1}": std[j] for j in range(3)}}
-        for key, value in row.items():
-            np.testing.assert_allclose(col[key][i], value, rtol=1e-14, atol=1e-300, err_msg=f"innovations: {key}")
+    np.testing.assert_array_equal(col["kind"], 1.0)  # position fixes, 3-D
+    np.testing.assert_array_equal(col["dim"], 3.0)
+    # NIS = νᵀS⁻¹ν = |L⁻¹ν|²: the standardised innovation is in the std columns, not the ν ones
+    np.testing.assert_allclose(col["std1"] ** 2 + col["std2"] ** 2 + col["std3"] ** 2, col["nis"], rtol=1e-10)
+    assert not np.allclose(col["nu1"] ** 2 + col["nu2"] ** 2 + col["nu3"] ** 2, col["nis"], rtol=1e-3)
+    threshold = Gate(load_filter_config().aiding_gate_probability).threshold(3)
+    np.testing.assert_array_equal(col["accepted"], (col["nis"] <= threshold).astype(float))
 
 
 def test_outputs_appear_together_and_replace_the_previous_run(logged, tmp_path, capsys, monkeypatch):

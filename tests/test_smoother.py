@@ -154,7 +154,7 @@ def test_smoother_with_attitude_resets_equals_batch_solution(rng):
     z = np.zeros(3 * len(fix_t))
     for i, (e, inn) in enumerate(zip(fix_epoch, res.innovations)):
         h[3 * i:3 * i + 3, e * dim + 6:e * dim + 9] = -np.eye(3)
-        z[3 * i:3 * i + 3] = inn[5] - store["x_pred"][e - 1][6:9]  # ν + H x⁻
+        z[3 * i:3 * i + 3] = inn[5:8] - store["x_pred"][e - 1][6:9]  # ν + H x⁻
     gain = np.linalg.solve(h @ cov @ h.T + np.eye(len(z)) * run.fix_sigma**2, h @ cov).T
     batch_mean = mean.ravel() + gain @ (z - h @ mean.ravel())
     batch_cov = cov - gain @ h @ cov

@@ -445,16 +445,13 @@ def assess(result, lim: HealthLimits, centripetal: CentripetalTally | None = Non
     names = {code: kind for kind, code in KIND_CODES.items()}
     log = result.log
     checks = [divergence_check(log.diverged), fault_check(log.faults)]
-    rows = result.innovations
-    t_all = np.array([r[0] for r in rows])
-    ok_all = np.array([bool(r[4]) for r in rows], dtype=bool)
-    codes = np.array([r[1] for r in rows])
+    rows = result.innovations  # rows of gfnav.filter.measurements.INNOVATION_COLUMNS
+    t_all, ok_all, codes = rows[:, 0], rows[:, 4] == 1, rows[:, 1].astype(int)
     for code in sorted(set(codes.tolist())):
         sel = codes == code
-        kind, dim = names[code], int(rows[int(np.argmax(sel))][2])
+        kind, dim = names[code], int(rows[int(np.argmax(sel)), 2])
         t, ok = t_all[sel], ok_all[sel]
-        nis = np.array([r[3] for r, s in zip(rows, sel) if s])
-        checks += [nis_check(kind, t, nis, ok, dim, lim), gated_fraction_check(kind, t, ok, lim),
+        checks += [nis_check(kind, t, rows[sel, 3], ok, dim, lim), gated_fraction_check(kind, t, ok, lim),
                    consecutive_gated_check(kind, t, ok, lim)]
     if len(rows):
         order = np.argsort(t_all, kind="stable")

@@ -26,9 +26,39 @@ import numpy as np
 from gfnav.filter.error_state import NAV_DIM, ErrorState
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_matrix, quat_to_rotvec, skew
 
-__all__ = ["KIND_CODES", "AidingSeries", "NavPoint", "measurement_model"]
+__all__ = ["INNOVATION_COLUMNS", "KIND_CODES", "AidingSeries", "InnovationLog", "NavPoint", "measurement_model"]
 
 KIND_CODES = {"position": 1, "velocity": 2, "attitude": 3, "zero_velocity": 4, "zero_rate": 5, "centripetal": 6}
+#: One aiding update, a row of ``innovations.csv`` and of :class:`InnovationLog`: time (s), kind (KIND_CODES),
+#: dimension m, NIS, accepted (1) or rejected by the gate (0), the innovation ν and the standardised innovation
+#: L⁻¹ν (S = LLᵀ), each m values zero-padded to 3.
+INNOVATION_COLUMNS = ("t", "kind", "dim", "nis", "accepted", "nu1", "nu2", "nu3", "std1", "std2", "std3")
+
+
+class InnovationLog:
+    """The aiding updates of a run as rows of :data:`INNOVATION_COLUMNS` (:attr:`rows`), appended one at a time
+    into a buffer that doubles when full (88 bytes an update)."""
+
+    def __init__(self):
+        self._rows = np.zeros((64, len(INNOVATION_COLUMNS)))
+        self.count = 0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def append(self, t: float, kind: str, nis: float, accepted: bool, nu: np.ndarray, std: np.ndarray) -> None:
+        """Add the update of ``kind`` at t (s): its NIS, gate decision, innovation ν (m,) and L⁻¹ν (m,)."""
+        if self.count == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
+        m, row = len(nu), self._rows[self.count]
+        row[:5] = t, KIND_CODES[kind], m, nis, float(accepted)
+        row[5:5 + m], row[8:8 + m] = nu, std
+        self.count += 1
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The updates so far, (K, 11), in the order they were made."""
+        return self._rows[:self.count].copy()
 
 
 @dataclass(frozen=True)

@@ -59,22 +59,17 @@ def filter_summary(result: FilterResult, ids: tuple[str, ...], centripetal=None)
     """Innovation and NIS statistics, gate counts, final sensor errors with σ, observability; the centripetal
     statistics from ``centripetal`` (:class:`gfnav.filter.health.CentripetalTally`, a run in chunks) when given."""
     kinds = {code: kind for kind, code in KIND_CODES.items()}
-    by_kind: dict = {}
-    for _t, code, dim, nis, ok, _nu, std in result.innovations:
-        entry = by_kind.setdefault(kinds[code], {"dim": dim, "nis": [], "std": [], "rejected": 0})
-        if ok:
-            entry["nis"].append(nis)
-            entry["std"].append(std)
-        else:
-            entry["rejected"] += 1
+    updates = result.innovations  # rows of INNOVATION_COLUMNS
     stats = {}
-    for kind, entry in by_kind.items():
-        n = len(entry["nis"])
-        stats[kind] = {"accepted": n, "rejected": entry["rejected"], "dim": entry["dim"]}
+    for code in dict.fromkeys(updates[:, 1].astype(int).tolist()):  # the kinds in the order of their first update
+        rows = updates[updates[:, 1] == code]
+        dim, accepted = int(rows[0, 2]), rows[rows[:, 4] == 1]
+        n = len(accepted)
+        stats[kinds[code]] = {"accepted": n, "rejected": len(rows) - n, "dim": dim}
         if n:
-            stats[kind].update({
-                "mean_nis": float(np.mean(entry["nis"])), "nis_band_95": nis_band(n, entry["dim"]),
-                "standardised_innovation_rms": float(np.sqrt(np.mean(np.square(entry["std"])))),
+            stats[kinds[code]].update({
+                "mean_nis": float(np.mean(accepted[:, 3])), "nis_band_95": nis_band(n, dim),
+                "standardised_innovation_rms": float(np.sqrt(np.mean(np.square(accepted[:, 8:8 + dim])))),
             })
     n_c = centripetal.n if centripetal is not None else len(result.centripetal_nis)
     if n_c:

@@ -45,7 +45,7 @@ from gfnav.filter import kernel
 from gfnav.filter.config import FilterConfig
 from gfnav.filter.error_state import NAV_DIM, PVA_DIM, ErrorState
 from gfnav.filter.kalman import OK, DivergenceError, Gate, joseph_update
-from gfnav.filter.measurements import KIND_CODES, AidingSeries, NavPoint, measurement_model
+from gfnav.filter.measurements import AidingSeries, InnovationLog, NavPoint, measurement_model
 from gfnav.filter.model import (
     QUADRATIC_PAIRS,
     compensation,
@@ -108,7 +108,7 @@ class FilterResult:
     reset_t: np.ndarray  # (R,) times of the full resets
     sensor_estimates: np.ndarray  # (R, N·B): sensor-error estimates after each reset, in state order
     sensor_sigma: np.ndarray  # (R, N·B)
-    innovations: list  # (t, code, dim, nis, accepted, ν (3), standardised ν (3))
+    innovations: np.ndarray  # (U, 11): the aiding updates, rows of measurements.INNOVATION_COLUMNS
     centripetal_nis: np.ndarray  # NIS of every centripetal update
     centripetal_dim: int
     gate_counts: dict
@@ -174,7 +174,7 @@ class _Stepper:
         unsensed = np.flatnonzero(~observable)  # the terms of unsensed_leakage; its products leak in the kernel
         self.leak_pairs = np.array([QUADRATIC_PAIRS[c - 6] for c in unsensed[unsensed >= 6]],
                                    dtype=np.int64).reshape(-1, 2)
-        self.innovations: list = []
+        self.innovations = InnovationLog()
         self.update_sigma_p: list = []  # position σ (m, norm) before each aiding update
         self.streak: dict[str, int] = {}  # updates of each kind rejected by the gate since its last accepted one
         self.recoveries: list = []  # (t, kind, NIS) of every recovery
@@ -257,7 +257,7 @@ class _Stepper:
             self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
             if not ok and self.streak[kind] % self.recover_after == 0:
                 self._recover(kind, nis, nu, hh, rr, self.t[k - self.base] + dt)
-            self.innovations.append((self.t[k - self.base] + dt, KIND_CODES[kind], len(r), nis, ok, nu, std))
+            self.innovations.append(self.t[k - self.base] + dt, kind, nis, ok, nu, std)
 
     def _recover(self, kind: str, nis: float, nu: np.ndarray, hh: np.ndarray, rr: np.ndarray, t: float) -> None:
         """After ``aiding.recover_after`` consecutive rejections of ``kind``: re-open the block it measures
@@ -588,7 +588,7 @@ class FilterRun:
         return FilterResult(Trajectory.concatenate([c.trajectory for c in chunks]), join([c.sigma for c in chunks]),
                             step.state, *(join([getattr(c, name) for c in chunks]) for name in
                                           ("reset_t", "sensor_estimates", "sensor_sigma")),
-                            step.innovations, join([c.centripetal_nis for c in chunks]), len(step.obs),
+                            step.innovations.rows, join([c.centripetal_nis for c in chunks]), len(step.obs),
                             step.gate.counts, step.prior_sensor, step.p, join([c.epoch_index for c in chunks]),
                             join([c.epoch_cov for c in chunks]), self.smoother_store,
                             FilterLog(join([c.centripetal_t for c in chunks]),
