@@ -386,6 +386,11 @@ def main(argv: list[str] | None = None) -> int:
         except InputError as exc:
             print(f"gfnav: error: {exc}", file=sys.stderr)
             return 2
+        except OSError as exc:  # the file system refused: a full disk, a read-only or vanished folder
+            where = exc.filename if exc.filename else "the file system"
+            print(f"gfnav: error: {where}: {exc.strerror or exc}; nothing was written into the output folder",
+                  file=sys.stderr)
+            return 2
         except Terminated:
             print("gfnav: terminated", file=sys.stderr)
             return 143

@@ -109,3 +109,28 @@ def test_calibrate_writes_its_set_beside_a_simulated_log(kit, tmp_path, capsys):
         assert main(argv) == 2
     assert capsys.readouterr().err.splitlines()[-1] == (f"gfnav: error: {folder / 'cal.json'}: --out: another gfnav "
                                                         "run is writing this file; wait for it or choose another --out")
+
+
+def test_a_full_disk_ends_with_one_line_and_leaves_the_output_folder_as_it_was(kit, tmp_path, monkeypatch, capsys):
+    """The file system refusing a write halfway (ENOSPC in the filter's table) ends with exit 2 and one line naming
+    it, no traceback, and nothing in --out: no partial table, no staging folder."""
+    import errno
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    written = io.TableWriter.write
+
+    def write(self, first_index, block):
+        if Path(self.path).name.startswith("ekf"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written(self, first_index, block)
+
+    monkeypatch.setattr(io.TableWriter, "write", write)
+    sim = kit / "sim"
+    code = main(["navigate", "--array", "paper10", "--accel", str(sim / "accel.csv"), "--init", str(sim / "init.toml"),
+                 "--position", str(sim / "position.csv"), "--out", str(out)])
+    err = [line for line in capsys.readouterr().err.splitlines() if "error:" in line or "Traceback" in line]
+    assert code == 2 and err == [f"gfnav: error: the file system: {os.strerror(errno.ENOSPC)}; nothing was written "
+                                 "into the output folder"]
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
