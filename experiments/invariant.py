@@ -2,10 +2,12 @@
 motion?  (issue 9, a study of the numpy reference prototype)
 
 Each run's log, fixes and initial state (the streams of ``consistency``: run k of a case is that campaign's run k)
-go through the numpy reference twice: with the kernel's standard errors (``ReferencePropagator()``, equal to the
-compiled kernel to rounding) and with the right-invariant ones (``ReferencePropagator(error_definition=
-"invariant")``: ξ in the log coordinates of SE₂(3), positions from an origin re-centred at every reset; see
-:mod:`gfnav.filter.reference`).  :data:`CASES`: the two slow calibrated cases, the slow uncalibrated paper10
+go through the filters of :data:`FILTERS`: the numpy reference with the kernel's standard errors
+(``ReferencePropagator()``, equal to the compiled kernel to rounding) and with the right-invariant ones
+(``ReferencePropagator(error_definition="invariant")``: ξ in the log coordinates of SE₂(3), positions from an origin
+re-centred at every reset; see :mod:`gfnav.filter.reference`), and the compiled kernel with the right-invariant
+errors (``numerics.error_definition = "invariant"``, equal to the reference's ``invariant_second_order_mean`` to
+rounding, ``invariant_compiled``).  :data:`CASES`: the two slow calibrated cases, the slow uncalibrated paper10
 d = 0.2 m case and the manoeuvre at paper10 d = 0.1 m (no regression).
 
 Reported per case (``results.json`` → ``cases`` → key) and filter, over the epochs after :data:`SETTLE`: the
@@ -54,10 +56,12 @@ from gfnav.solvers import ArraySolver
 SETTLE = 1.0
 #: The filters: name → (error definition, whether the invariant model's second-order rate-error terms are evaluated
 #: at the actual error, a diagnostic: ``ReferencePropagator(actual_second_order=truth)``, whether their mean is
-#: modelled: ``second_order_mean``).
-FILTERS = {"standard": ("standard", False, False), "invariant": ("invariant", False, False),
-           "invariant_actual_second_order": ("invariant", True, False),
-           "invariant_second_order_mean": ("invariant", False, True)}
+#: modelled: ``second_order_mean``, whether the compiled kernel runs it instead of the numpy reference: it has the
+#: mean).
+FILTERS = {"standard": ("standard", False, False, False), "invariant": ("invariant", False, False, False),
+           "invariant_actual_second_order": ("invariant", True, False, False),
+           "invariant_second_order_mean": ("invariant", False, True, False),
+           "invariant_compiled": ("invariant", False, True, True)}
 
 
 @dataclass(frozen=True)
@@ -129,10 +133,11 @@ def _one_run(ctx: StudyContext, rng: np.random.Generator) -> dict:
     solver = ArraySolver(arr)
     out: dict = {}
     for name in ctx.filters:
-        res = run_filter(solver, truth.t, draws.outputs, draws.init, cfg, [draws.fixes],
-                         propagator=ReferencePropagator(error_definition=FILTERS[name][0],
-                                                        actual_second_order=truth if FILTERS[name][1] else None,
-                                                        second_order_mean=FILTERS[name][2]))
+        definition, actual, mean, compiled = FILTERS[name]
+        res = run_filter(solver, truth.t, draws.outputs, draws.init, replace(cfg, numerics_error_definition=definition),
+                         [draws.fixes], propagator=None if compiled else ReferencePropagator(
+                             error_definition=definition, actual_second_order=truth if actual else None,
+                             second_order_mean=mean))
         err, cov = epoch_errors(res, truth), res.epoch_cov
         use = truth.t[res.epoch_index] >= SETTLE
         grid = event_schedule(truth.t, cfg, [draws.fixes]).epochs  # both filters' (a divergence ends one early)
@@ -217,6 +222,7 @@ def _figure(path: Path, curves: dict, res: dict, setup: Setup) -> None:
 
     styles = {"standard": (COLORS["EKF"], "-"), "invariant": (COLORS["reference"], "-"),
               "invariant_actual_second_order": (COLORS["reference"], ":"),
-              "invariant_second_order_mean": (COLORS["smoother"], "--")}
+              "invariant_second_order_mean": (COLORS["smoother"], "--"),
+              "invariant_compiled": (COLORS["smoother"], ":")}
     anees_figure(path, f"Standard against right-invariant errors: ANEES over {setup.runs} runs", curves, res,
                  {name: styles[name] for name in setup.filters}, len(BLOCKS))

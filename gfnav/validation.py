@@ -196,6 +196,14 @@ def string(value: object, where: str, source: str | None = None) -> str:
     return value
 
 
+def choice(value: object, options: Iterable[str], where: str, source: str | None = None) -> str:
+    """One of the strings ``options``."""
+    options = tuple(options)
+    if value not in options:
+        raise InputError(f"must be one of {', '.join(repr(o) for o in options)}", source=source, where=where)
+    return value
+
+
 def table(value: object, where: str, source: str | None = None, what: str = "a table") -> dict:
     """A TOML table (JSON object); the message says ``must be <what>``."""
     if not isinstance(value, dict):

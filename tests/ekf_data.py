@@ -69,9 +69,9 @@ def attitude_reset_run(rng, duration: float = 2.0) -> AttitudeResetRun:
     p_in, phis = [], []
     propagate = kernel.propagate_stretch
 
-    def spy(nominal, x, p, stretch, model, out, log, smoother):
+    def spy(nominal, x, p, stretch, model, out, log, smoother, invariant):
         p_in.append(p.copy())
-        status = propagate(nominal, x, p, stretch, model, out, log, smoother)
+        status = propagate(nominal, x, p, stretch, model, out, log, smoother, invariant)
         phis.append(smoother.phi.copy())
         return status
 

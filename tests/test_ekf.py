@@ -354,7 +354,8 @@ def test_filter_config_defaults_and_errors(tmp_path):
     path.write_text("[numerics]\ncovariance_interval = 0.02\n")
     assert load_filter_config(str(path)).numerics_covariance_interval == 0.02
     for text in ("[numerics]\ncovariance_intervall = 0.02\n", "[aiding]\nposition_sigma = -1\n",
-                 "[sensors]\nestimate_misalignment = 1\n", "[aiding]\ngate_probability = 0\n"):
+                 "[sensors]\nestimate_misalignment = 1\n", "[aiding]\ngate_probability = 0\n",
+                 '[numerics]\nerror_definition = "iekf"\n', "[numerics]\nerror_definition = 1\n"):
         path.write_text(text)
         with pytest.raises(InputError):
             load_filter_config(str(path))

@@ -60,3 +60,45 @@ def test_kernel_agrees_with_the_numpy_reference(both_runs):
     # The run is not trivial: the sensor estimates moved and the rate states were updated.
     assert np.max(np.abs(kern.sensor_estimates[-1])) > 1e-3
     assert 3.0 < np.mean(kern.centripetal_nis) < 7.0
+
+
+@pytest.fixture(scope="module")
+def invariant_runs():
+    """A 2 s slow-motion paper10 run (d = 0.2 m, calibrated-array statistics drawn as the filter is told, fixes every
+    second off the sample grid, resets every 0.5 s, 7-sample covariance intervals) with the right-invariant errors:
+    through the kernel and through the reference with the modelled second-order mean; and through the kernel with
+    the standard errors."""
+    from gfnav.experiments.consistency import CALIBRATED, MOTIONS, case_config, draw_run
+    from gfnav.experiments.manoeuvres import START
+    from gfnav.geometry import builtin_array
+    from gfnav.simulation import simulate_truth
+
+    arr, truth = builtin_array("paper10", 0.2), simulate_truth(MOTIONS["slow"], START, 2.0, 1000.0)
+    solver = ArraySolver(arr)
+    cfg = replace(case_config(solver, "slow", CALIBRATED), numerics_error_definition="invariant",
+                  numerics_covariance_interval=0.007, numerics_reset_interval=0.5)
+    rng = np.random.default_rng(20261222)
+    draws = draw_run(arr, truth, cfg, rng, 2.0)
+    args, fx = (solver, truth.t, draws.outputs, draws.init), [fixes(truth, rng)]
+    return (run_filter(*args, cfg, fx),
+            run_filter(*args, cfg, fx, propagator=ReferencePropagator(error_definition="invariant",
+                                                                      second_order_mean=True)),
+            run_filter(*args, replace(cfg, numerics_error_definition="standard"), fx))
+
+
+def test_invariant_kernel_agrees_with_the_numpy_reference(invariant_runs):
+    """The compiled right-invariant filter is the reference prototype's (F with [g]× and the rate couplings [v̂]× Ĉ,
+    [p̂ − o]× Ĉ, the second-order mean, outputs exp(−ξ̂) X̂, σ from T P Tᵀ) to rounding: measured ≤ 9e-14 relative
+    here (≤ 2.5e-12 on triad12 over 3 s), so the standard errors' tolerance; the definitions differ by 2 mm and
+    6 % in σ, and dropping the rate coupling [v̂]× Ĉ or the second-order mean fails the test."""
+    kern, ref, standard = invariant_runs
+    assert len(kern.trajectory.t) == len(ref.trajectory.t) == 2001 and len(kern.reset_t) == 5
+    for name in ("position", "velocity", "attitude", "angular_rate"):
+        _close(getattr(ref.trajectory, name), getattr(kern.trajectory, name))
+    _close(ref.sigma, kern.sigma)
+    _close(ref.final_cov, kern.final_cov)
+    _close(ref.epoch_cov, kern.epoch_cov)
+    _close(ref.sensor_estimates, kern.sensor_estimates)
+    np.testing.assert_allclose(ref.centripetal_nis, kern.centripetal_nis, rtol=RTOL)
+    assert np.abs(kern.trajectory.position - standard.trajectory.position).max() > 1e-3  # m
+    assert np.abs(kern.sigma / standard.sigma - 1).max() > 0.01

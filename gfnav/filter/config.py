@@ -17,7 +17,7 @@ import numpy as np
 
 from gfnav import validation as check
 from gfnav.exceptions import InputError
-from gfnav.filter.error_state import NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
+from gfnav.filter.error_state import ERROR_DEFINITIONS, NAV_BLOCKS, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.health import HealthLimits
 
 __all__ = ["FilterConfig", "PerSensor", "load_filter_config"]
@@ -32,6 +32,8 @@ _POSITIVE = ("numerics_covariance_interval", "numerics_reset_interval", "aiding_
              "faults_stuck_window")
 
 
+#: Settings that are one of a few names.
+_CHOICES = {"numerics_error_definition": ERROR_DEFINITIONS}
 #: Settings that may be a table sensor id → value instead of one number.
 _PER_SENSOR = ("sensors_noise_density",)
 
@@ -82,6 +84,7 @@ class FilterConfig:
     numerics_covariance_interval: float
     numerics_reset_interval: float
     numerics_centripetal: bool
+    numerics_error_definition: str
     faults_screen: bool
     faults_false_alarm_rate: float
     faults_stuck_window: float
@@ -164,6 +167,8 @@ def _settings(data: dict, source: str) -> dict:
                                                for sid, v in value.items()), source)
             elif kinds[name] == "bool":
                 values[name] = check.boolean(value, where, source)
+            elif name in _CHOICES:
+                values[name] = check.choice(value, _CHOICES[name], where, source)
             else:
                 values[name] = check.number(value, where, source, nonnegative=True, positive=name in _POSITIVE)
             if name in _PROBABILITIES and values[name] > 1.0:

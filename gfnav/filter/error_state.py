@@ -14,12 +14,13 @@ Every component is *estimate minus truth*::
   array cannot sense (``accel_axes``, paper10: x; none for arrays that sense all of ω̇): the nominal
   rate integrates the estimate â there (:mod:`gfnav.filter.model`).
 
-**The invariant prototype** (``ReferencePropagator(error_definition="invariant")`` of
-:mod:`gfnav.filter.reference`, a study of issue 9; the kernel and every default keep the definition above): the
-same layout, but δp, δv hold the right-invariant SE₂(3) log coordinates ξ_p, ξ_v of X̂ X⁻¹ with positions from an
-origin o (the nominal position after the last reset): J(φ) ξ_v = v̂ − exp(φ) v, J(φ) ξ_p = (p̂ − o) − exp(φ)(p − o),
-J the left Jacobian of SO(3); φ and the other blocks are as above.  The outputs' σ and the epoch covariances stay
-those of the standard errors (:func:`gfnav.filter.model.standard_error_map`).
+**The right-invariant errors** (``numerics.error_definition = "invariant"``, issue 9; off by default, the
+definition above is ``"standard"``; the compiled kernel and the numpy reference of :mod:`gfnav.filter.reference`
+have both): the same layout, but δp, δv hold the right-invariant SE₂(3) log coordinates ξ_p, ξ_v of X̂ X⁻¹ with
+positions from an origin o (the nominal position after the last reset): J(φ) ξ_v = v̂ − exp(φ) v,
+J(φ) ξ_p = (p̂ − o) − exp(φ)(p − o), J the left Jacobian of SO(3); φ and the other blocks are as above.  The
+outputs' σ and the epoch covariances stay those of the standard errors
+(:func:`gfnav.filter.model.standard_error_map`).
 
 The navigation offsets are module-level integers, so the compiled kernel reads them as
 compile-time constants; the per-sensor offsets depend on N and on which blocks a run
@@ -43,9 +44,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ACCEL_BLOCK", "ATT", "NAV_BLOCKS", "NAV_DIM", "POS", "PVA_DIM", "RATE", "SENSOR_BLOCKS", "VEL",
-           "ErrorState", "SensorBlock"]
+__all__ = ["ACCEL_BLOCK", "ATT", "ERROR_DEFINITIONS", "NAV_BLOCKS", "NAV_DIM", "POS", "PVA_DIM", "RATE",
+           "SENSOR_BLOCKS", "VEL", "ErrorState", "SensorBlock"]
 
+#: The error definitions (``numerics.error_definition``): the one above, and the right-invariant SE₂(3) errors.
+ERROR_DEFINITIONS = ("standard", "invariant")
 #: Offsets of the navigation blocks (3 components each).
 POS, VEL, ATT, RATE = 0, 3, 6, 9
 #: Size of the navigation part of the error state.

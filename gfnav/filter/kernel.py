@@ -38,13 +38,14 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from gfnav.filter.error_state import ATT, NAV_DIM, POS, PVA_DIM, RATE, VEL
+from gfnav.filter.error_state import ATT, ERROR_DEFINITIONS, NAV_DIM, POS, PVA_DIM, RATE, VEL
 from gfnav.filter.kalman import OK, cholesky_update
 from gfnav.strapdown import hamilton, mechanize_step, rotate, rotation_step
 
-__all__ = ["IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel", "attitude_mean_drift",
-           "centripetal_measurement", "correct_outputs", "interval_blocks", "log_products", "mechanize_interval",
-           "propagate_covariance", "propagate_stretch", "sensitivities", "transition_rows"]
+__all__ = ["CompiledPropagator", "IntervalLog", "Nominal", "Outputs", "SmootherLog", "Stretch", "StretchModel",
+           "attitude_mean_drift", "centripetal_measurement", "correct_outputs", "interval_blocks",
+           "invariant_mean_drift", "log_products", "mechanize_interval", "propagate_covariance", "propagate_stretch",
+           "reported_covariance", "sensitivities", "transition_rows"]
 
 _jit = numba.njit(cache=True, nogil=True)
 #: Time numba takes to compile :func:`propagate_stretch` (s; measured on the 2-core machine, issue 13).
@@ -75,13 +76,16 @@ class Stretch(NamedTuple):
 
     ``t`` (S+1,) s; ``terms`` (S+1, 12) = [ω̇, f, ω₁², ω₂², ω₃², ω₁ω₂, ω₁ω₃, ω₂ω₃] of the compensated
     outputs (ω̇ = 0 where the array cannot sense it); ``epochs`` (J+1,) local sample indices of the
-    covariance epochs (epochs[0] = 0, epochs[J] = S); ``gravity`` (3,) m/s², navigation frame.
+    covariance epochs (epochs[0] = 0, epochs[J] = S); ``gravity`` (3,) m/s², navigation frame; ``origin`` (3,) m
+    the origin o of the invariant errors' positions (the nominal position at the stretch's start; unused by the
+    standard errors).
     """
 
     t: np.ndarray
     terms: np.ndarray
     epochs: np.ndarray
     gravity: np.ndarray
+    origin: np.ndarray
 
 
 class StretchModel(NamedTuple):
@@ -159,34 +163,39 @@ def _skew(f: np.ndarray) -> tuple:
 
 
 @_jit
-def _noise_input(tau: float, fbar: np.ndarray, mean: bool, a: np.ndarray) -> None:
-    """a ← A(τ) (12, 6) with e^{Fτ} L = D A(τ) (columns: ω̇ noise, f noise); with ``mean``, ∫₀^τ A / τ."""
+def _noise_input(tau: float, coupling: np.ndarray, mean: bool, a: np.ndarray) -> None:
+    """a ← A(τ) (12, 6) with e^{Fτ} L = D A(τ) (columns: ω̇ noise, f noise); with ``mean``, ∫₀^τ A / τ.
+
+    ``coupling`` (3, 3) the body-frame couplings of :func:`interval_blocks`."""
     t1, t2, t3 = (tau / 2, tau * tau / 6, tau**3 / 24) if mean else (tau, tau * tau / 2, tau**3 / 6)
     a[:, :] = 0.0
     for i in range(3):
         a[VEL + i, 3 + i] = a[RATE + i, i] = 1.0
         a[POS + i, 3 + i] = a[ATT + i, i] = t1
-    # −[f̄]× blocks: rows of δv (τ²/2) and δp (τ³/6) against the ω̇ noise.
-    skew_f = _skew(fbar)
+    # rows of δv and δp against the ω̇ noise: [b_v]× τ − [a]× τ²/2 and [b_p]× τ + [b_v]× τ²/2 − [a]× τ³/6
+    skew_a, skew_v, skew_p = _skew(coupling[0]), _skew(coupling[1]), _skew(coupling[2])
     for i in range(3):
         for k in range(3):
-            a[VEL + i, k] = -skew_f[i][k] * t2
-            a[POS + i, k] = -skew_f[i][k] * t3
+            a[VEL + i, k] = -skew_a[i][k] * t2 + skew_v[i][k] * t1
+            a[POS + i, k] = -skew_a[i][k] * t3 + (skew_p[i][k] * t1 + skew_v[i][k] * t2)
 
 
 @_jit
-def interval_blocks(t_len: float, fbar: np.ndarray, qc: np.ndarray, cross_uw: np.ndarray, dt_sample: float,
+def interval_blocks(t_len: float, coupling: np.ndarray, qc: np.ndarray, cross_uw: np.ndarray, dt_sample: float,
                     phi: np.ndarray, e: np.ndarray, qd: np.ndarray, mc: np.ndarray) -> None:
     """Body-frame Φ_nn (12,12), E (12,6) with Φ_ns = D E B, Q_d (12,12) and M (12,m) of one interval.
 
-    Rows/columns [δp, δv, φ, δω], rotated later by D = diag(C, C, C, I); ``fbar`` the interval-mean
-    specific force (3,), ``qc`` (6,6) the PSD of the [ω̇, f] noise, ``cross_uw`` (6,m) its per-sample
-    covariance with the quadratic-term noise, ``dt_sample`` the sample step.  The navigation block
-    of F is nilpotent, so Φ and E are exact polynomials in T; A(τ) is of degree 3, so 4-point
-    Gauss–Legendre integrates Q_d = ∫ A qc Aᵀ dτ exactly (equal to Van Loan's result).
+    Rows/columns [δp, δv, φ, δω], rotated later by D = diag(C, C, C, I).  ``coupling`` (3, 3) the body-frame
+    vectors (a, b_v, b_p) of F_vφ = −[a]×, F_vω = [b_v]×, F_pω = [b_p]×: (f̄, 0, 0) for the standard errors
+    (f̄ the interval-mean specific force), (−Cᵀg, Cᵀv̂, Cᵀ(p̂ − o)) for the invariant ones
+    (:func:`gfnav.filter.model.invariant_error_model`).  ``qc`` (6,6) the PSD of the [ω̇, f] noise,
+    ``cross_uw`` (6,m) its per-sample covariance with the quadratic-term noise, ``dt_sample`` the sample step.
+    The navigation block of F is nilpotent (p ← v ← φ ← ω, p, v ← ω; F⁴ = 0), so Φ and E are exact polynomials
+    in T; A(τ) is of degree 3, so 4-point Gauss–Legendre integrates Q_d = ∫ A qc Aᵀ dτ exactly (equal to Van
+    Loan's result).
     """
     tt = t_len
-    skew_f = _skew(fbar)
+    skew_a, skew_v, skew_p = _skew(coupling[0]), _skew(coupling[1]), _skew(coupling[2])
     phi[:, :] = 0.0
     e[:, :] = 0.0
     for i in range(NAV_DIM):
@@ -196,17 +205,17 @@ def interval_blocks(t_len: float, fbar: np.ndarray, qc: np.ndarray, cross_uw: np
         e[POS + i, 3 + i] = e[ATT + i, i] = -tt * tt / 2
         e[VEL + i, 3 + i] = e[RATE + i, i] = -tt
         for k in range(3):
-            sk = skew_f[i][k]
+            sk, sv, sp = skew_a[i][k], skew_v[i][k], skew_p[i][k]
             phi[POS + i, ATT + k] = -sk * tt**2 / 2
-            phi[POS + i, RATE + k] = -sk * tt**3 / 6
+            phi[POS + i, RATE + k] = -sk * tt**3 / 6 + (sp * tt + sv * tt**2 / 2)
             phi[VEL + i, ATT + k] = -sk * tt
-            phi[VEL + i, RATE + k] = -sk * tt**2 / 2
-            e[POS + i, k] = sk * tt**4 / 24
-            e[VEL + i, k] = sk * tt**3 / 6
+            phi[VEL + i, RATE + k] = -sk * tt**2 / 2 + sv * tt
+            e[POS + i, k] = sk * tt**4 / 24 - (sp * tt**2 / 2 + sv * tt**3 / 6)
+            e[VEL + i, k] = sk * tt**3 / 6 - sv * tt**2 / 2
     a, aq = np.empty((NAV_DIM, 6)), np.empty((NAV_DIM, 6))
     qd[:, :] = 0.0
     for g in range(4):
-        _noise_input(0.5 * (1.0 + _GL4_NODES[g]) * tt, fbar, False, a)
+        _noise_input(0.5 * (1.0 + _GL4_NODES[g]) * tt, coupling, False, a)
         wg = 0.5 * _GL4_WEIGHTS[g] * tt
         for i in range(NAV_DIM):
             for k in range(6):
@@ -224,7 +233,7 @@ def interval_blocks(t_len: float, fbar: np.ndarray, qc: np.ndarray, cross_uw: np
         for k in range(i):
             qd[i, k] = qd[k, i]
     if mc.shape[1] > 0:
-        _noise_input(tt, fbar, True, a)
+        _noise_input(tt, coupling, True, a)
         mc[:, :] = np.dot(a, cross_uw) * dt_sample
 
 
@@ -344,19 +353,90 @@ def mechanize_interval(t: np.ndarray, terms: np.ndarray, gravity: np.ndarray, k0
 
 
 @_inline
-def correct_outputs(r0: int, r1: int, x: np.ndarray, sigma: np.ndarray, out_q: np.ndarray, out_p: np.ndarray,
-                    out_v: np.ndarray, out_w: np.ndarray, out_sig: np.ndarray) -> None:
-    """Rows r0 … r1−1 of the outputs: the nominal there corrected by the error-state mean x, σ ``sigma`` (9,)."""
+def _left_jacobian_apply(x: np.ndarray, block: int, out: np.ndarray) -> None:
+    """``out`` (3,) ← J(φ) x[block:block+3], J the left Jacobian of SO(3) at the attitude error φ of x
+    (:func:`gfnav.filter.model.so3_left_jacobian`: J ξ = ξ + α φ × ξ + β φ × (φ × ξ))."""
+    f0, f1, f2 = x[ATT], x[ATT + 1], x[ATT + 2]
+    theta = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if theta < 1e-5:  # the series to O(θ²), as the model's
+        alpha, beta = 0.5, 1.0 / 6.0
+    else:
+        alpha, beta = (1 - math.cos(theta)) / theta**2, (theta - math.sin(theta)) / theta**3
+    e0, e1, e2 = x[block], x[block + 1], x[block + 2]
+    c0, c1, c2 = f1 * e2 - f2 * e1, f2 * e0 - f0 * e2, f0 * e1 - f1 * e0
+    out[0] = e0 + alpha * c0 + beta * (f1 * c2 - f2 * c1)
+    out[1] = e1 + alpha * c1 + beta * (f2 * c0 - f0 * c2)
+    out[2] = e2 + alpha * c2 + beta * (f0 * c1 - f1 * c0)
+
+
+@_inline
+def correct_outputs(r0: int, r1: int, x: np.ndarray, sigma: np.ndarray, invariant: bool, origin: np.ndarray,
+                    back: np.ndarray, j_xi: np.ndarray, out_q: np.ndarray, out_p: np.ndarray, out_v: np.ndarray,
+                    out_w: np.ndarray, out_sig: np.ndarray) -> None:
+    """Rows r0 … r1−1 of the outputs: the nominal there corrected by the error-state mean x, σ ``sigma`` (9,).
+
+    q ← exp(−φ̂) ⊗ q and ω −= δω̂; p −= δp̂, v −= δv̂ for the standard errors, for the ``invariant`` ones
+    exp(−ξ̂) X̂ (:func:`gfnav.filter.model.invariant_correction`): v ← exp(−[φ̂]×)(v − J ξ̂_v),
+    p ← o + exp(−[φ̂]×)(p − o − J ξ̂_p), o = ``origin``; ``back`` (3, 3) and ``j_xi`` (2, 3) their work space.
+    """
     ew, ex, ey, ez = _error_quaternion(x)
+    if invariant:
+        _quat_matrix(np.array([ew, ex, ey, ez]), back)  # exp(−[φ̂]×)
+        _left_jacobian_apply(x, VEL, j_xi[0])
+        _left_jacobian_apply(x, POS, j_xi[1])
     for k in range(r0, r1):
         qw, qx, qy, qz = out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3]
         out_q[k, 0], out_q[k, 1], out_q[k, 2], out_q[k, 3] = hamilton(ew, ex, ey, ez, qw, qx, qy, qz)
+        if invariant:
+            v0, v1, v2 = out_v[k, 0] - j_xi[0, 0], out_v[k, 1] - j_xi[0, 1], out_v[k, 2] - j_xi[0, 2]
+            p0 = out_p[k, 0] - origin[0] - j_xi[1, 0]
+            p1 = out_p[k, 1] - origin[1] - j_xi[1, 1]
+            p2 = out_p[k, 2] - origin[2] - j_xi[1, 2]
+            for i in range(3):
+                out_v[k, i] = back[i, 0] * v0 + back[i, 1] * v1 + back[i, 2] * v2
+                out_p[k, i] = origin[i] + (back[i, 0] * p0 + back[i, 1] * p1 + back[i, 2] * p2)
+        else:
+            for i in range(3):
+                out_p[k, i] = out_p[k, i] - x[POS + i]
+                out_v[k, i] = out_v[k, i] - x[VEL + i]
         for i in range(3):
-            out_p[k, i] = out_p[k, i] - x[POS + i]
-            out_v[k, i] = out_v[k, i] - x[VEL + i]
             out_w[k, i] = out_w[k, i] - x[RATE + i]
         for i in range(PVA_DIM):
             out_sig[k, i] = sigma[i]
+
+
+@_inline
+def reported_covariance(p: np.ndarray, invariant: bool, v: np.ndarray, p_rel: np.ndarray, cov: np.ndarray) -> None:
+    """``cov`` (12, 12) ← the covariance of the standard errors [δp, δv, φ, δω] the outputs report: P's navigation
+    block, or for the ``invariant`` errors T P Tᵀ (:func:`gfnav.filter.model.standard_covariance`: T = I but
+    T_pφ = −[p̂ − o]×, T_vφ = −[v̂]×) at the output's ``v`` (m/s) and ``p_rel`` = p̂ − o (m)."""
+    if not invariant:
+        for i in range(NAV_DIM):
+            for k in range(NAV_DIM):
+                cov[i, k] = p[i, k]
+        return
+    t_map = np.eye(NAV_DIM)
+    skew_p, skew_v = _skew(p_rel), _skew(v)
+    for i in range(3):
+        for k in range(3):
+            t_map[POS + i, ATT + k] = -skew_p[i][k]
+            t_map[VEL + i, ATT + k] = -skew_v[i][k]
+    cov[:, :] = np.dot(np.dot(t_map, np.ascontiguousarray(p[:NAV_DIM, :NAV_DIM])), np.ascontiguousarray(t_map.T))
+
+
+@_inline
+def _nominal_means(k0: int, k1: int, origin: np.ndarray, out_v: np.ndarray, out_p: np.ndarray, v_mid: np.ndarray,
+                   rel_mid: np.ndarray) -> None:
+    """``v_mid`` (3,) m/s and ``rel_mid`` (3,) m ← the means of the nominal v̂ and p̂ − o over the samples k0+1 … k1
+    (the uncorrected outputs of :func:`mechanize_interval`)."""
+    v_mid[:] = 0.0
+    rel_mid[:] = 0.0
+    for k in range(k0 + 1, k1 + 1):
+        for i in range(3):
+            v_mid[i] += out_v[k, i]
+            rel_mid[i] += out_p[k, i] - origin[i]
+    v_mid /= k1 - k0
+    rel_mid /= k1 - k0
 
 
 @_inline
@@ -379,11 +459,12 @@ def sensitivities(sens_map: np.ndarray, w: np.ndarray, dj: np.ndarray, means: np
 
 
 @_inline
-def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndarray, qc: np.ndarray,
+def transition_rows(t_len: float, dt_sample: float, coupling: np.ndarray, c: np.ndarray, qc: np.ndarray,
                     cross_uw: np.ndarray, umix_f: np.ndarray, sens: np.ndarray, offsets: np.ndarray,
                     accel_axes: np.ndarray, phi_top: np.ndarray, qd: np.ndarray, mcross: np.ndarray) -> None:
     """Φ's top rows ``phi_top`` (12, dim), Q_d ``qd`` (12, 12) and the body-frame noise cross-covariance
-    ``mcross`` (12, m) of one interval, C = ``c`` the mid-interval attitude.
+    ``mcross`` (12, m) of one interval, C = ``c`` the mid-interval attitude, ``coupling`` (3, 3) as in
+    :func:`interval_blocks`.
 
     Φ_top = [D Φ_nn Dᵀ, (D E umix_f)·diag(g_k) at the offset of each estimated block k, −D E[:, c] for
     each angular-acceleration state (the last ones, components c = ``accel_axes``)] with
@@ -392,7 +473,7 @@ def transition_rows(t_len: float, dt_sample: float, fbar: np.ndarray, c: np.ndar
     """
     phib, emat, qdb = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, 6)), np.empty((NAV_DIM, NAV_DIM))
     phi_nn, b_rows = np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, umix_f.shape[1]))
-    interval_blocks(t_len, fbar, qc, cross_uw, dt_sample, phib, emat, qdb, mcross)
+    interval_blocks(t_len, coupling, qc, cross_uw, dt_sample, phib, emat, qdb, mcross)
     _rotate_blocks(c, phib, phi_nn, True)
     _rotate_blocks(c, np.dot(emat, umix_f), b_rows, False)
     _rotate_blocks(c, qdb, qd, True)
@@ -426,6 +507,37 @@ def attitude_mean_drift(p: np.ndarray, x: np.ndarray, c: np.ndarray, fbar: np.nd
         for k in range(3):
             val += (p[ATT + i, ATT + k] + x[ATT + i] * x[ATT + k]) * cf[k]
         drift[i] = -0.5 * val
+
+
+@_inline
+def _rate_moment(p: np.ndarray, x: np.ndarray, c: np.ndarray, block: int, moment: np.ndarray) -> None:
+    """``moment`` (3, 3) ← C E[δω bᵀ] = C (P + x xᵀ)_{ω, b} of the rate error against the block b at ``block``."""
+    for i in range(3):
+        for k in range(3):
+            val = 0.0
+            for c_i in range(3):
+                val += c[i, c_i] * (p[RATE + c_i, block + k] + x[RATE + c_i] * x[block + k])
+            moment[i, k] = val
+
+
+@_inline
+def invariant_mean_drift(p: np.ndarray, x: np.ndarray, q: np.ndarray, v: np.ndarray, p_rel: np.ndarray,
+                         drift_p: np.ndarray, drift_v: np.ndarray) -> None:
+    """``drift_p`` (3,) m/s and ``drift_v`` (3,) m/s² ← the means of the rate error's second-order terms of ξ̇_p and
+    ξ̇_v (:func:`gfnav.filter.model.invariant_second_order_mean`) over P + x xᵀ, at the nominal attitude ``q``,
+    velocity ``v`` (m/s) and position ``p_rel`` = p̂ − o (m): with M_ab = Ĉ E[δω bᵀ],
+    ½ (ε_ijk (M_ab)_jk) + ½ (M_aφ r − tr(M_aφ) r) for (b, r) = (ξ_p, p̂ − o) and (ξ_v, v̂)."""
+    c, m_att, m_b = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    _quat_matrix(q, c)
+    _rate_moment(p, x, c, ATT, m_att)
+    trace = m_att[0, 0] + m_att[1, 1] + m_att[2, 2]
+    for block, ref, drift in ((POS, p_rel, drift_p), (VEL, v, drift_v)):
+        _rate_moment(p, x, c, block, m_b)
+        drift[0] = 0.5 * (m_b[1, 2] - m_b[2, 1])
+        drift[1] = 0.5 * (m_b[2, 0] - m_b[0, 2])
+        drift[2] = 0.5 * (m_b[0, 1] - m_b[1, 0])
+        for i in range(3):
+            drift[i] += 0.5 * (m_att[i, 0] * ref[0] + m_att[i, 1] * ref[1] + m_att[i, 2] * ref[2] - trace * ref[i])
 
 
 @_inline
@@ -521,7 +633,7 @@ def log_products(k0: int, k1: int, means: np.ndarray, pairs: np.ndarray, out_w: 
 
 
 @_jit
-def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np.ndarray, mcross: np.ndarray,
+def _mean_rate_correction(t_len: float, coupling: np.ndarray, qc: np.ndarray, hh: np.ndarray, mcross: np.ndarray,
                           r_eff: np.ndarray, xi_cross: np.ndarray, mc_eff: np.ndarray) -> None:
     """Noise terms of the centripetal measurement from seeing the interval-*mean* rate, in place.
 
@@ -530,21 +642,23 @@ def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np
     noise v of the measurement becomes v − H_ω ξ: R gains H_ω (Q_ω̇ T/3) H_ωᵀ − H_ω E[ξvᵀ] − E[vξᵀ] H_ωᵀ
     (E[ξvᵀ] ≈ ½ M_ω, the s/T weight averaging ½ over the samples) and the cross-covariance with the
     state, M (body frame, ``mcross``), loses E[e ξᵀ] H_ωᵀ with E[e ξᵀ] = ∫₀ᵀ A(T−s) (s/T) ds qc[:, ω̇]
-    (A of :func:`interval_blocks`, ``fbar`` the mean specific force; ∫ (T−s)^k s/T ds = T^(k+1)/((k+1)(k+2))).
+    (A of :func:`interval_blocks` with its ``coupling``; ∫ (T−s)^k s/T ds = T^(k+1)/((k+1)(k+2))).
     Writes ``mc_eff`` and ``xi_cross`` (12, 3) = E[e ξᵀ].
     """
     m = hh.shape[0]
     tt = t_len
     # E[e ξᵀ] = W qc[:, 0:3] with W = ∫ A(T−s) s/T ds, by rows [δp; δv; φ; δω] and columns [ω̇ noise, f noise]:
-    # [−[f̄]× T⁴/120, I T²/6; −[f̄]× T³/24, I T/2; I T²/6, 0; I T/2, 0].
-    skew_f = _skew(fbar)
+    # [−[a]× T⁴/120 + [b_v]× T³/24 + [b_p]× T²/6, I T²/6; −[a]× T³/24 + [b_v]× T²/6, I T/2; I T²/6, 0; I T/2, 0].
+    skew_a, skew_v, skew_p = _skew(coupling[0]), _skew(coupling[1]), _skew(coupling[2])
     for i in range(3):
         for k in range(3):
-            fq = 0.0  # (−[f̄]× qc[ω̇, ω̇])_ik
+            fq, vq, pq = 0.0, 0.0, 0.0  # (−[a]× qc[ω̇, ω̇])_ik, ([b_v]× qc[ω̇, ω̇])_ik, ([b_p]× qc[ω̇, ω̇])_ik
             for c in range(3):
-                fq -= skew_f[i][c] * qc[c, k]
-            xi_cross[POS + i, k] = fq * tt**4 / 120 + qc[3 + i, k] * tt * tt / 6
-            xi_cross[VEL + i, k] = fq * tt**3 / 24 + qc[3 + i, k] * tt / 2
+                fq -= skew_a[i][c] * qc[c, k]
+                vq += skew_v[i][c] * qc[c, k]
+                pq += skew_p[i][c] * qc[c, k]
+            xi_cross[POS + i, k] = fq * tt**4 / 120 + qc[3 + i, k] * tt * tt / 6 + (vq * tt**3 / 24 + pq * tt * tt / 6)
+            xi_cross[VEL + i, k] = fq * tt**3 / 24 + qc[3 + i, k] * tt / 2 + vq * tt * tt / 6
             xi_cross[ATT + i, k] = qc[i, k] * tt * tt / 6
             xi_cross[RATE + i, k] = qc[i, k] * tt / 2
     for i in range(m):
@@ -567,16 +681,21 @@ def _mean_rate_correction(t_len: float, fbar: np.ndarray, qc: np.ndarray, hh: np
 
 @_jit
 def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
-                      out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
+                      out: Outputs, log: IntervalLog, smoother: SmootherLog, invariant: bool) -> int:
     """Run one stretch between resets: ``nominal``, x and P in place, the outputs and the logs.
 
-    Writes rows 1..S of ``out``, every interval of ``log`` and, when it has rows, of ``smoother``.
+    Writes rows 1..S of ``out``, every interval of ``log`` and, when it has rows, of ``smoother``.  With
+    ``invariant`` x and P hold the right-invariant errors (:mod:`gfnav.filter.error_state`): F of
+    :func:`gfnav.filter.model.invariant_error_model` at the mid-interval attitude and the interval-mean nominal
+    v̂ and p̂ − o (o = ``stretch.origin``), the mean of the rate error's second-order terms
+    (:func:`invariant_mean_drift`) instead of the attitude error's, outputs exp(−ξ̂) X̂ with the σ and
+    covariances of the standard errors (:func:`reported_covariance`).
     Returns :data:`gfnav.filter.kalman.OK` or ``NOT_POSITIVE_DEFINITE`` (innovation covariance).
     The named tuples are read once here: the per-interval steps take arrays (every field read of a
     named tuple costs two reference-count updates, ≈ 20 % of the run time if done per interval).
     """
     q, w, v, pos, a_hat = nominal
-    t, terms, ep, gravity = stretch
+    t, terms, ep, gravity, origin = stretch
     (qc, cross_uw, umix_f, sens_map, offsets, h_sensor, r_w, pairs, rw_var, active, threshold, accel_axes, leak,
      leak_pairs) = model
     out_p, out_v, out_q, out_w, out_sig = out
@@ -592,28 +711,47 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
     phi_top, qd, mcross = np.zeros((NAV_DIM, dim)), np.empty((NAV_DIM, NAV_DIM)), np.empty((NAV_DIM, m))
     hh, nu, r_eff = np.zeros((m, dim)), np.empty(m), np.empty((m, m))
     xi_cross, mc_eff, cross = np.empty((NAV_DIM, 3)), np.empty((NAV_DIM, m)), np.empty((NAV_DIM, m))
-    sig_prev, drift = np.empty(PVA_DIM), np.empty(3)
+    sig_prev, drift, drift_p = np.empty(PVA_DIM), np.empty(3), np.zeros(3)
     fbar = means[3:6]  # the interval-mean specific force (a view, updated with ``means``)
+    coupling = np.zeros((3, 3))  # the body-frame couplings of interval_blocks
+    back, j_xi, cov = np.empty((3, 3)), np.empty((2, 3)), np.empty((NAV_DIM, NAV_DIM))  # invariant outputs
+    q0, v0, rel, v_mid, rel_mid = np.empty(4), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    rel[:] = pos - origin
+    reported_covariance(p, invariant, v, rel, cov)
     for i in range(PVA_DIM):
-        sig_prev[i] = math.sqrt(p[i, i])
+        sig_prev[i] = math.sqrt(cov[i, i])
     _remove_leak(terms, 0, w, leak, leak_pairs)
     rotate(q, terms[0, 3:6], acc)
     acc += gravity
     for j in range(n_int):
         k0, k1 = ep[j], ep[j + 1]
+        if invariant:  # the nominal at the interval's start, for the second-order mean
+            q0[:], v0[:], rel[:] = q, v, pos - origin
         mechanize_interval(t, terms, gravity, k0, k1, q, w, a_hat, v, pos, acc, w1, dj, means, q_mid, out_q, out_p,
                            out_v, out_w, leak, leak_pairs)
-        correct_outputs(k0 + 1, k1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by x at the start
         _quat_matrix(q_mid, c_half)
+        if invariant:  # F_vφ = [g]×, F_vω = [v̂]× C, F_pω = [p̂ − o]× C at the interval-mean nominal
+            _nominal_means(k0, k1, origin, out_v, out_p, v_mid, rel_mid)
+            for i in range(3):
+                coupling[0, i] = -(c_half[0, i] * gravity[0] + c_half[1, i] * gravity[1] + c_half[2, i] * gravity[2])
+                coupling[1, i] = c_half[0, i] * v_mid[0] + c_half[1, i] * v_mid[1] + c_half[2, i] * v_mid[2]
+                coupling[2, i] = c_half[0, i] * rel_mid[0] + c_half[1, i] * rel_mid[1] + c_half[2, i] * rel_mid[2]
+        else:  # F_vφ = −[C f̄]×
+            coupling[0, :] = fbar
+        correct_outputs(k0 + 1, k1, x, sig_prev, invariant, origin, back, j_xi, out_q, out_p, out_v, out_w,
+                        out_sig)  # by x at the start
         sensitivities(sens_map, w, dj, means, sens)
         t_len = t[k1] - t[k0]
-        transition_rows(t_len, t[k0 + 1] - t[k0], fbar, c_half, qc, cross_uw, umix_f, sens, offsets, accel_axes,
-                        phi_top, qd, mcross)
-        attitude_mean_drift(p, x, c_half, fbar, drift)  # at the interval's start
+        transition_rows(t_len, t[k0 + 1] - t[k0], coupling, c_half, qc, cross_uw, umix_f, sens, offsets,
+                        accel_axes, phi_top, qd, mcross)
+        if invariant:  # at the interval's start
+            invariant_mean_drift(p, x, q0, v0, rel, drift_p, drift)
+        else:
+            attitude_mean_drift(p, x, c_half, fbar, drift)
         propagate_covariance(phi_top, qd, rw_var, t_len, x, p)
         for i in range(3):
             x[VEL + i] += drift[i] * t_len
-            x[POS + i] += 0.5 * drift[i] * t_len * t_len
+            x[POS + i] += drift_p[i] * t_len + 0.5 * drift[i] * t_len * t_len
         if store:
             phi_store[j] = phi_top
             x_pred[j] = x
@@ -621,19 +759,20 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
         if m > 0:
             centripetal_measurement(w, means, k1 - k0, x, p, pairs, r_w, h_sensor, sens, offsets, phi_top, qc,
                                     t_len, hh, nu, r_eff)
-            _mean_rate_correction(t_len, fbar, qc, hh, mcross, r_eff, xi_cross, mc_eff)
+            _mean_rate_correction(t_len, coupling, qc, hh, mcross, r_eff, xi_cross, mc_eff)
             _rotate_blocks(c_half, mc_eff, cross, False)
             value, status = cholesky_update(x, p, nu, hh, r_eff, cross, active, threshold)
             if status != OK:
                 return status
             nis[j] = value
             accepted[j] = value <= threshold
+        correct_outputs(k1, k1 + 1, x, sig_prev, invariant, origin, back, j_xi, out_q, out_p, out_v, out_w,
+                        out_sig)  # by the updated x, σ below
+        for i in range(3):
+            rel[i] = out_p[k1, i] - origin[i]
+        reported_covariance(p, invariant, out_v[k1], rel, cov_end[j])
         for i in range(PVA_DIM):
-            sig_prev[i] = math.sqrt(p[i, i])
-        for i in range(NAV_DIM):
-            for k in range(NAV_DIM):
-                cov_end[j, i, k] = p[i, k]
-        correct_outputs(k1, k1 + 1, x, sig_prev, out_q, out_p, out_v, out_w, out_sig)  # by the updated x
+            sig_prev[i] = out_sig[k1, i] = math.sqrt(cov_end[j, i, i])
         log_products(k0, k1, means, pairs, out_w, products_measured[j], products_predicted[j])
         for i in range(3):
             w[i] = w1[i]
@@ -649,3 +788,20 @@ def propagate_stretch(nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: S
                 a_hat[accel_axes[ja]] -= x[a0 + ja]
                 x[a0 + ja] = 0.0
     return OK
+
+
+class CompiledPropagator:
+    """:func:`propagate_stretch` as the runner's propagator, with the ``error_definition`` it runs (one of
+    :data:`gfnav.filter.error_state.ERROR_DEFINITIONS`, ``numerics.error_definition``): the runner's prior, aiding
+    Jacobians and reset follow it.  ``"invariant"`` has the modelled second-order mean of the rate error's terms,
+    as ``ReferencePropagator(error_definition="invariant", second_order_mean=True)``."""
+
+    def __init__(self, error_definition: str = "standard"):
+        if error_definition not in ERROR_DEFINITIONS:
+            raise ValueError(f"error_definition must be one of {ERROR_DEFINITIONS}, got {error_definition!r}")
+        self.error_definition = error_definition
+
+    def __call__(self, nominal: Nominal, x: np.ndarray, p: np.ndarray, stretch: Stretch, model: StretchModel,
+                 out: Outputs, log: IntervalLog, smoother: SmootherLog) -> int:
+        return propagate_stretch(nominal, x, p, stretch, model, out, log, smoother,
+                                 self.error_definition == "invariant")

@@ -40,9 +40,9 @@ kinematics): the velocity and position gain −½ [φ]×² Ĉf (+½ [φ]×² Cf 
 attitude error at the interval's start, instead of the mean over P_φφ: the filter then knows the term's zero-mean
 part, which no Gaussian error state can carry (``gfnav experiment slow-motion``).
 
-**The right-invariant errors** (a prototype of issue 9, ``error_definition="invariant"``; the kernel has only the
-standard ones): x and P hold ξ = (ξ_p, ξ_v, φ, δω, …), the SE₂(3) log coordinates of X̂ X⁻¹ with positions from the
-origin o = the nominal position at the stretch's start (:mod:`gfnav.filter.error_state`).  F is
+**The right-invariant errors** (issue 9, ``error_definition="invariant"``; the kernel's with ``second_order_mean``):
+x and P hold ξ = (ξ_p, ξ_v, φ, δω, …), the SE₂(3) log coordinates of X̂ X⁻¹ with positions from the origin
+o = ``stretch.origin``, the nominal position at the stretch's start (:mod:`gfnav.filter.error_state`).  F is
 :func:`~gfnav.filter.model.invariant_error_model` at the interval-mean nominal v̂ and p̂ − o ([g]× φ instead of
 −[Ĉf]× φ, the rate error's couplings [v̂]× Ĉ and [p̂ − o]× Ĉ), without the second-order mean of the attitude error
 (the gravity term is linear in ξ); the outputs are exp(−ξ̂) X̂ (:func:`~gfnav.filter.model.invariant_correction`)
@@ -63,7 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from gfnav.filter.error_state import NAV_DIM, PVA_DIM, SENSOR_BLOCKS, ErrorState
+from gfnav.filter.error_state import ERROR_DEFINITIONS, NAV_DIM, PVA_DIM, SENSOR_BLOCKS, ErrorState
 from gfnav.filter.kalman import NOT_POSITIVE_DEFINITE, OK, DivergenceError, joseph_update
 from gfnav.filter.kernel import IntervalLog, Nominal, Outputs, SmootherLog, Stretch, StretchModel
 from gfnav.filter.model import (
@@ -96,10 +96,7 @@ from gfnav.solvers import ArraySolver
 from gfnav.state import Kinematics
 from gfnav.strapdown import mechanize_step
 
-__all__ = ["ERROR_DEFINITIONS", "Linearisation", "ReferencePropagator"]
-
-#: The error definitions of the reference: the kernel's, and the right-invariant prototype (see the module docstring).
-ERROR_DEFINITIONS = ("standard", "invariant")
+__all__ = ["Linearisation", "ReferencePropagator"]
 
 
 @dataclass(frozen=True)
@@ -196,7 +193,7 @@ class ReferencePropagator:
         first = 0 if self.linearisation is None else int(np.searchsorted(self.linearisation.truth.t, stretch.t[0]))
         acc = quat_rotate(nominal.q, self._remove_leak(stretch.terms[0], nominal.w, model)[3:6]) + stretch.gravity
         invariant = self.error_definition == "invariant"
-        origin = nominal.p.copy()  # the invariant errors' positions are relative to the nominal's after the reset
+        origin = stretch.origin  # the invariant errors' positions are relative to the nominal's after the reset
         sigma = np.sqrt(np.diag(self._reported(p, nominal.v, np.zeros(3)))[:PVA_DIM])
         ep = stretch.epochs
         for j in range(len(ep) - 1):

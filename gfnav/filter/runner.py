@@ -10,9 +10,9 @@ updates (:func:`gfnav.filter.kalman.joseph_update`) and the **reset**: the whole
 is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates updated) and
 P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
-With a propagator whose ``error_definition`` is ``"invariant"`` (the numpy reference's prototype,
-:mod:`gfnav.filter.reference`) the stepper's prior, aiding Jacobians and reset are those of the right-invariant
-errors.
+With ``numerics.error_definition = "invariant"`` (the compiled :class:`gfnav.filter.kernel.CompiledPropagator` or
+the numpy reference of :mod:`gfnav.filter.reference` with that ``error_definition``) the stepper's prior, aiding
+Jacobians and reset are those of the right-invariant errors.
 
 Sensor errors are random constants unless ``sensors.bias_random_walk``,
 ``sensors.misalignment_random_walk`` or ``sensors.scale_random_walk`` is set.
@@ -132,9 +132,12 @@ class _Stepper:
                  screening: Screening | None = None):
         self.solver, self.cfg, self.state, self.updates = solver, cfg, state, updates
         self.epochs, self.screening = epochs, screening
-        self.propagate = kernel.propagate_stretch if propagator is None else propagator
-        # the right-invariant errors of the reference prototype (gfnav.filter.reference): x and P hold ξ
-        self.invariant = getattr(propagator, "error_definition", "standard") == "invariant"
+        self.propagate = kernel.CompiledPropagator(cfg.numerics_error_definition) if propagator is None else propagator
+        definition = getattr(self.propagate, "error_definition", "standard")
+        if definition != cfg.numerics_error_definition:
+            raise ValueError(f"the propagator's error definition {definition!r} is not numerics.error_definition "
+                             f"{cfg.numerics_error_definition!r}")
+        self.invariant = definition == "invariant"  # the right-invariant errors: x and P hold ξ
         dim = state.dim
         self.h = h
         self.sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
@@ -398,7 +401,8 @@ class _Stepper:
         kept = self.no_smoother if self.store is None else self._smoother_rows(e0, e1)
         ks = slice(s0 - b, s1 - b + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
-        status = self.propagate(self.nominal, self.x, self.p, kernel.Stretch(self.t[ks], terms, ep, self.gravity),
+        status = self.propagate(self.nominal, self.x, self.p,
+                                kernel.Stretch(self.t[ks], terms, ep, self.gravity, self.origin),
                                 self._stretch_model(umix, leak, cols, rw_var), out, log, kept)
         if status != OK:
             raise DivergenceError("centripetal innovation covariance not positive definite")
@@ -527,8 +531,12 @@ class FilterRun:
         after stretch i of n.  After a divergence the last chunk ends at the last reset and nothing follows.  With
         ``smooth`` the smoother's quantities of one batch are kept (``smoother_store``: for a log given whole); with
         ``keep`` every batch's samples and the filter's state before it are kept there instead, for
-        :func:`gfnav.filter.smoother.smooth_batches`."""
+        :func:`gfnav.filter.smoother.smooth_batches`.  The smoother is refused for the invariant errors (InputError:
+        its transitions and outputs are not written for them)."""
         ends, step = self.schedule.ends, self.step
+        if step.invariant and (smooth or keep is not None):
+            raise InputError('the smoother is not written for numerics.error_definition = "invariant" (issue 9): '
+                             "run without --smooth or with the standard errors")
         done = -1  # the last sample of the last batch (its reset done)
         t_buf, y_buf, first = np.zeros(0), np.zeros((0, step.solver.array.n)), 0
         for _start, t, y in samples:  # consecutive: the start is where the buffer ends
@@ -601,7 +609,8 @@ class FilterRun:
         base = max(done, 0)
         step.begin_batch(base, t, y, smooth)
         compiling = announce_compile(kernel.propagate_stretch, "the filter kernel", kernel.COMPILE_SECONDS) if (
-            step.propagate is kernel.propagate_stretch and self.stretches_done == 0) else contextlib.nullcontext()
+            isinstance(step.propagate, kernel.CompiledPropagator) and self.stretches_done == 0
+        ) else contextlib.nullcontext()
         s0, last = base, b_new + 1
         try:
             if done < 0:
@@ -647,8 +656,9 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called after stretch i of n.
     ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
     (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).  ``propagator`` replaces
-    :func:`gfnav.filter.kernel.propagate_stretch` (same signature), e.g. by the plain numpy reference or the
-    truth-linearised oracle of :mod:`gfnav.filter.reference`.  ``screening`` (:func:`gfnav.faults.screen_outputs`
+    the compiled :class:`gfnav.filter.kernel.CompiledPropagator` (same call), e.g. by the plain numpy reference or
+    the truth-linearised oracle of :mod:`gfnav.filter.reference`; its ``error_definition`` (``"standard"`` if it has
+    none) must be ``numerics.error_definition``.  ``screening`` (:func:`gfnav.faults.screen_outputs`
     of ``y``) gives the sensor faults to handle; ``y`` should then be its ``outputs`` (spikes replaced).
     """
     t = np.asarray(t, dtype=float)
@@ -656,8 +666,6 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     schedule = event_schedule(t, cfg, aiding, zupts, screening)
     run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
                     screening)
-    if smooth and run.step.invariant:
-        raise ValueError("the smoother is not written for the invariant error definition")
     dim = run.step.state.dim
     per_epoch = (2 * dim + NAV_DIM) * dim * 8  # the smoother store: P and P⁻, and the navigation rows of A
     if smooth and len(schedule.epochs) * per_epoch > SMOOTHER_MEMORY_LIMIT:
