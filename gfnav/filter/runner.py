@@ -252,7 +252,7 @@ class _Stepper:
             hh = np.zeros((len(r), self.state.dim))
             hh[:, :NAV_DIM] = hn
             nu = r - hh @ self.x
-            self.update_sigma_p.append(math.sqrt(np.trace(self.p[self.state.position, self.state.position])))
+            self.update_sigma_p.append(math.sqrt(np.trace(self._reported()[self.state.position, self.state.position])))
             self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen_now,
                                                          gate=(self.gate, kind))
             self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
@@ -302,9 +302,15 @@ class _Stepper:
         self.sens_hist.append(self.sensor_hat.copy())
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
-        reported = standard_covariance(self.p, nom.v, np.zeros(3)) if self.invariant else self.p[:NAV_DIM, :NAV_DIM]
+        reported = self._reported()
         self.out.sigma[k - self.base] = np.sqrt(np.diag(reported)[:PVA_DIM])
         self.epoch_cov[epoch - self.e_base] = reported
+
+    def _reported(self) -> np.ndarray:
+        """The covariance (12, 12) of the standard errors [δp, δv, φ, δω] of the nominal now: P's navigation block, or
+        for the invariant errors T P Tᵀ (:func:`gfnav.filter.model.standard_covariance`)."""
+        nom = self.nominal
+        return standard_covariance(self.p, nom.v, nom.p - self.origin) if self.invariant else self.p[:NAV_DIM, :NAV_DIM]
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
