@@ -53,14 +53,14 @@ class AttitudeResetRun:
     fix_sigma: float
 
 
-def attitude_reset_run(rng, duration: float = 2.0) -> AttitudeResetRun:
+def attitude_reset_run(rng, duration: float = 2.0, error_definition: str = "standard") -> AttitudeResetRun:
     """paper10 started 25 mrad off in attitude, attitude fixes every 0.5 s, covariance epochs every 0.1 s,
     no centripetal updates (the only measurements are the fixes: a linear-Gaussian problem a batch solution
-    can be written for)."""
+    can be written for); ``error_definition`` that of ``numerics.error_definition``."""
     arr, _errs, sim = simulated("paper10", duration, rng)
     init = replace(sim.init, attitude=quat_multiply(quat_from_rotvec([0.02, -0.015, 0.005]), sim.init.attitude))
     cfg = replace(load_filter_config(), initial_attitude_sigma=0.03, numerics_covariance_interval=0.1,
-                  numerics_centripetal=False, aiding_gate_probability=1.0)
+                  numerics_centripetal=False, aiding_gate_probability=1.0, numerics_error_definition=error_definition)
     sigma = 1e-3
     idx = np.arange(500, len(sim.truth.t) - 1, 500)
     noise = quat_from_rotvec(rng.normal(0, sigma, (len(idx), 3)))

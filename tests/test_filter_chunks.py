@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from ekf_data import fixes, simulated
@@ -55,9 +57,14 @@ def test_chunks_equal_the_whole_log(aided_run, sizes):
     assert joined.gate_counts == whole.gate_counts
 
 
-@pytest.mark.parametrize("sizes", [[6001], [997], [1, 7, 1500, 333]])
-def test_smoother_in_batches_equals_the_whole_run(aided_run, sizes, tmp_path):
+@pytest.mark.parametrize("sizes, definition", [([6001], "standard"), ([997], "standard"),
+                                               ([1, 7, 1500, 333], "standard"), ([1, 7, 1500, 333], "invariant")])
+def test_smoother_in_batches_equals_the_whole_run(aided_run, sizes, definition, tmp_path):
+    """Also with the right-invariant errors (the origin of each epoch handed from batch to batch)."""
     arr, sim, aiding, cfg, whole = aided_run
+    if definition != cfg.numerics_error_definition:
+        cfg = replace(cfg, numerics_error_definition=definition)
+        whole = run_filter(ArraySolver(arr), sim.truth.t, sim.outputs, sim.init, cfg, aiding, smooth=True)
     expected, expected_sigma = smooth_result(whole)
     run = FilterRun(ArraySolver(arr), event_schedule(sim.truth.t, cfg, aiding), sim.init, cfg)
     keep = Checkpoints(tmp_path)

@@ -41,8 +41,8 @@ def _close(ref: np.ndarray, kern: np.ndarray) -> None:
     np.testing.assert_allclose(ref, kern, rtol=RTOL, atol=RTOL * np.max(np.abs(kern)))
 
 
-def test_kernel_agrees_with_the_numpy_reference(both_runs):
-    kern, ref = both_runs
+def _agree(ref, kern) -> None:
+    """Two runs (with the smoother's quantities) agree to RTOL: outputs, σ, covariances, sensor estimates, NIS."""
     assert len(kern.trajectory.t) == len(ref.trajectory.t) == 2001
     for name in ("position", "velocity", "attitude", "angular_rate"):
         _close(getattr(ref.trajectory, name), getattr(kern.trajectory, name))
@@ -55,8 +55,13 @@ def test_kernel_agrees_with_the_numpy_reference(both_runs):
     _close(ref.log.products_measured, kern.log.products_measured)  # the rate-sign check's inputs
     _close(ref.log.products_predicted, kern.log.products_predicted)
     assert len(kern.centripetal_nis) > 250
-    for name in ("x_pred", "p_pred", "x_post", "p_post", "a"):  # what the smoother is given
+    for name in ("x_pred", "p_pred", "x_post", "p_post", "a", "origin"):  # what the smoother is given
         _close(np.array(ref.smoother[name]), np.array(kern.smoother[name]))
+
+
+def test_kernel_agrees_with_the_numpy_reference(both_runs):
+    kern, ref = both_runs
+    _agree(ref, kern)
     # The run is not trivial: the sensor estimates moved and the rate states were updated.
     assert np.max(np.abs(kern.sensor_estimates[-1])) > 1e-3
     assert 3.0 < np.mean(kern.centripetal_nis) < 7.0
@@ -80,9 +85,9 @@ def invariant_runs():
     rng = np.random.default_rng(20261222)
     draws = draw_run(arr, truth, cfg, rng, 2.0)
     args, fx = (solver, truth.t, draws.outputs, draws.init), [fixes(truth, rng)]
-    return (run_filter(*args, cfg, fx),
-            run_filter(*args, cfg, fx, propagator=ReferencePropagator(error_definition="invariant",
-                                                                      second_order_mean=True)),
+    return (run_filter(*args, cfg, fx, smooth=True),
+            run_filter(*args, cfg, fx, smooth=True, propagator=ReferencePropagator(error_definition="invariant",
+                                                                                   second_order_mean=True)),
             run_filter(*args, replace(cfg, numerics_error_definition="standard"), fx))
 
 
@@ -92,13 +97,7 @@ def test_invariant_kernel_agrees_with_the_numpy_reference(invariant_runs):
     here (≤ 2.5e-12 on triad12 over 3 s), so the standard errors' tolerance; the definitions differ by 2 mm and
     6 % in σ, and dropping the rate coupling [v̂]× Ĉ or the second-order mean fails the test."""
     kern, ref, standard = invariant_runs
-    assert len(kern.trajectory.t) == len(ref.trajectory.t) == 2001 and len(kern.reset_t) == 5
-    for name in ("position", "velocity", "attitude", "angular_rate"):
-        _close(getattr(ref.trajectory, name), getattr(kern.trajectory, name))
-    _close(ref.sigma, kern.sigma)
-    _close(ref.final_cov, kern.final_cov)
-    _close(ref.epoch_cov, kern.epoch_cov)
-    _close(ref.sensor_estimates, kern.sensor_estimates)
-    np.testing.assert_allclose(ref.centripetal_nis, kern.centripetal_nis, rtol=RTOL)
+    assert len(kern.reset_t) == 5
+    _agree(ref, kern)
     assert np.abs(kern.trajectory.position - standard.trajectory.position).max() > 1e-3  # m
     assert np.abs(kern.sigma / standard.sigma - 1).max() > 0.01

@@ -113,19 +113,18 @@ def test_bad_zupt_filter_and_smooth_without_aiding(logged, tmp_path, capsys):
     assert not out.exists()
 
 
-def test_smoother_with_the_invariant_errors_is_refused(logged, tmp_path, capsys):
-    """The smoother is not written for the invariant errors: exit 2 with one error line (after the progress lines
-    of the first pass: the filter refuses it when it starts), nothing written; without it the run is healthy."""
+def test_invariant_errors_run_with_the_smoother(logged, tmp_path):
+    """``numerics.error_definition = "invariant"`` from a filter file: the run and its smoother, healthy, the
+    smoothed position closer to the truth than the filter's."""
     d = logged[0]
     (tmp_path / "inv.toml").write_text('[numerics]\nerror_definition = "invariant"\n')
     out = tmp_path / "out"
-    assert main(args(d, out, "--position", str(d / "pos.csv"), "--filter", str(tmp_path / "inv.toml"),
-                     "--smooth")) == 2
-    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("gfnav: error:")]
-    assert len(errors) == 1 and 'error_definition = "invariant"' in errors[0] and "--smooth" in errors[0]
-    assert not out.exists()
-    assert main(args(d, out, "--position", str(d / "pos.csv"), "--filter", str(tmp_path / "inv.toml"))) == 0
-    assert json.loads((out / "summary.json").read_text())["health"]["status"] == "ok"
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--filter", str(tmp_path / "inv.toml"), "--truth",
+                     str(d / "truth.csv"), "--smooth")) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["health"]["status"] == "ok"
+    truth = summary["truth"]
+    assert truth["smoother"]["rmse_position_m"] < truth["ekf"]["rmse_position_m"]
 
 
 #: The columns of ekf.csv and smoothed.csv as docs/formats.md lists them.

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from ekf_data import attitude_reset_run, fixes, simulated
 
 from gfnav.filter.config import load_filter_config
-from gfnav.filter.model import reset_jacobian
+from gfnav.filter.model import invariant_error, invariant_reset_jacobian, reset_jacobian, standard_covariance
 from gfnav.filter.report import navigation_errors
 from gfnav.filter.runner import run_filter
 from gfnav.filter.smoother import rts_smooth, rts_smooth_reference, smooth_result
@@ -115,17 +116,21 @@ def test_smoother_on_ekf_run(rng):
     assert 0.4 < np.sqrt(np.mean((e_s / sigma) ** 2)) < 2.2
 
 
-def test_smoother_with_attitude_resets_equals_batch_solution(rng):
+@pytest.mark.parametrize("definition", ["standard", "invariant"])
+def test_smoother_with_attitude_resets_equals_batch_solution(rng, definition):
     """EKF run with attitude resets (φ̂ ≈ 25 mrad at the first fix, G ≠ I): the smoothed error states and
     covariances at every epoch equal the batch solution of the linear-Gaussian problem the filter linearised.
 
     The batch problem is built without the smoother's stored transitions: e_{k+1} = Φ_k G_k e_k + c_k + w_k
-    with Φ_k the kernel's transition rows, G_k = reset_jacobian(φ̂_k) after a reset (I elsewhere), c_k and
+    with Φ_k the kernel's transition rows, G_k = reset_jacobian(φ̂_k) after a reset (I elsewhere; for the
+    right-invariant errors invariant_reset_jacobian(ξ̂_k, Δo) with the origin's move Δo, and the smoothed σ those of
+    the standard errors, T P^s Tᵀ at the smoothed state), c_k and
     Q_k = P⁻_{k+1} − Φ_k G_k P_k G_kᵀ Φ_kᵀ from the filter's predictions, the attitude fixes z = H e + v
     with H = [0, 0, −I, 0] (on the sample grid) and z = ν + H x⁻.  Solved by conditioning the joint Gaussian
     of all epochs on all fixes (covariance form: Q_k may be singular)."""
-    run = attitude_reset_run(rng)
+    run = attitude_reset_run(rng, error_definition=definition)
     res, store = run.result, run.result.smoother
+    origin = store["origin"]
     dim, n_ep = res.state.dim, len(res.epoch_index)
     reset_epochs = set(np.searchsorted(res.epoch_index, np.searchsorted(res.trajectory.t, res.reset_t)).tolist())
     x_post, p_post = np.array(store["x_post"]), np.array(store["p_post"])
@@ -141,7 +146,8 @@ def test_smoother_with_attitude_resets_equals_batch_solution(rng):
         a = np.eye(dim)
         a[:12] = run.stretch_phi[k]
         if k in reset_epochs:
-            a = a @ reset_jacobian(x_post[k][6:9], dim)
+            a = a @ (reset_jacobian(x_post[k][6:9], dim) if definition == "standard" else
+                     invariant_reset_jacobian(x_post[k][:9], origin[k + 1] - origin[k], dim))
         q = store["p_pred"][k] - a @ p_post[k] @ a.T
         mean[k + 1] = a @ mean[k] + (store["x_pred"][k] - a @ x_post[k])
         cov[blk[k + 1], : (k + 1) * dim] = a @ cov[blk[k], : (k + 1) * dim]
@@ -165,9 +171,19 @@ def test_smoother_with_attitude_resets_equals_batch_solution(rng):
         np.testing.assert_allclose(ps[k] / scale, ref / scale, rtol=0, atol=1e-9, err_msg=f"epoch {k}")
         np.testing.assert_allclose(xs[k] / np.sqrt(np.diag(ref)), batch_mean[blk[k]] / np.sqrt(np.diag(ref)),
                                    rtol=0, atol=1e-9, err_msg=f"epoch {k}")
-    _traj, sigma = smooth_result(res)
-    np.testing.assert_allclose(sigma[res.epoch_index], np.sqrt([np.diag(batch_cov[b, b])[:9] for b in blk]),
-                               rtol=1e-9)
+    traj, sigma = smooth_result(res)
+    ks = res.epoch_index
+    reported = [batch_cov[b, b] if definition == "standard" else
+                standard_covariance(batch_cov[b, b], traj.velocity[k], traj.position[k] - o)
+                for b, k, o in zip(blk, ks, origin)]
+    np.testing.assert_allclose(sigma[ks], np.sqrt([np.diag(c)[:9] for c in reported]), rtol=1e-9)
+    if definition == "invariant":  # the smoothed state is exp(−ξ^s) X̂ at the epochs: its invariant error is ξ^s
+        assert np.abs(np.diff(origin, axis=0)).max() > 0.1  # the origin moves (m)
+        assert not np.allclose(sigma[ks], np.sqrt([np.diag(batch_cov[b, b])[:9] for b in blk]), rtol=1e-3)
+        for i, (k, row) in enumerate(zip(ks, store["nominal"])):
+            xi = invariant_error((row[6:10], row[3:6], row[0:3]),
+                                 (traj.attitude[k], traj.velocity[k], traj.position[k]), origin[i])
+            np.testing.assert_allclose(xi, xs[i][:9], rtol=0, atol=1e-9, err_msg=f"epoch {i}")
 
 
 def test_compiled_recursion_equals_its_numpy_specification(rng):

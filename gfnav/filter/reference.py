@@ -49,8 +49,9 @@ o = ``stretch.origin``, the nominal position at the stretch's start (:mod:`gfnav
 and their σ and the logged covariances those of the standard errors
 (:func:`~gfnav.filter.model.standard_covariance`).  The runner does the rest: the prior mapped into ξ, the aiding
 Jacobians H_std T, the reset X̂ ← exp(−ξ̂) X̂ with G = I − ½ ad_ξ̂ and the origin moved to the new position
-(:func:`~gfnav.filter.model.invariant_reset_jacobian`); no smoother.  With ``actual_second_order`` (the truth) the
-velocity and position gain the rate error's second-order terms at the actual error
+(:func:`~gfnav.filter.model.invariant_reset_jacobian`), the smoother's outputs mapped.  With
+``actual_second_order`` (the truth) the velocity and position gain the rate error's second-order terms at the actual
+error
 (:func:`~gfnav.filter.model.invariant_second_order`), a diagnostic like the one above; with ``second_order_mean``
 their mean over P + x xᵀ at the interval's start (:func:`~gfnav.filter.model.invariant_second_order_mean`), as the
 standard errors have that of the attitude error (``gfnav experiment invariant``).

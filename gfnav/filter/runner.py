@@ -229,13 +229,15 @@ class _Stepper:
         """The smoother's quantities of a batch of ``n_ep`` epochs, allocated once and filled in place by the
         kernel and :meth:`record_epoch`: per epoch from ``post_base`` (``n_post`` of them: the batch's first epoch
         only in the first batch, later batches start at the previous batch's last epoch) ``x_post`` (·, dim),
-        ``p_post`` (·, dim, dim) and ``nominal`` (·, 13) = [p, v, q, ω]; per interval from each of the batch's epochs
-        to the next ``x_pred`` (n_ep − 1, dim), ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the
-        transition's first rows (its other rows are those of the identity)."""
+        ``p_post`` (·, dim, dim), ``nominal`` (·, 13) = [p, v, q, ω] and ``origin`` (·, 3) of the invariant errors'
+        positions there (the stretch's); per interval from each of the batch's epochs to the next ``x_pred``
+        (n_ep − 1, dim), ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the transition's first rows
+        (its other rows are those of the identity); ``invariant`` whether x and P hold the invariant errors."""
         dim, n_int = self.state.dim, max(n_ep - 1, 0)
         return {"x_post": np.empty((n_post, dim)), "p_post": np.empty((n_post, dim, dim)),
-                "nominal": np.empty((n_post, 13)), "x_pred": np.empty((n_int, dim)),
-                "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim))}
+                "nominal": np.empty((n_post, 13)), "origin": np.empty((n_post, 3)), "x_pred": np.empty((n_int, dim)),
+                "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim)),
+                "invariant": self.invariant}
 
     # ---- at a sample: aiding updates, the reset, the outputs
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
@@ -278,6 +280,7 @@ class _Stepper:
             self.store["x_post"][row] = self.x
             self.store["p_post"][row] = self.p
             self.store["nominal"][row] = np.concatenate([nom.p, nom.v, nom.q, nom.w])
+            self.store["origin"][row] = self.origin
 
     def reset(self, k: int, epoch: int) -> None:
         """Feed the error state back into the nominal and the sensor estimates at sample k, the covariance
@@ -441,11 +444,12 @@ class _Stepper:
 
     def _keep_for_smoother(self, kept: kernel.SmootherLog, nominal_end: np.ndarray, e0: int) -> None:
         """Complete what the kernel wrote into the store (:meth:`_smoother_rows` of the stretch from epoch e0): the
-        first interval's transition A = Φ G (G the reset before it; the other intervals' G is I) and the nominals
-        (J, 13) at the epochs inside."""
+        first interval's transition A = Φ G (G the reset before it; the other intervals' G is I), the nominals
+        (J, 13) at the epochs inside and their origin (the stretch's)."""
         kept.phi[0] = kept.phi[0] @ self.g_prev
         row = e0 + 1 - self.post_base
         self.store["nominal"][row:row + len(nominal_end) - 1] = nominal_end[:-1]
+        self.store["origin"][row:row + len(nominal_end) - 1] = self.origin
 
 
 def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
@@ -537,12 +541,8 @@ class FilterRun:
         after stretch i of n.  After a divergence the last chunk ends at the last reset and nothing follows.  With
         ``smooth`` the smoother's quantities of one batch are kept (``smoother_store``: for a log given whole); with
         ``keep`` every batch's samples and the filter's state before it are kept there instead, for
-        :func:`gfnav.filter.smoother.smooth_batches`.  The smoother is refused for the invariant errors (InputError:
-        its transitions and outputs are not written for them)."""
+        :func:`gfnav.filter.smoother.smooth_batches`."""
         ends, step = self.schedule.ends, self.step
-        if step.invariant and (smooth or keep is not None):
-            raise InputError('the smoother is not written for numerics.error_definition = "invariant" (issue 9): '
-                             "run without --smooth or with the standard errors")
         done = -1  # the last sample of the last batch (its reset done)
         t_buf, y_buf, first = np.zeros(0), np.zeros((0, step.solver.array.n)), 0
         for _start, t, y in samples:  # consecutive: the start is where the buffer ends

@@ -15,7 +15,10 @@ recursion then runs unchanged in the pre-reset coordinates of every epoch:
     ê^s_k = ê_k + C_k (ê^s_{k+1} − ê⁻_{k+1})
     P^s_k = P_k + C_k (P^s_{k+1} − P⁻_{k+1}) C_kᵀ
 
-and the smoothed total state is N_k with ê^s_k removed.  The means alone need
+and the smoothed total state is N_k with ê^s_k removed (for the right-invariant errors exp(−ξ̂^s_k) N_k, positions
+from the epoch's origin, and the σ those of the standard errors, T P^s_k Tᵀ at the smoothed state:
+:func:`gfnav.filter.model.invariant_correction`, :func:`~gfnav.filter.model.standard_covariance`; G_k is then the
+invariant reset's with its origin shift, which the filter puts into A_k).  The means alone need
 no covariance: C_k d = P_k A_kᵀ y with P⁻_{k+1} y = d, one solve of a vector
 (about a fifth of the time of the pass with the covariances).  The pass is
 compiled (numba); :func:`rts_smooth_reference` is its specification in numpy.
@@ -31,6 +34,7 @@ import numpy as np
 
 from gfnav.compile_cache import announce_compile
 from gfnav.filter.error_state import PVA_DIM, ErrorState
+from gfnav.filter.model import invariant_correction, standard_covariance
 from gfnav.rotation import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 from gfnav.state import Trajectory
 
@@ -51,9 +55,9 @@ _jit = numba.njit(cache=True, nogil=True)
 class Following:
     """What the part of a run after a span of epochs hands back to it (a run smoothed in parts, last part first:
     :func:`smooth_batches`): the transition A (its first rows, as :func:`rts_smooth`), prediction ê⁻, P⁻ of the
-    interval from the span's last epoch to the next epoch, the smoothed ê^s, P^s and the nominal [p, v, q, ω] (13,)
-    at that next epoch, its sample index, and the filter's output at the samples between the two epochs (a
-    :class:`~gfnav.state.Trajectory`)."""
+    interval from the span's last epoch to the next epoch, the smoothed ê^s, P^s, the nominal [p, v, q, ω] (13,)
+    and the origin (3,) of the invariant errors' positions at that next epoch, its sample index, and the filter's
+    output at the samples between the two epochs (a :class:`~gfnav.state.Trajectory`)."""
 
     a: np.ndarray
     x_pred: np.ndarray
@@ -61,6 +65,7 @@ class Following:
     xs: np.ndarray
     ps: np.ndarray
     nominal: tuple
+    origin: np.ndarray
     sample: int
     trajectory: Trajectory
 
@@ -215,7 +220,8 @@ def smooth_batches(run, batches, progress=None):
         yield start, smoothed, sigma
         k = int(own[0])
         following = Following(*(np.copy(v) for v in (store["a"][0], store["x_pred"][0], store["p_pred"][0], xs0,
-                                                      ps0, store["nominal"][0])),  # not views: the batch is freed
+                                                      ps0, store["nominal"][0], store["origin"][0])),  # not views:
+                              # the batch is freed
                               k, chunk.trajectory.slice(0, k - chunk.start))
         if progress is not None:
             progress(i + 1, len(batches))
@@ -232,25 +238,26 @@ def _smooth_span(store: dict, skip: int, epochs: np.ndarray, trajectory: Traject
     (S, 9), and ê^s, P^s at the first epoch (σ and P^s None without ``covariances``)."""
     a, x_pred, p_pred = store["a"][skip:], store["x_pred"][skip:], store["p_pred"][skip:]
     xs, ps = rts_smooth(store["x_post"], store["p_post"], x_pred, p_pred, a, progress, following, covariances)
-    nominal = store["nominal"]
+    nominal, origin, invariant = store["nominal"], store["origin"], store["invariant"]
     k, start = np.asarray(epochs), int(epochs[0])
     if following is not None:
         trajectory = Trajectory.concatenate([trajectory, following.trajectory])
         x_pred, nominal_next = np.vstack([x_pred, following.x_pred[None]]), np.vstack([nominal[1:],
                                                                                       following.nominal[None]])
+        origin_next = np.vstack([origin[1:], following.origin[None]])
         xs_next, k_all = np.vstack([xs[1:], following.xs[None]]), np.append(k, following.sample)
     else:
-        nominal_next, xs_next, k_all = nominal[1:], xs[1:], k
+        nominal_next, origin_next, xs_next, k_all = nominal[1:], origin[1:], xs[1:], k
     nom, nom_next = _split(nominal), _split(nominal_next)
-    smoothed_states = _remove_error(nom, xs)
-    before_update = _remove_error(nom_next, x_pred)
+    smoothed_states = _remove_error(nom, xs, origin, invariant)
+    before_update = _remove_error(nom_next, x_pred, origin_next, invariant)
     local = k - start
     after = [trajectory.position[local], trajectory.velocity[local], trajectory.attitude[local],
              trajectory.angular_rate[local]]
     # The filter output jumps at each epoch's update: interpolate, over the samples of interval (k_i, k_i+1),
     # between the correction of the output after the update at k_i and that of the prediction at k_i+1.
     c_after = _difference(smoothed_states, after)
-    c_before = _difference(_remove_error(nom_next, xs_next), before_update)
+    c_before = _difference(_remove_error(nom_next, xs_next, origin_next, invariant), before_update)
     samples = start + np.arange(len(trajectory.t))
     seg = np.clip(np.searchsorted(k, samples, side="right") - 1, 0, len(k) - 1)
     nxt = np.minimum(seg, len(c_before) - 1)
@@ -262,7 +269,12 @@ def _smooth_span(store: dict, skip: int, epochs: np.ndarray, trajectory: Traject
                           traj.angular_rate + full[:, es.rate])
     if ps is None:
         return start, smoothed, None, xs[0], None
-    sig = np.sqrt(np.diagonal(ps, axis1=1, axis2=2)[:, :PVA_DIM])
+    if invariant:  # the standard errors' σ at the smoothed state
+        p_s, v_s = smoothed_states[0], smoothed_states[1]
+        variances = np.array([np.diag(standard_covariance(ps[i], v_s[i], p_s[i] - origin[i])) for i in range(len(k))])
+    else:
+        variances = np.diagonal(ps, axis1=1, axis2=2)
+    sig = np.sqrt(variances[:, :PVA_DIM])
     return start, smoothed, sig[seg], xs[0], ps[0]
 
 
@@ -271,12 +283,20 @@ def _split(nominal: np.ndarray) -> list:
     return [nominal[:, 0:3], nominal[:, 3:6], nominal[:, 6:10], nominal[:, 10:13]]
 
 
-def _remove_error(nominal: list, err: np.ndarray) -> list:
-    """States [p, v, q, ω] (each (K, ·)) with the errors err (K, ≥12) removed: q ← exp(−φ) ⊗ q."""
+def _remove_error(nominal: list, err: np.ndarray, origin: np.ndarray, invariant: bool) -> list:
+    """States [p, v, q, ω] (each (K, ·)) with the errors err (K, ≥12) removed: q ← exp(−φ) ⊗ q; for the
+    ``invariant`` errors (positions from ``origin`` (K, 3)) exp(−ξ) X
+    (:func:`~gfnav.filter.model.invariant_correction`)."""
     p, v, q, w = nominal
     es = ErrorState
-    return [p - err[:, es.position], v - err[:, es.velocity], quat_multiply(quat_from_rotvec(-err[:, es.attitude]), q),
-            w - err[:, es.rate]]
+    if not invariant:
+        return [p - err[:, es.position], v - err[:, es.velocity],
+                quat_multiply(quat_from_rotvec(-err[:, es.attitude]), q), w - err[:, es.rate]]
+    q_c, v_c, p_c = np.empty_like(q), np.empty_like(v), np.empty_like(p)
+    for i in range(len(p)):
+        q_c[i], v_c[i], p_rel = invariant_correction(q[i], v[i], p[i] - origin[i], err[i, :PVA_DIM])
+        p_c[i] = origin[i] + p_rel
+    return [p_c, v_c, q_c, w - err[:, es.rate]]
 
 
 def _difference(a: list, b: list) -> np.ndarray:
