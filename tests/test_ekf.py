@@ -25,6 +25,7 @@ from gfnav.filter.model import (
     attitude_mean_drift,
     centripetal_jacobian,
     continuous_error_model,
+    invariant_error_model,
     mean_rate_covariance,
     reset_jacobian,
     sensitivity_blocks,
@@ -41,8 +42,11 @@ from gfnav.simulation import simulate
 from gfnav.solvers import ArraySolver
 
 
-def test_discretisation_matches_van_loan(rng):
-    """Closed-form Φ, Φ_ns, Q_d and the noise cross-covariance equal Van Loan / expm references."""
+@pytest.mark.parametrize("definition", ["standard", "invariant"])
+def test_discretisation_matches_van_loan(rng, definition):
+    """Closed-form Φ, Φ_ns, Q_d and the noise cross-covariance equal Van Loan / expm references, for the standard
+    errors (F_vφ = −[Cf]×) and the right-invariant ones (invariant_error_model: [g]× and the rate couplings
+    [v̂]× C, [p̂ − o]× C, given to the kernel in the body frame)."""
     c = quat_to_matrix(quat_from_rotvec(rng.normal(size=3)))
     f_body = np.array([1.0, -2.0, -9.5])
     bmat = rng.normal(size=(6, 4))
@@ -51,10 +55,16 @@ def test_discretisation_matches_van_loan(rng):
     cross_uw = rng.normal(size=(6, 2)) * 1e-3
     big_t, h = 0.05, 1e-3
     phib, emat, qdb, mb = np.empty((12, 12)), np.empty((12, 6)), np.empty((12, 12)), np.empty((12, 2))
-    interval_blocks(big_t, f_body, qc, cross_uw, h, phib, emat, qdb, mb)
+    gravity, v_hat, p_rel = np.array([0.0, 0.0, 9.81]), np.array([8.0, -3.0, 0.5]), np.array([2.0, 1.0, -0.3])
+    if definition == "standard":
+        coupling = np.array([f_body, np.zeros(3), np.zeros(3)])
+        f, ell = continuous_error_model(c, f_body, bmat)
+    else:
+        coupling = np.array([-c.T @ gravity, c.T @ v_hat, c.T @ p_rel])
+        f, ell = invariant_error_model(c, gravity, v_hat, p_rel, bmat)
+    interval_blocks(big_t, coupling, qc, cross_uw, h, phib, emat, qdb, mb)
     dm = np.eye(12)
     dm[0:3, 0:3] = dm[3:6, 3:6] = dm[6:9, 6:9] = c
-    f, ell = continuous_error_model(c, f_body, bmat)
     phi_ref, q_ref = van_loan_discretization(f, ell @ np.linalg.cholesky(qc), big_t)
     np.testing.assert_allclose(dm @ phib @ dm.T, phi_ref[:12, :12], atol=1e-12)
     np.testing.assert_allclose(dm @ emat @ bmat, phi_ref[:12, 12:], atol=1e-12)
@@ -113,7 +123,8 @@ def test_kernel_transition_and_centripetal_jacobian_follow_the_model(blocks, acc
     pairs = np.array([(*QUADRATIC_PAIRS[i - 6], i - 6) for i in obs])
     big_t, h = 0.05, 1e-3
     phi_top, qd, mcross = np.zeros((12, state.dim)), np.empty((12, 12)), np.empty((12, len(obs)))
-    kernel.transition_rows(big_t, h, means[3:6].copy(), c, qc, rng.normal(size=(6, len(obs))) * 1e-3,
+    kernel.transition_rows(big_t, h, np.array([means[3:6], np.zeros(3), np.zeros(3)]), c, qc,
+                           rng.normal(size=(6, len(obs))) * 1e-3,
                            umix[0:6].copy(), sens, state.offsets(), np.array(accel_axes, dtype=np.int64), phi_top,
                            qd, mcross)
     f, ell = continuous_error_model(c, means[3:6], sensitivity_blocks(umix[0:6], sens, state), accel_axes)

@@ -168,3 +168,20 @@ def test_fast_variant(tmp_path):
     own = invariant["own_coordinates_anees"]  # measured 3.15 / 3.16 against 2.80 / 3.17 in the standard errors
     assert abs(own["position"] / invariant["anees"]["position"] - 1) < 0.3
     assert abs(own["velocity"] / invariant["anees"]["velocity"] - 1) < 0.3
+
+
+def test_kernel_second_order_mean_is_the_model_s():
+    """The compiled kernel's mean of the rate error's second-order terms (gfnav.filter.kernel.invariant_mean_drift,
+    over P + x xᵀ at the nominal q̂, v̂, p̂ − o) equals the model's invariant_second_order_mean (sampled above)."""
+    from gfnav.filter import kernel
+
+    rng = np.random.default_rng(9)
+    a = rng.normal(size=(15, 15))
+    p, x = a @ a.T * 1e-4, rng.normal(0, 1e-2, 15)  # 12 navigation states and three more, as in the filter
+    q, v, p_rel = quat_from_rotvec(rng.normal(0, 1, 3)), rng.normal(0, 5, 3), rng.normal(0, 3, 3)
+    drift_p, drift_v = np.empty(3), np.empty(3)
+    kernel.invariant_mean_drift(p, x, q, v, p_rel, drift_p, drift_v)
+    expected = invariant_second_order_mean(p + np.outer(x, x), quat_to_matrix(q), v, p_rel)
+    np.testing.assert_allclose(drift_p, expected[0], rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(drift_v, expected[1], rtol=1e-12, atol=1e-16)
+    assert np.abs(expected[0]).min() > 1e-6 and np.abs(expected[1]).min() > 1e-6
