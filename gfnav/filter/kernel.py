@@ -15,7 +15,10 @@ Every covariance interval j of a stretch between resets, in three steps:
 3. centripetal update — :func:`centripetal_measurement` (H, ν, R), the noise terms of the
    interval-mean rate and :func:`gfnav.filter.kalman.cholesky_update`;
 
-then the interval's last output, δω folded into ω and δa into â.  The steps take arrays and are inlined
+then the interval's last output, δω folded into ω and δa into â.  With the right-invariant errors
+(``numerics.error_definition = "invariant"``, :class:`CompiledPropagator`) the same loop runs with the invariant
+couplings in :func:`interval_blocks`, :func:`invariant_mean_drift` instead of :func:`attitude_mean_drift`, and the
+outputs and their σ of :func:`correct_outputs` and :func:`reported_covariance`.  The steps take arrays and are inlined
 (``inline="always"``): every array passed to a compiled call, or read from a named tuple,
 costs a reference count, which measured a few per cent per step at 10 samples an interval.
 
