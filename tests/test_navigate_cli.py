@@ -113,6 +113,20 @@ def test_bad_zupt_filter_and_smooth_without_aiding(logged, tmp_path, capsys):
     assert not out.exists()
 
 
+def test_invariant_errors_run_with_the_smoother(logged, tmp_path):
+    """``numerics.error_definition = "invariant"`` from a filter file: the run and its smoother, healthy, the
+    smoothed position closer to the truth than the filter's."""
+    d = logged[0]
+    (tmp_path / "inv.toml").write_text('[numerics]\nerror_definition = "invariant"\n')
+    out = tmp_path / "out"
+    assert main(args(d, out, "--position", str(d / "pos.csv"), "--filter", str(tmp_path / "inv.toml"), "--truth",
+                     str(d / "truth.csv"), "--smooth")) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["health"]["status"] == "ok"
+    truth = summary["truth"]
+    assert truth["smoother"]["rmse_position_m"] < truth["ekf"]["rmse_position_m"]
+
+
 #: The columns of ekf.csv and smoothed.csv as docs/formats.md lists them.
 DOCUMENTED_TRAJECTORY_COLUMNS = ["t", "px", "py", "pz", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz",
                                  "sigma_px", "sigma_py", "sigma_pz", "sigma_vx", "sigma_vy", "sigma_vz",

@@ -10,9 +10,9 @@ updates (:func:`gfnav.filter.kalman.joseph_update`) and the **reset**: the whole
 is fed back (p, v, ω subtracted, q ← exp(−φ̂) ⊗ q, the sensor estimates updated) and
 P ← G P Gᵀ (:func:`gfnav.filter.model.reset_jacobian`).
 
-With a propagator whose ``error_definition`` is ``"invariant"`` (the numpy reference's prototype,
-:mod:`gfnav.filter.reference`) the stepper's prior, aiding Jacobians and reset are those of the right-invariant
-errors.
+With ``numerics.error_definition = "invariant"`` (the compiled :class:`gfnav.filter.kernel.CompiledPropagator` or
+the numpy reference of :mod:`gfnav.filter.reference` with that ``error_definition``) the stepper's prior, aiding
+Jacobians and reset are those of the right-invariant errors.
 
 Sensor errors are random constants unless ``sensors.bias_random_walk``,
 ``sensors.misalignment_random_walk`` or ``sensors.scale_random_walk`` is set.
@@ -132,9 +132,12 @@ class _Stepper:
                  screening: Screening | None = None):
         self.solver, self.cfg, self.state, self.updates = solver, cfg, state, updates
         self.epochs, self.screening = epochs, screening
-        self.propagate = kernel.propagate_stretch if propagator is None else propagator
-        # the right-invariant errors of the reference prototype (gfnav.filter.reference): x and P hold ξ
-        self.invariant = getattr(propagator, "error_definition", "standard") == "invariant"
+        self.propagate = kernel.CompiledPropagator(cfg.numerics_error_definition) if propagator is None else propagator
+        definition = getattr(self.propagate, "error_definition", "standard")
+        if definition != cfg.numerics_error_definition:
+            raise ValueError(f"the propagator's error definition {definition!r} is not numerics.error_definition "
+                             f"{cfg.numerics_error_definition!r}")
+        self.invariant = definition == "invariant"  # the right-invariant errors: x and P hold ξ
         dim = state.dim
         self.h = h
         self.sigma_y = cfg.noise_density(solver.array.ids) / math.sqrt(self.h)
@@ -228,13 +231,15 @@ class _Stepper:
         """The smoother's quantities of a batch of ``n_ep`` epochs, allocated once and filled in place by the
         kernel and :meth:`record_epoch`: per epoch from ``post_base`` (``n_post`` of them: the batch's first epoch
         only in the first batch, later batches start at the previous batch's last epoch) ``x_post`` (·, dim),
-        ``p_post`` (·, dim, dim) and ``nominal`` (·, 13) = [p, v, q, ω]; per interval from each of the batch's epochs
-        to the next ``x_pred`` (n_ep − 1, dim), ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the
-        transition's first rows (its other rows are those of the identity)."""
+        ``p_post`` (·, dim, dim), ``nominal`` (·, 13) = [p, v, q, ω] and ``origin`` (·, 3) of the invariant errors'
+        positions there (the stretch's); per interval from each of the batch's epochs to the next ``x_pred``
+        (n_ep − 1, dim), ``p_pred`` (n_ep − 1, dim, dim) and ``a`` (n_ep − 1, 12, dim), the transition's first rows
+        (its other rows are those of the identity); ``invariant`` whether x and P hold the invariant errors."""
         dim, n_int = self.state.dim, max(n_ep - 1, 0)
         return {"x_post": np.empty((n_post, dim)), "p_post": np.empty((n_post, dim, dim)),
-                "nominal": np.empty((n_post, 13)), "x_pred": np.empty((n_int, dim)),
-                "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim))}
+                "nominal": np.empty((n_post, 13)), "origin": np.empty((n_post, 3)), "x_pred": np.empty((n_int, dim)),
+                "p_pred": np.empty((n_int, dim, dim)), "a": np.empty((n_int, NAV_DIM, dim)),
+                "invariant": self.invariant}
 
     # ---- at a sample: aiding updates, the reset, the outputs
     def aiding_updates(self, k: int, f_body: np.ndarray) -> None:
@@ -251,7 +256,7 @@ class _Stepper:
             hh = np.zeros((len(r), self.state.dim))
             hh[:, :NAV_DIM] = hn
             nu = r - hh @ self.x
-            self.update_sigma_p.append(math.sqrt(np.trace(self.p[self.state.position, self.state.position])))
+            self.update_sigma_p.append(math.sqrt(np.trace(self._reported()[self.state.position, self.state.position])))
             self.x, self.p, nis, std, ok = joseph_update(self.x, self.p, nu, hh, rr, frozen=self.frozen_now,
                                                          gate=(self.gate, kind))
             self.streak[kind] = 0 if ok else self.streak.get(kind, 0) + 1
@@ -277,6 +282,7 @@ class _Stepper:
             self.store["x_post"][row] = self.x
             self.store["p_post"][row] = self.p
             self.store["nominal"][row] = np.concatenate([nom.p, nom.v, nom.q, nom.w])
+            self.store["origin"][row] = self.origin
 
     def reset(self, k: int, epoch: int) -> None:
         """Feed the error state back into the nominal and the sensor estimates at sample k, the covariance
@@ -301,9 +307,15 @@ class _Stepper:
         self.sens_hist.append(self.sensor_hat.copy())
         self.sens_sig.append(np.sqrt(np.diag(self.p)[state.sensors]))
         self.g_prev = g_reset
-        reported = standard_covariance(self.p, nom.v, np.zeros(3)) if self.invariant else self.p[:NAV_DIM, :NAV_DIM]
+        reported = self._reported()
         self.out.sigma[k - self.base] = np.sqrt(np.diag(reported)[:PVA_DIM])
         self.epoch_cov[epoch - self.e_base] = reported
+
+    def _reported(self) -> np.ndarray:
+        """The covariance (12, 12) of the standard errors [δp, δv, φ, δω] of the nominal now: P's navigation block, or
+        for the invariant errors T P Tᵀ (:func:`gfnav.filter.model.standard_covariance`)."""
+        nom = self.nominal
+        return standard_covariance(self.p, nom.v, nom.p - self.origin) if self.invariant else self.p[:NAV_DIM, :NAV_DIM]
 
     def first_epoch(self) -> None:
         """Sample 0: its output (the initial state), its updates (specific force from the uncompensated
@@ -400,7 +412,8 @@ class _Stepper:
         kept = self.no_smoother if self.store is None else self._smoother_rows(e0, e1)
         ks = slice(s0 - b, s1 - b + 1)
         out = kernel.Outputs(self.out.p[ks], self.out.v[ks], self.out.q[ks], self.out.w[ks], self.out.sigma[ks])
-        status = self.propagate(self.nominal, self.x, self.p, kernel.Stretch(self.t[ks], terms, ep, self.gravity),
+        status = self.propagate(self.nominal, self.x, self.p,
+                                kernel.Stretch(self.t[ks], terms, ep, self.gravity, self.origin),
                                 self._stretch_model(umix, leak, cols, rw_var), out, log, kept)
         if status != OK:
             raise DivergenceError("centripetal innovation covariance not positive definite")
@@ -433,11 +446,12 @@ class _Stepper:
 
     def _keep_for_smoother(self, kept: kernel.SmootherLog, nominal_end: np.ndarray, e0: int) -> None:
         """Complete what the kernel wrote into the store (:meth:`_smoother_rows` of the stretch from epoch e0): the
-        first interval's transition A = Φ G (G the reset before it; the other intervals' G is I) and the nominals
-        (J, 13) at the epochs inside."""
+        first interval's transition A = Φ G (G the reset before it; the other intervals' G is I), the nominals
+        (J, 13) at the epochs inside and their origin (the stretch's)."""
         kept.phi[0] = kept.phi[0] @ self.g_prev
         row = e0 + 1 - self.post_base
         self.store["nominal"][row:row + len(nominal_end) - 1] = nominal_end[:-1]
+        self.store["origin"][row:row + len(nominal_end) - 1] = self.origin
 
 
 def screen(t: np.ndarray, y: np.ndarray, solver: ArraySolver, cfg: FilterConfig) -> Screening:
@@ -612,7 +626,8 @@ class FilterRun:
         base = max(done, 0)
         step.begin_batch(base, t, y, smooth)
         compiling = announce_compile(kernel.propagate_stretch, "the filter kernel", kernel.COMPILE_SECONDS) if (
-            step.propagate is kernel.propagate_stretch and self.stretches_done == 0) else contextlib.nullcontext()
+            isinstance(step.propagate, kernel.CompiledPropagator) and self.stretches_done == 0
+        ) else contextlib.nullcontext()
         s0, last = base, b_new + 1
         try:
             if done < 0:
@@ -663,8 +678,9 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     RTS smoother needs are kept (``result.smoother``).  ``progress(i, n)`` is called after stretch i of n.
     ``init.angular_rate`` must be known (else see :mod:`gfnav.filter.initial_rate`); ``rate_cov``
     (3, 3) rad²/s² is its prior covariance (default ``initial.rate_sigma``² I).  ``propagator`` replaces
-    :func:`gfnav.filter.kernel.propagate_stretch` (same signature), e.g. by the plain numpy reference or the
-    truth-linearised oracle of :mod:`gfnav.filter.reference`.  ``screening`` (:func:`gfnav.faults.screen_outputs`
+    the compiled :class:`gfnav.filter.kernel.CompiledPropagator` (same call), e.g. by the plain numpy reference or
+    the truth-linearised oracle of :mod:`gfnav.filter.reference`; its ``error_definition`` (``"standard"`` if it has
+    none) must be ``numerics.error_definition``.  ``screening`` (:func:`gfnav.faults.screen_outputs`
     of ``y``) gives the sensor faults to handle; ``y`` should then be its ``outputs`` (spikes replaced).
     """
     t = np.asarray(t, dtype=float)
@@ -672,8 +688,6 @@ def run_filter(solver: ArraySolver, t: np.ndarray, y: np.ndarray, init: InitialS
     schedule = event_schedule(t, cfg, aiding, zupts, screening)
     run = FilterRun(solver, schedule, init, cfg, bias_sigma, misalignment_sigma, scale_sigma, rate_cov, propagator,
                     screening)
-    if smooth and run.step.invariant:
-        raise ValueError("the smoother is not written for the invariant error definition")
     dim = run.step.state.dim
     per_epoch = (2 * dim + NAV_DIM) * dim * 8  # the smoother store: P and P⁻, and the navigation rows of A
     if smooth and len(schedule.epochs) * per_epoch > SMOOTHER_MEMORY_LIMIT:
