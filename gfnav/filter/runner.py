@@ -594,7 +594,9 @@ class FilterRun:
         step, join = self.step, np.concatenate
         if not chunks:
             m, none = len(step.obs), np.zeros((0, 3))
-            t_last, est_last, sig_last = (np.array([v]) for v in self.last_reset)
+            n_sensors = step.sensor_hat.size
+            t_last, est_last, sig_last = ((np.zeros(0), np.zeros((0, n_sensors)), np.zeros((0, n_sensors)))
+                                          if self.last_reset is None else (np.array([v]) for v in self.last_reset))
             chunks = [FilterChunk(0, Trajectory(np.zeros(0), none, none, np.zeros((0, 4)), none), np.zeros((0, 9)),
                                   np.zeros(0, dtype=np.int64), np.zeros((0, NAV_DIM, NAV_DIM)), np.zeros(0),
                                   np.zeros(0), np.zeros(0, dtype=bool), *(np.zeros((0, m)) for _ in range(3)),
